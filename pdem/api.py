@@ -1,0 +1,164 @@
+"""The Python API beside the CLI: load a job, run it on a communicator, read results back.
+
+Example::
+
+    from pdem import api
+    job = api.load_job("jobs/paper-compression-lubricated.toml", overrides=["specimen.n_blocks=300"])
+    result = api.run(job, out_dir="results/small", overwrite=True)
+    print(result.summary["peak_stress_Pa"], result.summary["state_sha256"])
+    res = api.read_results("results/small")
+    strain, stress = res.history["strain"], res.history["stress"]
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import __version__
+from .config import build_job, default_job, load_job  # noqa: F401  (re-exported)
+from .errors import InputError, SimulationError
+
+
+@dataclass
+class RunResult:
+    summary: dict
+    history: dict
+    out_dir: str | None
+
+
+def prepare_output(out_dir: str, overwrite: bool):
+    """Refuse to clobber results unless asked; check the folder can be written."""
+    existing = [f for f in ("results.h5", "summary.json") if os.path.exists(os.path.join(out_dir, f))]
+    if existing and not overwrite:
+        raise InputError(f"{out_dir}: already holds {', '.join(existing)} (use --overwrite to replace)")
+    try:
+        os.makedirs(out_dir, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{out_dir}: cannot create the output folder: {exc.strerror}") from None
+    if not os.access(out_dir, os.W_OK):
+        raise InputError(f"{out_dir}: the output folder is not writable")
+    for f in existing:
+        os.remove(os.path.join(out_dir, f))
+
+
+def _summary(sim, writer, error=None) -> dict:
+    m = sim.model
+    s = sim.last_sample or {}
+    b = m.blocks
+    wall = getattr(sim, "wall", 0.0)
+    state_bytes = sum(v.nbytes for v in vars(b).values() if isinstance(v, np.ndarray))
+    state_bytes += sum(v.nbytes for v in vars(m.ifaces).values() if isinstance(v, np.ndarray))
+    work_bytes = sum(v.nbytes for v in vars(sim).values() if isinstance(v, np.ndarray))
+    n = len(b.gid)
+    timers = dict(sim.timers)
+    out = {
+        "pdem_version": __version__,
+        "job": sim.job.source,
+        "n_blocks": int(n),
+        "n_interfaces": int(m.ifaces.n),
+        "n_ranks": sim.size,
+        "steps": sim.step_count,
+        "time_step_s": m.dt,
+        "critical_time_step_s": m.dt_critical,
+        "damping_alpha_per_s": m.alpha,
+        "simulated_time_s": sim.time,
+        "wall_s": wall,
+        "block_steps_per_s": (n * sim.step_count / wall) if wall > 0 else 0.0,
+        "peak_stress_Pa": sim.peak_stress,
+        "strain_at_peak": sim.strain_at_peak,
+        "final_stress_Pa": s.get("stress", 0.0),
+        "final_strain": s.get("strain", 0.0),
+        "failed_springs": int(s.get("failed_springs", 0)),
+        "cracked_interfaces": int(s.get("cracked_interfaces", 0)),
+        "crack_events": len(sim.events["step"]),
+        "energy_balance_error": s.get("energy_error", 0.0),
+        "stop_reason": "error" if error else sim.stop_reason,
+        "error": error or "",
+        "candidate_rebuilds": sim.rebuilds,
+        "state_sha256": sim.state_sha256(),
+        "time_per_phase_s": {k: timers.get(k, 0.0) for k in ("setup", "ghosts", "interfaces", "contacts",
+                                                             "detection", "integration", "output")},
+        "memory": {
+            "state_bytes_per_block": (state_bytes + work_bytes) / n,
+            "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+        },
+        "output": {"writer": writer.mode if writer else "none", "frames": writer.n_frames if writer else 0,
+                   "frame_bytes": writer.bytes_frames if writer else 0},
+    }
+    return out
+
+
+def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, progress=None) -> RunResult:
+    """Run a job on ``comm`` (None: serial). Writes results.h5 and summary.json to out_dir.
+
+    Raises `InputError` for bad input and `SimulationError` for a run that blew up; in the
+    latter case the results written so far (and a last frame) are kept.
+    """
+    from .io.results import ResultsWriter
+    from .simulation import Simulation
+
+    rank = 0 if comm is None else comm.rank
+    if out_dir is not None and rank == 0:
+        prepare_output(out_dir, overwrite)
+    if comm is not None and comm.size > 1:
+        comm.Barrier()
+    writer = ResultsWriter(out_dir, comm) if out_dir is not None else None
+    sim = Simulation(job, comm=comm, writer=writer, progress=progress)
+    error = None
+    t0 = time.perf_counter()
+    try:
+        sim.run()
+    except SimulationError as exc:
+        error = str(exc)
+        sim.wall = time.perf_counter() - t0
+    if writer is not None:
+        if sim.last_sample is not None:
+            writer.frame(sim, sim.last_sample)
+        summary = _summary(sim, writer, error)
+        writer.close(sim, summary)
+        if rank == 0:
+            tmp = os.path.join(out_dir, "summary.json.part")
+            with open(tmp, "w") as fh:
+                json.dump(summary, fh, indent=2)
+            os.replace(tmp, os.path.join(out_dir, "summary.json"))
+    else:
+        summary = _summary(sim, None, error)
+    if error:
+        raise SimulationError(error)
+    return RunResult(summary, getattr(sim, "history", {}), out_dir)
+
+
+class Results:
+    """Read access to an output folder (results.h5 + summary.json)."""
+
+    def __init__(self, out_dir: str):
+        self.out_dir = out_dir
+        path = os.path.join(out_dir, "results.h5")
+        if not os.path.exists(path):
+            raise InputError(f"{out_dir}: no results.h5 here")
+        import h5py
+        with h5py.File(path, "r") as h5:
+            self.attrs = dict(h5.attrs)
+            self.history = {k: v[()] for k, v in h5["history"].items()}
+            self.events = {k: v[()] for k, v in h5["events"].items()}
+            self.frame_names = sorted(h5["frames"].keys())
+        sp = os.path.join(out_dir, "summary.json")
+        self.summary = json.load(open(sp)) if os.path.exists(sp) else {}
+
+    def frame(self, k: int) -> dict:
+        import h5py
+        with h5py.File(os.path.join(self.out_dir, "results.h5"), "r") as h5:
+            g = h5["frames"][self.frame_names[k]]
+            out = {key: v[()] for key, v in g.items()}
+            out.update(dict(g.attrs))
+        return out
+
+
+def read_results(out_dir: str) -> Results:
+    return Results(out_dir)

@@ -1,0 +1,159 @@
+"""Command line: ``pdem run | validate | info``.
+
+This is the one place that starts MPI. A user mistake prints one line per problem and
+exits with status 2 (no traceback); a run that blows up exits with status 3 after writing
+what it has; an unexpected error on any rank aborts every rank with that rank's message.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+from . import __version__
+from .errors import InputError, PdemError
+
+EPILOG = """exit status: 0 success, 2 bad input (job file, mesh, options, output folder),
+3 the run blew up (results written so far are kept), 1 internal error."""
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="pdem", description="2D polygon discrete element fracture code "
+                                "(Lee, Rhie & Kim 2003), MPI-parallel.", epilog=EPILOG)
+    p.add_argument("--version", action="version", version=f"pdem {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="run a job file", epilog=EPILOG)
+    r.add_argument("job", help="TOML job file")
+    r.add_argument("--out", help="output folder (default: results/<job name>)")
+    r.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a job key (repeatable); the value is read as TOML")
+    r.add_argument("--overwrite", action="store_true", help="replace results already in the output folder")
+    r.add_argument("--quiet", action="store_true", help="no progress bar (batch logs)")
+    v = sub.add_parser("validate", help="check a job file (and build its specimen) without running it")
+    v.add_argument("job")
+    v.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
+    i = sub.add_parser("info", help="summarise an output folder")
+    i.add_argument("dir")
+    i.add_argument("--json", action="store_true", help="print summary.json as it is")
+    return p
+
+
+def _comm():
+    try:
+        from mpi4py import MPI
+    except ImportError:  # pragma: no cover - mpi4py is a dependency, but stay usable without it
+        return None
+    return MPI.COMM_WORLD
+
+
+class _Progress:
+    """tqdm progress bar on rank 0: strain, stress, cracks, ETA."""
+
+    def __init__(self, job, enabled: bool):
+        self.bar = None
+        self.enabled = enabled
+        self.job = job
+
+    def __call__(self, sim, s):
+        if not self.enabled:
+            return
+        if self.bar is None:
+            from tqdm import tqdm
+            active = sim.model.platens.active
+            total = self.job.loading.max_strain if active else self.job.solver.max_steps
+            self.active = active
+            self.bar = tqdm(total=total, unit="" if active else "step", file=sys.stderr,
+                            bar_format="{l_bar}{bar}| {elapsed}<{remaining} {postfix}", dynamic_ncols=True)
+        self.bar.n = min(s["strain"], self.bar.total) if self.active else s["step"]
+        self.bar.set_postfix_str(f"step {s['step']} strain {s['strain']:.2e} stress {s['stress'] / 1e6:.2f} MPa "
+                                 f"cracks {int(s['cracked_interfaces'])}", refresh=False)
+        self.bar.refresh()
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+
+def cmd_run(args, comm) -> int:
+    from . import api
+    rank = 0 if comm is None else comm.rank
+    job = api.load_job(args.job, overrides=args.set)
+    out = args.out or os.path.join("results", os.path.splitext(os.path.basename(args.job))[0])
+    progress = _Progress(job, enabled=(rank == 0 and not args.quiet and sys.stderr.isatty()))
+    try:
+        result = api.run(job, comm=comm, out_dir=out, overwrite=args.overwrite, progress=progress)
+    finally:
+        progress.close()
+    s = result.summary
+    if rank == 0:
+        print(f"pdem: {s['n_blocks']} blocks, {s['steps']} steps in {s['wall_s']:.1f} s "
+              f"({s['block_steps_per_s'] / 1e6:.2f} M block-steps/s), peak {s['peak_stress_Pa'] / 1e6:.2f} MPa "
+              f"at strain {s['strain_at_peak']:.3e}, {s['cracked_interfaces']} cracks, stop: {s['stop_reason']}; "
+              f"results in {out}")
+    return 0
+
+
+def cmd_validate(args) -> int:
+    from .config import load_job
+    from .model import build_model
+    job = load_job(args.job, overrides=args.set)
+    m = build_model(job)
+    print(f"{args.job}: ok: {len(m.blocks.gid)} blocks, {m.ifaces.n} interfaces, time step {m.dt:.3g} s "
+          f"(critical {m.dt_critical:.3g} s), damping {m.alpha:.3g} 1/s")
+    return 0
+
+
+def cmd_info(args) -> int:
+    path = os.path.join(args.dir, "summary.json")
+    if not os.path.exists(path):
+        raise InputError(f"{args.dir}: no summary.json here (not a pdem output folder?)")
+    with open(path) as fh:
+        s = json.load(fh)
+    if args.json:
+        print(json.dumps(s, indent=2))
+        return 0
+    keys = ("job", "n_blocks", "n_interfaces", "n_ranks", "steps", "simulated_time_s", "wall_s",
+            "block_steps_per_s", "peak_stress_Pa", "strain_at_peak", "final_stress_Pa", "failed_springs",
+            "cracked_interfaces", "energy_balance_error", "stop_reason", "state_sha256")
+    for k in keys:
+        if k in s:
+            print(f"{k:22s} {s[k]}")
+    if s.get("error"):
+        print(f"{'error':22s} {s['error']}")
+    print(f"{'writer':22s} {s.get('output', {}).get('writer', '?')}")
+    return 0
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    comm = None
+    try:
+        if args.command == "run":
+            comm = _comm()
+            return cmd_run(args, comm)
+        if args.command == "validate":
+            return cmd_validate(args)
+        return cmd_info(args)
+    except PdemError as exc:
+        rank = 0 if comm is None else comm.rank
+        if rank == 0 or not isinstance(exc, InputError):
+            for line in str(exc).splitlines():
+                print(f"pdem: error: {line}", file=sys.stderr)
+        return exc.exit_status
+    except KeyboardInterrupt:
+        print("pdem: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # an internal error: end every rank, not just this one
+        if comm is not None and comm.size > 1:
+            import traceback
+            traceback.print_exc()
+            print(f"pdem: rank {comm.rank}: internal error: {exc}; aborting all ranks", file=sys.stderr)
+            sys.stderr.flush()
+            comm.Abort(1)
+        raise
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

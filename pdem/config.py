@@ -1,0 +1,325 @@
+"""Job files: TOML -> frozen, validated dataclasses.
+
+The schema below is the single source of truth for every job key: its type, default,
+unit, allowed range and one-line description. `docs/jobs.md` is generated from it
+(`python -m pdem.config --markdown`), validation reads it, and the effective
+configuration (defaults filled in) is written back as TOML into every output.
+
+Errors are collected, not raised one by one: `load_job` reports every problem of a job
+file at once, each on one line naming the file, the key, the value and what was expected.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import tomllib
+from dataclasses import dataclass, field
+from typing import Any
+
+from .errors import InputError
+
+
+@dataclass(frozen=True)
+class Key:
+    """One job-file key: type, default, unit, constraints and doc."""
+
+    name: str
+    kind: str  # float | int | str | bool | vec2 | float-or-auto
+    default: Any
+    unit: str = "-"
+    doc: str = ""
+    choices: tuple = ()
+    lo: float | None = None  # inclusive lower bound unless lo_open
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+
+
+SCHEMA: dict[str, tuple[Key, ...]] = {
+    "specimen": (
+        Key("width", "float", 0.15, "m", "specimen width (x)", lo=0.0, lo_open=True),
+        Key("height", "float", 0.30, "m", "specimen height (y, the loading axis)", lo=0.0, lo_open=True),
+        Key("thickness", "float", 1.0, "m", "out-of-plane thickness t; masses, stiffnesses and forces scale with it", lo=0.0, lo_open=True),
+        Key("n_blocks", "int", 626, "-", "number of blocks (seed points)", lo=2),
+        Key("mean_block_size", "float", 0.0, "m", "if > 0, sets n_blocks = round(width*height / mean_block_size**2)", lo=0.0),
+        Key("tessellation", "str", "voronoi", "-", "how seeds become polygons", choices=("voronoi", "delaunay-dual")),
+        Key("seeding", "str", "poisson-disk", "-", "seed point distribution", choices=("poisson-disk", "uniform")),
+        Key("aggregate_fraction", "float", 0.75, "-", "area fraction of the rigid aggregate core in each cell", lo=0.0, hi=1.0, lo_open=True, hi_open=True),
+        Key("seed", "int", 1, "-", "random seed of the specimen generator", lo=0),
+        Key("file", "str", "", "-", "meshio-readable polygon assembly (polygon/triangle/quad cells, optional integer cell data `fixed`); path relative to the job file; replaces the generator"),
+    ),
+    "material": (
+        Key("density", "float", 2400.0, "kg/m^3", "density of the block (aggregate + paste)", lo=0.0, lo_open=True),
+        Key("young_modulus", "float", 20.7e9, "Pa", "Young's modulus E of the cement paste (Eq. 1)", lo=0.0, lo_open=True),
+        Key("poisson_ratio", "float", 0.25, "-", "Poisson's ratio; G = E / (2 (1 + nu))", lo=-1.0, hi=0.5, lo_open=True, hi_open=True),
+        Key("tensile_strength", "float", 6.9e6, "Pa", "tension cut-off sigma_t of a spring", lo=0.0, lo_open=True),
+        Key("cohesion", "float", 13.8e6, "Pa", "cohesion C_s of the Mohr-Coulomb criterion (Eq. 3)", lo=0.0, lo_open=True),
+        Key("friction", "float", 0.3, "-", "internal friction coefficient mu of a bond (Eq. 3)", lo=0.0),
+        Key("springs_per_interface", "int", 4, "-", "spring pairs N per interface", lo=1, hi=16),
+    ),
+    "contact": (
+        Key("a1", "float", 20.7e9, "Pa", "linear coefficient of the loading law F = t (a1 A / l0 + a2 A^2 / l0^3) (Eq. 11)", lo=0.0),
+        Key("a2", "float", 20.7e12, "Pa", "quadratic coefficient of the loading law (Eq. 11)", lo=0.0),
+        Key("reference_length", "float", 0.0254, "m", "l0 of the loading law; 0.0254 m (one inch) reproduces the paper's numbers in its own unit system", lo=0.0, lo_open=True),
+        Key("unloading_factor", "float", 2.5, "-", "K of the unloading law (Eq. 12)", lo=1.0),
+        Key("friction", "float", 0.3, "-", "dynamic friction coefficient mu_k between blocks (Eqs. 9, 13)", lo=0.0),
+        Key("skin", "float", 0.1, "-", "Verlet skin of the candidate-pair list, as a fraction of the mean block size", lo=0.0, lo_open=True, hi=1.0),
+    ),
+    "loading": (
+        Key("test", "str", "compression", "-", "loading protocol", choices=("compression", "tension", "none")),
+        Key("platens", "str", "lubricated", "-", "end condition: contact with mu = 0, contact with platen_friction, or bonded to the platens (fixed = held laterally; glued = same, used for tension)", choices=("lubricated", "frictional", "fixed", "glued")),
+        Key("platen_friction", "float", 0.3, "-", "friction coefficient between blocks and frictional platens", lo=0.0),
+        Key("strain_rate", "float", 0.2, "1/s", "nominal strain rate; the two platens each move at strain_rate*height/2", lo=0.0, lo_open=True),
+        Key("platen_velocity", "float", 0.0, "m/s", "if > 0, relative platen speed (overrides strain_rate)", lo=0.0),
+        Key("ramp_time", "float", 2e-4, "s", "the platen speed ramps up linearly over this time", lo=0.0),
+        Key("max_strain", "float", 0.01, "-", "stop when the nominal strain reaches this value", lo=0.0, lo_open=True),
+        Key("stop_fraction", "float", 0.2, "-", "after the peak, stop when the stress falls below this fraction of the peak (0 disables)", lo=0.0, hi=1.0, hi_open=True),
+    ),
+    "solver": (
+        Key("damping", "float-or-auto", "auto", "1/s", "mass-proportional damping alpha (C = alpha M, D = alpha I); 'auto' = 2 damping_ratio omega_1 with omega_1 = pi c / (2 height)"),
+        Key("damping_ratio", "float", 0.5, "-", "damping ratio of the lowest axial mode used by damping = 'auto'", lo=0.0),
+        Key("time_step", "float-or-auto", "auto", "s", "time step; 'auto' = safety_factor times the stable step of the stiffest block"),
+        Key("safety_factor", "float", 0.3, "-", "fraction of the critical time step used by time_step = 'auto'", lo=0.0, hi=1.0, lo_open=True),
+        Key("max_steps", "int", 2_000_000, "-", "hard limit on the number of steps", lo=1),
+        Key("gravity", "vec2", [0.0, 0.0], "m/s^2", "gravitational acceleration [gx, gy]"),
+        Key("max_overlap", "float", 0.25, "-", "stop with an error when a contact overlap exceeds this fraction of the smaller block's area", lo=0.0, lo_open=True),
+    ),
+    "output": (
+        Key("history_every", "int", 50, "steps", "history sampling interval", lo=1),
+        Key("frame_strain", "float", 0.0005, "-", "write a frame every time the nominal strain grows by this much (0 disables)", lo=0.0),
+        Key("frame_every", "int", 0, "steps", "also write a frame every this many steps (0 disables)", lo=0),
+        Key("frames", "bool", True, "-", "write /frames (first and last frame always, when true)"),
+        Key("events", "bool", True, "-", "write the /events crack catalogue"),
+    ),
+}
+
+
+def _section_class(name: str, keys: tuple[Key, ...]):
+    fields = []
+    for k in keys:
+        default = k.default
+        if isinstance(default, list):
+            fields.append((k.name, tuple, field(default=tuple(default))))
+        else:
+            fields.append((k.name, type(default), field(default=default)))
+    return dataclasses.make_dataclass(name.capitalize() + "Config", fields, frozen=True)
+
+
+SECTION_CLASSES = {name: _section_class(name, keys) for name, keys in SCHEMA.items()}
+
+
+@dataclass(frozen=True)
+class Job:
+    """A validated job: one frozen dataclass per section, plus where it came from."""
+
+    specimen: Any
+    material: Any
+    contact: Any
+    loading: Any
+    solver: Any
+    output: Any
+    source: str = "<defaults>"
+    base_dir: str = "."
+
+    def as_dict(self) -> dict:
+        return {name: dataclasses.asdict(getattr(self, name)) for name in SCHEMA}
+
+    def to_toml(self) -> str:
+        return dump_toml(self.as_dict())
+
+    @property
+    def specimen_file(self) -> str:
+        f = self.specimen.file
+        if not f:
+            return ""
+        return f if os.path.isabs(f) else os.path.normpath(os.path.join(self.base_dir, f))
+
+
+def _describe(value) -> str:
+    return repr(value) if isinstance(value, str) else str(value).lower() if isinstance(value, bool) else str(value)
+
+
+def _check_value(key: Key, value, where: str) -> tuple[Any, str | None]:
+    """Return (coerced value, error message or None)."""
+    shown = f"{where} = {_describe(value)}"
+    kind = key.kind
+    if kind == "float-or-auto":
+        if value == "auto":
+            return "auto", None
+        kind = "float"
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return value, f"{shown}: expected a number or 'auto'"
+    if kind == "float":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return value, f"{shown}: expected a number"
+        value = float(value)
+        if not math.isfinite(value):
+            return value, f"{shown}: expected a finite number"
+    elif kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                value = int(value)
+            else:
+                return value, f"{shown}: expected an integer"
+    elif kind == "str":
+        if not isinstance(value, str):
+            return value, f"{shown}: expected a string"
+        if key.choices and value not in key.choices:
+            return value, f"{shown}: expected one of {', '.join(repr(c) for c in key.choices)}"
+    elif kind == "bool":
+        if not isinstance(value, bool):
+            return value, f"{shown}: expected true or false"
+    elif kind == "vec2":
+        if (not isinstance(value, (list, tuple)) or len(value) != 2
+                or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value)):
+            return value, f"{shown}: expected a list of two numbers [x, y]"
+        return tuple(float(v) for v in value), None
+    if kind in ("float", "int"):
+        if key.lo is not None and (value < key.lo or (key.lo_open and value == key.lo)):
+            rel = ">" if key.lo_open else ">="
+            return value, f"{shown}: must be {rel} {key.lo:g}"
+        if key.hi is not None and (value > key.hi or (key.hi_open and value == key.hi)):
+            rel = "<" if key.hi_open else "<="
+            return value, f"{shown}: must be {rel} {key.hi:g}"
+    return value, None
+
+
+def parse_override(text: str) -> tuple[str, str, Any]:
+    """Parse a ``section.key=value`` override; the value is read as TOML, else as a string."""
+    if "=" not in text or "." not in text.split("=", 1)[0]:
+        raise InputError(f"--set {text}: expected section.key=value")
+    lhs, rhs = text.split("=", 1)
+    section, key = lhs.strip().split(".", 1)
+    try:
+        value = tomllib.loads(f"v = {rhs.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = rhs.strip()
+    return section.strip(), key.strip(), value
+
+
+def build_job(data: dict, source: str = "<dict>", base_dir: str = ".", overrides=()) -> Job:
+    """Validate a job dictionary (plus ``section.key=value`` overrides) into a `Job`."""
+    errors: list[str] = []
+    data = {s: dict(v) if isinstance(v, dict) else v for s, v in data.items()}
+    for text in overrides:
+        section, key, value = parse_override(text)
+        data.setdefault(section, {})
+        if isinstance(data[section], dict):
+            data[section][key] = value
+    for section in data:
+        if section not in SCHEMA:
+            errors.append(f"{source}: [{section}]: unknown section (expected one of {', '.join(SCHEMA)})")
+        elif not isinstance(data[section], dict):
+            errors.append(f"{source}: {section} = {_describe(data[section])}: expected a [{section}] table")
+    sections = {}
+    for name, keys in SCHEMA.items():
+        given = data.get(name, {})
+        if not isinstance(given, dict):
+            given = {}
+        known = {k.name for k in keys}
+        for k in given:
+            if k not in known:
+                errors.append(f"{source}: [{name}] {k}: unknown key (known keys: {', '.join(sorted(known))})")
+        values = {}
+        for key in keys:
+            if key.name in given:
+                v, err = _check_value(key, given[key.name], f"{source}: [{name}] {key.name}")
+                if err:
+                    errors.append(err)
+                    v = key.default
+            else:
+                v = key.default
+            if isinstance(v, list):
+                v = tuple(v)
+            values[key.name] = v
+        sections[name] = values
+    errors += _cross_checks(sections, source)
+    if errors:
+        raise InputError(errors)
+    built = {name: SECTION_CLASSES[name](**vals) for name, vals in sections.items()}
+    return Job(**built, source=source, base_dir=base_dir)
+
+
+def _cross_checks(s: dict, source: str) -> list[str]:
+    errors = []
+    load = s["loading"]
+    if load["test"] == "tension" and load["platens"] in ("lubricated", "frictional"):
+        errors.append(f"{source}: [loading] platens = {load['platens']!r}: a tension test needs bonded platens "
+                      "('glued' or 'fixed')")
+    mat = s["material"]
+    if mat["friction"] * mat["tensile_strength"] >= mat["cohesion"]:
+        errors.append(f"{source}: [material] friction = {mat['friction']}: friction * tensile_strength must be "
+                      "below cohesion, or the shear limit vanishes before the tension cut-off")
+    return errors
+
+
+def load_job(path: str, overrides=()) -> Job:
+    """Read and validate a TOML job file. Raises `InputError` listing every problem."""
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such job file") from None
+    except IsADirectoryError:
+        raise InputError(f"{path}: is a directory, expected a TOML job file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read: {exc.strerror}") from None
+    return build_job(data, source=path, base_dir=os.path.dirname(os.path.abspath(path)), overrides=overrides)
+
+
+def default_job(overrides=()) -> Job:
+    return build_job({}, overrides=overrides)
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return str(v)
+
+
+def dump_toml(d: dict) -> str:
+    """Write a dict of flat sections as TOML (enough for job files)."""
+    lines = []
+    for section, values in d.items():
+        lines.append(f"[{section}]")
+        lines += [f"{k} = {_toml_value(v)}" for k, v in values.items()]
+        lines.append("")
+    return "\n".join(lines)
+
+
+def schema_markdown() -> str:
+    """The reference table of every job key, for docs/jobs.md."""
+    out = []
+    for name, keys in SCHEMA.items():
+        out.append(f"### [{name}]\n\n| key | default | unit | meaning |\n|---|---|---|---|")
+        for k in keys:
+            default = _toml_value(k.default)
+            doc = k.doc
+            if k.choices:
+                doc += " (" + " / ".join(f"`{c}`" for c in k.choices) + ")"
+            rng = []
+            if k.lo is not None:
+                rng.append(("> " if k.lo_open else ">= ") + f"{k.lo:g}")
+            if k.hi is not None:
+                rng.append(("< " if k.hi_open else "<= ") + f"{k.hi:g}")
+            if rng:
+                doc += "; " + ", ".join(rng)
+            out.append(f"| `{k.name}` | `{default}` | {k.unit} | {doc} |")
+        out.append("")
+    return "\n".join(out)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    import sys
+    if "--markdown" in sys.argv:
+        print(schema_markdown())

@@ -1,0 +1,1 @@
+"""Result files: results.h5 (history, events, frames), summary.json."""

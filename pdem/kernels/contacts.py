@@ -1,0 +1,292 @@
+"""Contacts of the discrete state (paper §2.3): detection and the area-based force law.
+
+Detection has three levels: a cell grid with a Verlet skin gives candidate pairs (level 1,
+`build_candidates`, rebuilt only when a block has moved half a skin); bounding circles and
+the separating-axis test reject pairs that cannot touch (level 2); the exact intersection
+of the two convex polygons gives the overlap (level 3).
+
+Force law, with A the overlap area, t the thickness and l0 the reference length:
+loading (A >= A_max)  Fn = F_res + t (a1 A / l0 + a2 A^2 / l0^3)           (Eq. 11)
+unloading             Fn = Fn_max - K (A_max - A) dFn/dA|A_max, Fn >= 0    (Eq. 12)
+shear                 Fs = -mu_k Fn (U_rel . U_s) U_s                      (Eqs. 9, 13)
+U_s is the chord P1P2 between the two boundary crossings; the normal is perpendicular to
+it and pushes each block away from the overlap; both act at the overlap's centroid.
+U_rel is the direction of A's velocity relative to B there. History (A_max, Fn_max, F_res)
+is released when the pair separates.
+"""
+
+import math
+
+import numpy as np
+
+from .geometry import (MAXV, boundary_crossings, clip_convex, convex_separated, polygon_area_centroid,
+                       world_vertices)
+from .jit import kernel
+
+CRACKED = 2  # interface modes >= CRACKED are cracks
+
+
+@kernel
+def loading_force(area, fres, thickness, a1, a2, l0):
+    return fres + thickness * (a1 * area / l0 + a2 * area * area / (l0 * l0 * l0))
+
+
+@kernel
+def normal_force(area, amax, fnmax, fres, thickness, a1, a2, l0, kfac):
+    """Normal force [N] and the updated (amax, fnmax) of the loading/unloading law."""
+    if area >= amax:
+        fn = loading_force(area, fres, thickness, a1, a2, l0)
+        return fn, area, fn
+    slope = thickness * (a1 / l0 + 2.0 * a2 * amax / (l0 * l0 * l0))
+    fn = fnmax - kfac * (amax - area) * slope
+    if fn < 0.0:
+        fn = 0.0
+    return fn, amax, fnmax
+
+
+@kernel
+def compute_contact_forces(ca, cb, c_iface, amax, fnmax, mode, fres, fres_pending, position, angle, velocity,
+                           omega, radius, area, shape_ptr, shape_xy, thickness, a1, a2, l0, kfac, mu,
+                           out_force, out_torque_a, out_torque_b, work):
+    """Forces of all candidate pairs. out_force[c] is the force on B [N].
+
+    Returns (number of touching pairs, largest overlap / smaller block area, its pair index).
+    ``work`` is scratch of shape (4, MAXV, 2).
+    """
+    pa = work[0]
+    pb = work[1]
+    ov = work[2]
+    tmp = work[3]
+    cross = np.empty((8, 2))
+    n_touch = 0
+    worst = 0.0
+    worst_c = -1
+    for c in range(ca.shape[0]):
+        out_force[c, 0] = 0.0
+        out_force[c, 1] = 0.0
+        out_torque_a[c] = 0.0
+        out_torque_b[c] = 0.0
+        k = c_iface[c]
+        if k >= 0 and mode[k] < CRACKED:
+            continue
+        a = ca[c]
+        b = cb[c]
+        dxc = position[b, 0] - position[a, 0]
+        dyc = position[b, 1] - position[a, 1]
+        rs = radius[a] + radius[b]
+        touching = False
+        ar = 0.0
+        gx = 0.0
+        gy = 0.0
+        na = 0
+        nb = 0
+        if dxc * dxc + dyc * dyc < rs * rs:
+            na = world_vertices(a, position, angle, shape_ptr, shape_xy, pa)
+            nb = world_vertices(b, position, angle, shape_ptr, shape_xy, pb)
+            if not convex_separated(pa, na, pb, nb):
+                m = clip_convex(pa, na, pb, nb, ov, tmp)
+                ar, gx, gy = polygon_area_centroid(ov, m)
+                if ar > 0.0:
+                    touching = True
+        if not touching:
+            amax[c] = 0.0
+            fnmax[c] = 0.0
+            if k >= 0:
+                fres[k] = 0.0
+                fres_pending[k] = 0
+            continue
+        n_touch += 1
+        ratio = ar / min(area[a], area[b])
+        if ratio > worst:
+            worst = ratio
+            worst_c = c
+        f_res = 0.0
+        if k >= 0:
+            if fres_pending[k]:
+                # carry the springs' compression over without a jump in force
+                fres[k] = max(0.0, fres[k] - loading_force(ar, 0.0, thickness, a1, a2, l0))
+                fres_pending[k] = 0
+            f_res = fres[k]
+        fn, amax[c], fnmax[c] = normal_force(ar, amax[c], fnmax[c], f_res, thickness, a1, a2, l0, kfac)
+        # chord P1P2 between the boundary crossings (farthest pair); else the centroid line
+        nc = boundary_crossings(pa, na, pb, nb, cross)
+        sx = 0.0
+        sy = 0.0
+        best = 0.0
+        for i in range(nc):
+            for j in range(i + 1, nc):
+                ex = cross[i, 0] - cross[j, 0]
+                ey = cross[i, 1] - cross[j, 1]
+                d2 = ex * ex + ey * ey
+                if d2 > best:
+                    best = d2
+                    sx = ex
+                    sy = ey
+        if best > 0.0:
+            s_len = math.sqrt(best)
+            usx = sx / s_len
+            usy = sy / s_len
+            nx = -usy
+            ny = usx
+        else:
+            d = math.sqrt(dxc * dxc + dyc * dyc)
+            nx = -dxc / d
+            ny = -dyc / d
+            usx = -ny
+            usy = nx
+        # normal on A points from the overlap towards A
+        if nx * (position[a, 0] - gx) + ny * (position[a, 1] - gy) < 0.0:
+            nx = -nx
+            ny = -ny
+        rax = gx - position[a, 0]
+        ray = gy - position[a, 1]
+        rbx = gx - position[b, 0]
+        rby = gy - position[b, 1]
+        vrx = (velocity[a, 0] - omega[a] * ray) - (velocity[b, 0] - omega[b] * rby)
+        vry = (velocity[a, 1] + omega[a] * rax) - (velocity[b, 1] + omega[b] * rbx)
+        vr = math.sqrt(vrx * vrx + vry * vry)
+        fsx = 0.0
+        fsy = 0.0
+        if vr > 0.0 and mu > 0.0:
+            proj = (vrx * usx + vry * usy) / vr
+            fsx = -mu * fn * proj * usx
+            fsy = -mu * fn * proj * usy
+        fax = fn * nx + fsx
+        fay = fn * ny + fsy
+        out_force[c, 0] = -fax
+        out_force[c, 1] = -fay
+        out_torque_a[c] = rax * fay - ray * fax
+        out_torque_b[c] = -(rbx * fay - rby * fax)
+    return n_touch, worst, worst_c
+
+
+@kernel
+def compute_platen_contacts(n_owned, position, angle, velocity, omega, radius, area, shape_ptr, shape_xy,
+                            bonded, platen_level, platen_vel, platen_vmid, amax_p, fnmax_p, thickness,
+                            a1, a2, l0, kfac, mu, dt, out_force, out_torque, out_pwork, work):
+    """Block-platen contacts: each platen is the half-plane beyond its level.
+
+    out_force[i] = (fx_bottom, fy_bottom, fx_top, fy_top) on block i [N]; out_torque[i] the
+    sum of their moments; out_pwork[i] the work the platens did on block i in this step [J].
+    Returns the largest overlap / block area.
+    """
+    pv = work[0]
+    ov = work[2]
+    worst = 0.0
+    for i in range(n_owned):
+        out_force[i, 0] = 0.0
+        out_force[i, 1] = 0.0
+        out_force[i, 2] = 0.0
+        out_force[i, 3] = 0.0
+        out_torque[i] = 0.0
+        out_pwork[i] = 0.0
+        y = position[i, 1]
+        r = radius[i]
+        for k in range(2):
+            lev = platen_level[k]
+            side = 1.0 if k == 0 else -1.0  # platen normal, pointing into the specimen
+            # the half-plane is side * (y - lev) < 0
+            if bonded[i] or side * (y - lev) >= r:
+                amax_p[i, k] = 0.0
+                fnmax_p[i, k] = 0.0
+                continue
+            nv = world_vertices(i, position, angle, shape_ptr, shape_xy, pv)
+            m = 0
+            for v in range(nv):
+                w = v + 1 if v + 1 < nv else 0
+                dv = side * (pv[v, 1] - lev)
+                dw = side * (pv[w, 1] - lev)
+                if dv <= 0.0:
+                    ov[m, 0] = pv[v, 0]
+                    ov[m, 1] = pv[v, 1]
+                    m += 1
+                if (dv < 0.0 < dw) or (dw < 0.0 < dv):
+                    t = dv / (dv - dw)
+                    ov[m, 0] = pv[v, 0] + t * (pv[w, 0] - pv[v, 0])
+                    ov[m, 1] = lev
+                    m += 1
+            ar, gx, gy = polygon_area_centroid(ov, m)
+            if ar <= 0.0:
+                amax_p[i, k] = 0.0
+                fnmax_p[i, k] = 0.0
+                continue
+            ratio = ar / area[i]
+            if ratio > worst:
+                worst = ratio
+            fn, amax_p[i, k], fnmax_p[i, k] = normal_force(ar, amax_p[i, k], fnmax_p[i, k], 0.0, thickness,
+                                                          a1, a2, l0, kfac)
+            rx = gx - position[i, 0]
+            ry = gy - position[i, 1]
+            vrx = velocity[i, 0] - omega[i] * ry
+            vry = velocity[i, 1] + omega[i] * rx - platen_vel[k]
+            vr = math.sqrt(vrx * vrx + vry * vry)
+            fx = 0.0
+            if vr > 0.0 and mu > 0.0:
+                fx = -mu * fn * (vrx / vr)
+            fy = side * fn
+            out_force[i, 2 * k] = fx
+            out_force[i, 2 * k + 1] = fy
+            out_torque[i] += rx * fy - ry * fx
+            out_pwork[i] += fy * platen_vmid[k] * dt
+    return worst
+
+
+@kernel
+def build_candidates(n_local, position, radius, gid, skin, out_a, out_b):
+    """Level 1: pairs (lower gid first) whose bounding circles, grown by the skin, overlap.
+
+    Blocks are binned on a grid of cell size 2 max(radius) + skin. Returns the pair count,
+    or -needed when out_a is too small.
+    """
+    if n_local < 2:
+        return 0
+    rmax = 0.0
+    xmin = math.inf
+    ymin = math.inf
+    xmax = -math.inf
+    ymax = -math.inf
+    for i in range(n_local):
+        rmax = max(rmax, radius[i])
+        xmin = min(xmin, position[i, 0])
+        ymin = min(ymin, position[i, 1])
+        xmax = max(xmax, position[i, 0])
+        ymax = max(ymax, position[i, 1])
+    cell = 2.0 * rmax + skin
+    nx = int((xmax - xmin) / cell) + 1
+    ny = int((ymax - ymin) / cell) + 1
+    # bound the grid for runaway fragments: at most ~4 cells per block
+    while nx * ny > 4 * n_local + 16:
+        cell *= 2.0
+        nx = int((xmax - xmin) / cell) + 1
+        ny = int((ymax - ymin) / cell) + 1
+    head = -np.ones(nx * ny, dtype=np.int64)
+    nxt = np.empty(n_local, dtype=np.int64)
+    cx = np.empty(n_local, dtype=np.int64)
+    cy = np.empty(n_local, dtype=np.int64)
+    for i in range(n_local):
+        ix = int((position[i, 0] - xmin) / cell)
+        iy = int((position[i, 1] - ymin) / cell)
+        cx[i] = ix
+        cy[i] = iy
+        nxt[i] = head[ix * ny + iy]
+        head[ix * ny + iy] = i
+    m = 0
+    cap = out_a.shape[0]
+    for i in range(n_local):
+        for jx in range(max(cx[i] - 1, 0), min(cx[i] + 2, nx)):
+            for jy in range(max(cy[i] - 1, 0), min(cy[i] + 2, ny)):
+                j = head[jx * ny + jy]
+                while j >= 0:
+                    if gid[j] > gid[i]:
+                        dx = position[j, 0] - position[i, 0]
+                        dy = position[j, 1] - position[i, 1]
+                        rr = radius[i] + radius[j] + skin
+                        if dx * dx + dy * dy < rr * rr:
+                            if m < cap:
+                                out_a[m] = i
+                                out_b[m] = j
+                            m += 1
+                    j = nxt[j]
+    if m > cap:
+        return -m
+    return m

@@ -1,0 +1,148 @@
+"""Convex-polygon geometry for contacts: world vertices, separating axes, exact overlap.
+
+All functions work on preallocated scratch buffers (shape (MAXV, 2)) so that the contact
+loop allocates nothing.
+"""
+
+import math
+
+from .jit import kernel
+
+MAXV = 64  # largest vertex count of a block, and of an overlap polygon
+
+
+@kernel
+def world_vertices(i, position, angle, shape_ptr, shape_xy, out):
+    c = math.cos(angle[i])
+    s = math.sin(angle[i])
+    x = position[i, 0]
+    y = position[i, 1]
+    m = 0
+    for v in range(shape_ptr[i], shape_ptr[i + 1]):
+        lx = shape_xy[v, 0]
+        ly = shape_xy[v, 1]
+        out[m, 0] = x + c * lx - s * ly
+        out[m, 1] = y + s * lx + c * ly
+        m += 1
+    return m
+
+
+@kernel
+def _separated_by_edges_of(p, np_, q, nq):
+    """True when an edge normal of polygon p separates p and q (both CCW)."""
+    for i in range(np_):
+        j = i + 1 if i + 1 < np_ else 0
+        ex = p[j, 0] - p[i, 0]
+        ey = p[j, 1] - p[i, 1]
+        # outward normal of a CCW edge: (ey, -ex)
+        lo = math.inf
+        for v in range(nq):
+            d = (q[v, 0] - p[i, 0]) * ey - (q[v, 1] - p[i, 1]) * ex
+            if d < lo:
+                lo = d
+        if lo >= 0.0:
+            return True
+    return False
+
+
+@kernel
+def convex_separated(p, np_, q, nq):
+    """Separating-axis test for two convex CCW polygons (touching counts as separated)."""
+    return _separated_by_edges_of(p, np_, q, nq) or _separated_by_edges_of(q, nq, p, np_)
+
+
+@kernel
+def clip_convex(p, np_, q, nq, out, tmp):
+    """Intersection of convex CCW polygons p and q (Sutherland-Hodgman); returns its vertex count.
+
+    The result is written to ``out``; ``tmp`` is scratch of the same size.
+    """
+    m = np_
+    for v in range(np_):
+        out[v, 0] = p[v, 0]
+        out[v, 1] = p[v, 1]
+    for e in range(nq):
+        if m == 0:
+            break
+        f = e + 1 if e + 1 < nq else 0
+        ax = q[e, 0]
+        ay = q[e, 1]
+        ex = q[f, 0] - ax
+        ey = q[f, 1] - ay
+        for v in range(m):
+            tmp[v, 0] = out[v, 0]
+            tmp[v, 1] = out[v, 1]
+        cnt = 0
+        for v in range(m):
+            w = v + 1 if v + 1 < m else 0
+            # inside: left of the CCW edge, ex * (y - ay) - ey * (x - ax) >= 0
+            dv = ex * (tmp[v, 1] - ay) - ey * (tmp[v, 0] - ax)
+            dw = ex * (tmp[w, 1] - ay) - ey * (tmp[w, 0] - ax)
+            if dv >= 0.0:
+                if cnt < out.shape[0]:
+                    out[cnt, 0] = tmp[v, 0]
+                    out[cnt, 1] = tmp[v, 1]
+                    cnt += 1
+            if (dv >= 0.0) != (dw >= 0.0):
+                t = dv / (dv - dw)
+                if cnt < out.shape[0]:
+                    out[cnt, 0] = tmp[v, 0] + t * (tmp[w, 0] - tmp[v, 0])
+                    out[cnt, 1] = tmp[v, 1] + t * (tmp[w, 1] - tmp[v, 1])
+                    cnt += 1
+        m = cnt
+    return m
+
+
+@kernel
+def polygon_area_centroid(p, m):
+    """Area [m^2] and centroid of polygon p (first m vertices); area 0 for m < 3."""
+    if m < 3:
+        return 0.0, 0.0, 0.0
+    ox = p[0, 0]
+    oy = p[0, 1]
+    a = 0.0
+    cx = 0.0
+    cy = 0.0
+    for v in range(m):
+        w = v + 1 if v + 1 < m else 0
+        x0 = p[v, 0] - ox
+        y0 = p[v, 1] - oy
+        x1 = p[w, 0] - ox
+        y1 = p[w, 1] - oy
+        cr = x0 * y1 - x1 * y0
+        a += cr
+        cx += (x0 + x1) * cr
+        cy += (y0 + y1) * cr
+    if a <= 0.0:
+        return 0.0, 0.0, 0.0
+    return 0.5 * a, ox + cx / (3.0 * a), oy + cy / (3.0 * a)
+
+
+@kernel
+def boundary_crossings(p, np_, q, nq, out):
+    """Points where the boundaries of p and q cross; returns their count (at most out.shape[0])."""
+    m = 0
+    for i in range(np_):
+        i2 = i + 1 if i + 1 < np_ else 0
+        ax = p[i, 0]
+        ay = p[i, 1]
+        rx = p[i2, 0] - ax
+        ry = p[i2, 1] - ay
+        for j in range(nq):
+            j2 = j + 1 if j + 1 < nq else 0
+            bx = q[j, 0]
+            by = q[j, 1]
+            sx = q[j2, 0] - bx
+            sy = q[j2, 1] - by
+            den = rx * sy - ry * sx
+            if den == 0.0:
+                continue
+            qpx = bx - ax
+            qpy = by - ay
+            t = (qpx * sy - qpy * sx) / den
+            u = (qpx * ry - qpy * rx) / den
+            if 0.0 <= t < 1.0 and 0.0 <= u < 1.0 and m < out.shape[0]:
+                out[m, 0] = ax + t * rx
+                out[m, 1] = ay + t * ry
+                m += 1
+    return m

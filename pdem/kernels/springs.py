@@ -1,0 +1,212 @@
+"""Interface springs: forces, Mohr-Coulomb failure with tension cut-off (paper Eqs. 1-3).
+
+Each interface carries N spring pairs. Spring i is anchored on both bodies at offset o_i
+along the shear line from the rectangle's centre; its gap vector d_i is the difference of
+the two anchors' current positions (zero in the initial configuration), so rigid-body
+motion of the pair makes no force exactly. The normal/shear frame rotates with the mean
+angle of the pair. Forces are positive in tension: f_n = kn (d . n), f_s = ks (d . t).
+
+A spring fails permanently when sigma = f_n / (W t / N) >= tensile_strength (tension), or
+when |tau| >= cohesion + friction * (-sigma) (shear; compression positive on the right).
+When the last spring of an interface fails, the interface is cracked and the compressive
+force its springs carried in that step is kept in ``fres`` for the contact law.
+"""
+
+import math
+
+import numpy as np
+
+from .jit import kernel
+
+MODE_DAMAGED, MODE_TENSION, MODE_SHEAR = 1, 2, 3
+
+
+@kernel
+def compute_interface_forces(ia, ib, rho_a, rho_b, tangent, width, kn, ks, breakable, failed, mode, fres,
+                             fres_pending, position, angle, platen_level, platen_vmid, nsp, thickness,
+                             sig_t, cohesion, mu, dt, out_force, out_torque_a, out_torque_b, out_energy,
+                             out_pwork, fracture_energy, new_failed, new_shear):
+    """Forces of all interfaces; returns the number of springs that failed in this call.
+
+    out_force[k] is the force on body B [N]; the force on A is its opposite. Torques [N m]
+    are about each body's centroid. out_energy[k] is the elastic energy of the intact springs
+    [J]; out_pwork[k] the work done by a platen on block A in this step (platen bonds) [J].
+    """
+    all_mask = (1 << nsp) - 1
+    n_new = 0
+    for k in range(ia.shape[0]):
+        out_force[k, 0] = 0.0
+        out_force[k, 1] = 0.0
+        out_torque_a[k] = 0.0
+        out_torque_b[k] = 0.0
+        out_energy[k] = 0.0
+        out_pwork[k] = 0.0
+        fm = failed[k]
+        if fm == all_mask:
+            continue
+        a = ia[k]
+        b = ib[k]
+        xa = position[a, 0]
+        ya = position[a, 1]
+        tha = angle[a]
+        if b >= 0:
+            xb = position[b, 0]
+            yb = position[b, 1]
+            thb = angle[b]
+            vpy = 0.0
+        else:
+            xb = 0.0
+            yb = platen_level[-1 - b]
+            thb = 0.0
+            vpy = platen_vmid[-1 - b]
+        ca = math.cos(tha)
+        sa = math.sin(tha)
+        cb = math.cos(thb)
+        sb = math.sin(thb)
+        t0x = tangent[k, 0]
+        t0y = tangent[k, 1]
+        # rectangle centre seen from each body, and the shear direction carried by each
+        rax = ca * rho_a[k, 0] - sa * rho_a[k, 1]
+        ray = sa * rho_a[k, 0] + ca * rho_a[k, 1]
+        rbx = cb * rho_b[k, 0] - sb * rho_b[k, 1]
+        rby = sb * rho_b[k, 0] + cb * rho_b[k, 1]
+        tax = ca * t0x - sa * t0y
+        tay = sa * t0x + ca * t0y
+        tbx = cb * t0x - sb * t0y
+        tby = sb * t0x + cb * t0y
+        thm = 0.5 * (tha + thb)
+        cm = math.cos(thm)
+        sm = math.sin(thm)
+        tx = cm * t0x - sm * t0y
+        ty = sm * t0x + cm * t0y
+        nx = -ty
+        ny = tx
+        d0x = (xb + rbx) - (xa + rax)
+        d0y = (yb + rby) - (ya + ray)
+        w = width[k]
+        area = w * thickness / nsp
+        kn_k = kn[k]
+        ks_k = ks[k]
+        fx = 0.0
+        fy = 0.0
+        tqa = 0.0
+        tqb = 0.0
+        energy = 0.0
+        comp = 0.0
+        last_mode = 0
+        for i in range(nsp):
+            bit = 1 << i
+            if fm & bit:
+                continue
+            o = -0.5 * w + (i + 0.5) * w / nsp
+            dx = d0x + o * (tbx - tax)
+            dy = d0y + o * (tby - tay)
+            dn = dx * nx + dy * ny
+            ds = dx * tx + dy * ty
+            fn = kn_k * dn
+            fs = ks_k * ds
+            if breakable[k]:
+                sigma = fn / area
+                tau = fs / area
+                broke = 0
+                if sigma >= sig_t:
+                    broke = MODE_TENSION
+                elif abs(tau) >= cohesion - mu * sigma:
+                    broke = MODE_SHEAR
+                if broke:
+                    fm |= bit
+                    new_failed[k] |= bit
+                    if broke == MODE_SHEAR:
+                        new_shear[k] |= bit
+                    last_mode = broke
+                    fracture_energy[k] += 0.5 * (fn * dn + fs * ds)
+                    if fn < 0.0:
+                        comp -= fn
+                    n_new += 1
+                    continue
+            energy += 0.5 * (fn * dn + fs * ds)
+            # force on B, applied midway between the two anchors
+            px = -(fn * nx + fs * tx)
+            py = -(fn * ny + fs * ty)
+            cx = 0.5 * ((xa + rax + o * tax) + (xb + rbx + o * tbx))
+            cy = 0.5 * ((ya + ray + o * tay) + (yb + rby + o * tby))
+            fx += px
+            fy += py
+            tqa -= (cx - xa) * py - (cy - ya) * px
+            tqb += (cx - xb) * py - (cy - yb) * px
+        failed[k] = fm
+        if fm == all_mask:
+            mode[k] = last_mode
+            fres[k] = comp
+            fres_pending[k] = 1
+        elif fm != 0:
+            mode[k] = MODE_DAMAGED
+        out_force[k, 0] = fx
+        out_force[k, 1] = fy
+        out_torque_a[k] = tqa
+        out_torque_b[k] = tqb
+        out_energy[k] = energy
+        if b < 0:
+            out_pwork[k] = -fy * vpy * dt
+    return n_new
+
+
+@kernel
+def spring_positions(k, i, ia, rho_a, tangent, width, nsp, position, angle):
+    """World position [m] of spring i of interface k (on block A's side)."""
+    a = ia[k]
+    c = math.cos(angle[a])
+    s = math.sin(angle[a])
+    o = -0.5 * width[k] + (i + 0.5) * width[k] / nsp
+    lx = rho_a[k, 0] + o * tangent[k, 0]
+    ly = rho_a[k, 1] + o * tangent[k, 1]
+    return position[a, 0] + c * lx - s * ly, position[a, 1] + s * lx + c * ly
+
+
+@kernel
+def collect_failures(new_failed, new_shear, ia, rho_a, tangent, width, nsp, position, angle, out_iface,
+                     out_spring, out_shear, out_xy):
+    """Move the failures flagged in new_failed into event arrays and clear the flags."""
+    m = 0
+    for k in range(new_failed.shape[0]):
+        nf = new_failed[k]
+        if nf == 0:
+            continue
+        for i in range(nsp):
+            if nf & (1 << i):
+                out_iface[m] = k
+                out_spring[m] = i
+                out_shear[m] = 1 if new_shear[k] & (1 << i) else 0
+                x, y = spring_positions(k, i, ia, rho_a, tangent, width, nsp, position, angle)
+                out_xy[m, 0] = x
+                out_xy[m, 1] = y
+                m += 1
+        new_failed[k] = 0
+        new_shear[k] = 0
+    return m
+
+
+def stable_time_step_bound(ia, ib, rho_a, rho_b, tangent, width, kn, ks, nsp, mass, inertia):
+    """Per-block bound on omega^2 [1/s^2] from the springs (numpy, run once).
+
+    For a spring of stiffness k along unit e at arm r from a centroid, the block's 3x3
+    stiffness is k [e; r x e][e; r x e]^T; summing k (1/m + (r x e)^2 / I) over the springs
+    of a block, doubled for the coupling to its neighbours (Gershgorin), bounds the largest
+    eigenvalue of M^-1 K.
+    """
+    n = len(mass)
+    bound = np.zeros(n)
+    offs = (np.arange(nsp) + 0.5) / nsp - 0.5
+    t = tangent
+    nrm = np.stack([-t[:, 1], t[:, 0]], axis=1)
+    for side, idx, rho in ((0, ia, rho_a), (1, ib, rho_b)):
+        ok = idx >= 0
+        j = idx[ok]
+        for o in offs:
+            r = rho[ok] + (o * width[ok])[:, None] * t[ok]
+            rxn = r[:, 0] * nrm[ok, 1] - r[:, 1] * nrm[ok, 0]
+            rxt = r[:, 0] * t[ok, 1] - r[:, 1] * t[ok, 0]
+            val = (kn[ok] * (1.0 / mass[j] + rxn ** 2 / inertia[j])
+                   + ks[ok] * (1.0 / mass[j] + rxt ** 2 / inertia[j]))
+            np.add.at(bound, j, val)
+    return 2.0 * bound

@@ -1,0 +1,106 @@
+"""From a job to an initial model: blocks, interfaces, platens, adjacency, time step, damping.
+
+This is where the paper's readings that need numbers are applied (see docs/model.md):
+stiffness per spring from Eq. 1, the stable time step from a Gershgorin bound on the
+springs and an estimate of contact stiffness, mass-proportional damping.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+from .kernels.springs import stable_time_step_bound
+from .specimen import make_assembly
+from .state import BOTTOM, TOP, Blocks, Interfaces, Platens, build_blocks, build_interfaces
+
+
+@dataclass
+class Model:
+    asm: object
+    blocks: Blocks
+    ifaces: Interfaces
+    platens: Platens
+    dt: float
+    dt_critical: float
+    alpha: float
+    platen_speed: float  # relative closing (compression) or opening (tension) speed [m/s]
+    load_sign: float  # +1 compression, -1 tension, 0 none
+    height: float
+    width: float
+    mean_size: float
+
+
+def interface_adjacency(ia, ib, gid_a, gid_b, n_owned, n_global):
+    """CSR (ptr, pair, side) of every owned block's interfaces, sorted by partner gid.
+
+    Platen bonds come after the block partners (partner key n_global + platen).
+    """
+    k = np.arange(len(ia))
+    blocks = np.concatenate([ia, ib])
+    pairs = np.concatenate([k, k])
+    sides = np.concatenate([np.zeros(len(k), np.int8), np.ones(len(k), np.int8)])
+    partner = np.concatenate([np.where(gid_b >= 0, gid_b, n_global - 1 - gid_b), gid_a])
+    keep = (blocks >= 0) & (blocks < n_owned)
+    blocks, pairs, sides, partner = blocks[keep], pairs[keep], sides[keep], partner[keep]
+    order = np.lexsort((partner, blocks))
+    ptr = np.zeros(n_owned + 1, dtype=np.int64)
+    np.add.at(ptr, blocks + 1, 1)
+    np.cumsum(ptr, out=ptr)
+    return ptr, pairs[order].astype(np.int64), sides[order]
+
+
+def build_model(job) -> Model:
+    asm = make_assembly(job)
+    spec, load, sol, mat, con = job.specimen, job.loading, job.solver, job.material, job.contact
+    x0, y0, x1, y1 = asm.bounds
+    height, width = y1 - y0, x1 - x0
+    mean_size = math.sqrt(float(np.mean(asm.area)))
+    active = load.test != "none"
+    bonded = active and load.platens in ("fixed", "glued")
+    platen_edges = []
+    tol = 1e-7 * mean_size
+    if bonded:
+        for k, level, outward in ((BOTTOM, y0, (0.0, -1.0)), (TOP, y1, (0.0, 1.0))):
+            cells, p, q = asm.boundary_edges(level, tol)
+            if len(cells) == 0:
+                raise InputError(f"{job.source}: [loading] platens = {load.platens!r}: no block edge lies on the "
+                                 f"{'bottom' if k == BOTTOM else 'top'} face y = {level:g}")
+            platen_edges.append((k, cells, p, q, outward))
+    blocks = build_blocks(asm, job)
+    ifaces = build_interfaces(asm, job, platen_edges)
+    friction = 0.0 if load.platens == "lubricated" else load.platen_friction
+    platens = Platens(active=active, level0=np.array([y0, y1]), level=np.array([y0, y1]),
+                      velocity=np.zeros(2), friction=friction, bonded=bonded)
+
+    # stable time step: springs (Gershgorin) plus contacts at 1 % overlap
+    omega2 = stable_time_step_bound(ifaces.ia, ifaces.ib, ifaces.rho_a, ifaces.rho_b, ifaces.tangent,
+                                    ifaces.width, ifaces.kn, ifaces.ks, mat.springs_per_interface,
+                                    blocks.mass, blocks.inertia)
+    t = spec.thickness
+    l0 = con.reference_length
+    a_ref = 0.01 * blocks.area
+    k_contact = t * (con.a1 / l0 + 2.0 * con.a2 * a_ref / l0 ** 3) * 2.0 * blocks.radius
+    omega2 += 2.0 * 2.0 * k_contact * (1.0 / blocks.mass + blocks.radius ** 2 / blocks.inertia)
+    dt_crit = float(2.0 / math.sqrt(omega2.max()))
+    if sol.time_step == "auto":
+        dt = sol.safety_factor * dt_crit
+    else:
+        dt = float(sol.time_step)
+        if dt > dt_crit:
+            raise InputError(f"{job.source}: [solver] time_step = {dt:g}: above the stable limit "
+                             f"{dt_crit:.3g} s of this specimen")
+    if sol.damping == "auto":
+        c = math.sqrt(mat.young_modulus / mat.density)
+        length = height if active else max(height, width)
+        alpha = 2.0 * sol.damping_ratio * math.pi * c / (2.0 * length)
+    else:
+        alpha = float(sol.damping)
+        if alpha < 0:
+            raise InputError(f"{job.source}: [solver] damping = {alpha:g}: must be >= 0 or 'auto'")
+    speed = load.platen_velocity if load.platen_velocity > 0 else load.strain_rate * height
+    sign = {"compression": 1.0, "tension": -1.0, "none": 0.0}[load.test]
+    return Model(asm, blocks, ifaces, platens, dt, dt_crit, alpha, speed, sign, height, width, mean_size)

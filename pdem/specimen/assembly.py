@@ -1,0 +1,78 @@
+"""An assembly of polygon cells in world coordinates, before it becomes simulation state.
+
+Cells are stored in CSR form (``vert_ptr``, ``verts``), counter-clockwise. ``pairs`` are
+neighbouring cells (i < j) and ``edges`` their shared edge (P, Q). The cell index is the
+block's global id for the whole run.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InputError
+from .polygons import properties
+
+
+@dataclass
+class Assembly:
+    vert_ptr: np.ndarray  # (n+1,) int64
+    verts: np.ndarray  # (m, 2) float64 [m]
+    pairs: np.ndarray  # (k, 2) int64, i < j
+    edges: np.ndarray  # (k, 2, 2) float64 [m]: P, Q of the shared edge
+    bounds: tuple  # (xmin, ymin, xmax, ymax) of the outline [m]
+    fixed: np.ndarray = None  # (n,) int8
+    seeds: np.ndarray | None = None
+    area: np.ndarray = field(init=False)
+    centroid: np.ndarray = field(init=False)
+    polar_moment: np.ndarray = field(init=False)
+
+    def __post_init__(self):
+        n = self.n_cells
+        if self.fixed is None:
+            self.fixed = np.zeros(n, dtype=np.int8)
+        self.area = np.empty(n)
+        self.centroid = np.empty((n, 2))
+        self.polar_moment = np.empty(n)
+        for i in range(n):
+            a, c, j = properties(self.polygon(i))
+            self.area[i], self.centroid[i], self.polar_moment[i] = a, c, j
+        bad = np.nonzero(self.area <= 0)[0]
+        if len(bad):
+            raise InputError(f"specimen: cell {bad[0]} has zero or negative area")
+
+    @classmethod
+    def from_polygons(cls, polys, pairs, edges, seeds=None, bounds=None, fixed=None):
+        counts = np.array([len(p) for p in polys], dtype=np.int64)
+        ptr = np.zeros(len(polys) + 1, dtype=np.int64)
+        np.cumsum(counts, out=ptr[1:])
+        verts = np.vstack(polys).astype(np.float64)
+        if bounds is None:
+            bounds = (*verts.min(axis=0), *verts.max(axis=0))
+        order = np.lexsort((pairs[:, 1], pairs[:, 0])) if len(pairs) else np.zeros(0, dtype=np.int64)
+        return cls(ptr, verts, pairs[order], edges[order], tuple(float(b) for b in bounds), fixed, seeds)
+
+    @property
+    def n_cells(self) -> int:
+        return len(self.vert_ptr) - 1
+
+    def polygon(self, i: int) -> np.ndarray:
+        return self.verts[self.vert_ptr[i]:self.vert_ptr[i + 1]]
+
+    @property
+    def vertex_counts(self) -> np.ndarray:
+        return np.diff(self.vert_ptr)
+
+    def boundary_edges(self, y: float, tol: float):
+        """Cell edges lying on the line y = const: arrays (cell, P, Q)."""
+        cells, ps, qs = [], [], []
+        for i in range(self.n_cells):
+            p = self.polygon(i)
+            q = np.roll(p, -1, axis=0)
+            on = (np.abs(p[:, 1] - y) < tol) & (np.abs(q[:, 1] - y) < tol)
+            for k in np.nonzero(on)[0]:
+                cells.append(i)
+                ps.append(p[k])
+                qs.append(q[k])
+        return np.array(cells, dtype=np.int64), np.array(ps).reshape(-1, 2), np.array(qs).reshape(-1, 2)
