@@ -53,8 +53,9 @@ def interface_adjacency(ia, ib, gid_a, gid_b, n_owned, n_global):
     return ptr, pairs[order].astype(np.int64), sides[order]
 
 
-def build_model(job) -> Model:
-    asm = make_assembly(job)
+def build_model(job, assembly=None) -> Model:
+    """The initial model of a job; ``assembly`` replaces the job's specimen (tests, API)."""
+    asm = make_assembly(job) if assembly is None else assembly
     spec, load, sol, mat, con = job.specimen, job.loading, job.solver, job.material, job.contact
     x0, y0, x1, y1 = asm.bounds
     height, width = y1 - y0, x1 - x0

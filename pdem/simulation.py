@@ -18,7 +18,8 @@ from collections import defaultdict
 import numpy as np
 
 from .errors import SimulationError
-from .kernels.contacts import build_candidates, compute_contact_forces, compute_platen_contacts
+from .kernels.contacts import (build_candidates, candidate_gaps, compute_contact_forces, compute_crack_contacts,
+                               compute_platen_contacts)
 from .kernels.geometry import MAXV
 from .kernels.motion import gather_forces, integrate_central_difference, kinetic_energy
 from .kernels.springs import collect_failures, compute_interface_forces
@@ -38,7 +39,7 @@ PHASES = ("ghosts", "interfaces", "contacts", "integration", "detection", "outpu
 class Simulation:
     """A run of one job on a communicator (``comm=None`` or size 1: serial)."""
 
-    def __init__(self, job, comm=None, writer=None, progress=None):
+    def __init__(self, job, comm=None, writer=None, progress=None, assembly=None):
         self.job = job
         self.comm = comm
         self.rank = 0 if comm is None else comm.rank
@@ -47,7 +48,7 @@ class Simulation:
         self.progress = progress
         self.timers = defaultdict(float)
         t0 = time.perf_counter()
-        self.model = build_model(job)
+        self.model = build_model(job, assembly)
         self.timers["setup"] += time.perf_counter() - t0
         m = self.model
         b, f = m.blocks, m.ifaces
@@ -80,6 +81,8 @@ class Simulation:
         self.w_gravity = np.zeros(n)
         self.w_contact = np.zeros(n)
         self.ke = np.zeros(n)
+        self.rot = np.column_stack([np.cos(b.angle), np.sin(b.angle)])
+        self.cracked = np.nonzero(f.mode >= 2)[0].astype(np.int64)
         self.bonded = np.zeros(n, dtype=np.int8)
         self.bonded[f.ia[f.ib < 0]] = 1
         self.work = np.zeros((4, MAXV, 2))
@@ -118,14 +121,11 @@ class Simulation:
         key = b.gid[ca] * ngl + b.gid[cb]
         order = np.argsort(key, kind="stable")
         ca, cb, key = ca[order], cb[order], key[order]
-        # interface of each pair, if any (interfaces are keyed the same way)
-        ikey = f.gid_a * ngl + np.where(f.gid_b >= 0, f.gid_b, 0)
-        ikey = np.where(f.gid_b >= 0, ikey, -1)
-        iorder = np.argsort(ikey, kind="stable")
-        pos = np.searchsorted(ikey[iorder], key)
-        pos = np.minimum(pos, len(ikey) - 1) if len(ikey) else pos
-        hit = (len(ikey) > 0) & (ikey[iorder][pos] == key) if len(ikey) else np.zeros(len(key), bool)
-        c_iface = np.where(hit, iorder[pos], -1).astype(np.int64)
+        bonded_pair = f.gid_b >= 0
+        hit = np.isin(key, f.gid_a[bonded_pair] * ngl + f.gid_b[bonded_pair])
+        # pairs joined by an interface are handled through it (springs, then its crack contact)
+        ca, cb, key = ca[~hit], cb[~hit], key[~hit]
+        m = len(key)
         # carry contact history over from the previous list
         amax = np.zeros(m)
         fnmax = np.zeros(m)
@@ -135,8 +135,11 @@ class Simulation:
             same = self.cand_key[p] == key
             amax[same] = self.cand_amax[p[same]]
             fnmax[same] = self.cand_fnmax[p[same]]
-        self.ca, self.cb, self.cand_key, self.c_iface = ca, cb, key, c_iface
+        self.ca, self.cb, self.cand_key = ca, cb, key
         self.cand_amax, self.cand_fnmax = amax, fnmax
+        self.cand_gap = np.empty(m)
+        candidate_gaps(ca, cb, b.position, self.rot, b.shape_ptr, b.shape_xy, self.cand_gap, self.work)
+        self.moved = np.zeros(b.n)
         self.c_force = np.zeros((m, 2))
         self.c_ta = np.zeros(m)
         self.c_tb = np.zeros(m)
@@ -186,22 +189,28 @@ class Simulation:
         t1 = time.perf_counter()
         n_new = compute_interface_forces(
             f.ia, f.ib, f.rho_a, f.rho_b, f.tangent, f.width, f.kn, f.ks, f.breakable, f.failed, f.mode,
-            f.fres, f.fres_pending, b.position, b.angle, pl.level, vmid, self.nsp, job.specimen.thickness,
+            f.fres, f.fres_pending, b.position, self.rot, pl.level, vmid, self.nsp, job.specimen.thickness,
             mat.tensile_strength, mat.cohesion, mat.friction, dt, self.pair_force, self.pair_ta, self.pair_tb,
             self.pair_energy, self.pair_pwork, self.fracture_energy, self.new_failed, self.new_shear)
         self.iface_platen_work += self.pair_pwork
         if n_new:
             self.record_failures(n_new)
         t2 = time.perf_counter()
+        th, lu = job.specimen.thickness, (con.a1, con.a2, con.reference_length, con.unloading_factor)
         n_touch, worst, worst_c = compute_contact_forces(
-            self.ca, self.cb, self.c_iface, self.cand_amax, self.cand_fnmax, f.mode, f.fres, f.fres_pending,
-            b.position, b.angle, b.velocity, b.angular_velocity, b.radius, b.area, b.shape_ptr, b.shape_xy,
-            job.specimen.thickness, con.a1, con.a2, con.reference_length, con.unloading_factor, con.friction,
+            self.ca, self.cb, self.cand_gap, self.moved, self.cand_amax, self.cand_fnmax, b.position, self.rot, b.velocity,
+            b.angular_velocity, b.radius, b.area, b.shape_ptr, b.shape_xy, th, *lu, con.friction,
             self.c_force, self.c_ta, self.c_tb, self.work)
-        self.n_touch = n_touch
+        n_crack, worst_k_ratio, worst_k = compute_crack_contacts(
+            self.cracked, f.ia, f.ib, f.contact_amax, f.contact_fnmax, f.fres, f.fres_pending, b.position,
+            self.rot, b.velocity, b.angular_velocity, b.radius, b.area, b.shape_ptr, b.shape_xy, th, *lu,
+            con.friction, self.pair_force, self.pair_ta, self.pair_tb, self.work)
+        self.n_touch = n_touch + n_crack
+        if worst_k_ratio > worst:
+            worst, worst_c = worst_k_ratio, -1 - worst_k
         if pl.active:
             worst_p = compute_platen_contacts(
-                b.n_owned, b.position, b.angle, b.velocity, b.angular_velocity, b.radius, b.area, b.shape_ptr,
+                b.n_owned, b.position, self.rot, b.velocity, b.angular_velocity, b.radius, b.area, b.shape_ptr,
                 b.shape_xy, self.bonded, pl.level, v_prev, vmid, self.amax_p, self.fnmax_p,
                 job.specimen.thickness, con.a1, con.a2, con.reference_length, con.unloading_factor, pl.friction,
                 dt, self.plat_force, self.plat_torque, self.plat_pwork, self.work)
@@ -209,14 +218,14 @@ class Simulation:
         else:
             worst_p = 0.0
         t3 = time.perf_counter()
-        gather_forces(b.n_owned, *self.adj, self.pair_force, self.pair_ta, self.pair_tb, *self.cadj, self.c_force,
+        gather_forces(b.n_owned, *self.adj, f.mode, self.pair_force, self.pair_ta, self.pair_tb, *self.cadj, self.c_force,
                       self.c_ta, self.c_tb, self.plat_force, self.plat_torque, self.force, self.torque,
                       self.force_c, self.torque_c)
         g = job.solver.gravity
         dmax = integrate_central_difference(
             b.n_owned, b.fixed, b.mass, b.inertia, b.radius, self.force, self.torque, self.force_c,
-            self.torque_c, g[0], g[1], m.alpha, dt, b.position, b.angle, b.velocity, b.angular_velocity,
-            self.ref_position, self.ref_angle, self.e_damping, self.w_gravity, self.w_contact)
+            self.torque_c, g[0], g[1], m.alpha, dt, b.position, b.angle, self.rot, b.velocity, b.angular_velocity,
+            self.ref_position, self.ref_angle, self.moved, self.e_damping, self.w_gravity, self.w_contact)
         pl.level += dt * v_next
         pl.velocity[:] = v_next
         self.time = t_now + dt
@@ -233,8 +242,11 @@ class Simulation:
                                   f"{', '.join(str(int(b.gid[i])) for i in bad[:10])} is no longer finite "
                                   f"(time step {dt:.3g} s too large?)")
         if max(worst, worst_p) > job.solver.max_overlap:
-            if worst >= worst_p:
+            if worst >= worst_p and worst_c >= 0:
                 names = f"blocks {int(b.gid[self.ca[worst_c]])} and {int(b.gid[self.cb[worst_c]])}"
+            elif worst >= worst_p:
+                k = -1 - worst_c
+                names = f"blocks {int(f.gid_a[k])} and {int(f.gid_b[k])} (cracked interface {int(f.gid[k])})"
             else:
                 names = "a block and a platen"
             raise SimulationError(f"step {self.step_count}: {names} overlap by {max(worst, worst_p):.0%} of a "
@@ -258,6 +270,8 @@ class Simulation:
         step, t = self.step_count + 1, self.time
         all_mask = (1 << self.nsp) - 1
         cracked = sorted(set(int(k) for k in it if f.failed[k] == all_mask))
+        if cracked:
+            self.cracked = np.concatenate([self.cracked, np.array(cracked, dtype=np.int64)])
         for j in range(cnt):
             for key, val in zip(("step", "time", "interface", "spring", "x", "y", "mode", "kind"),
                                 (step, t, int(f.gid[it[j]]), int(sp[j]), xy[j, 0], xy[j, 1], int(sh[j]), 0)):

@@ -67,6 +67,8 @@ class Interfaces:
     mode: np.ndarray  # (k,) int8: INTACT, DAMAGED, CRACKED_TENSION, CRACKED_SHEAR
     fres: np.ndarray  # (k,) [N] compressive force carried over to the contact at cracking
     fres_pending: np.ndarray  # (k,) int8: 1 until the first contact evaluation after cracking
+    contact_amax: np.ndarray  # (k,) [m^2] A_max of the contact of a cracked interface
+    contact_fnmax: np.ndarray  # (k,) [N] Fn_max of that contact
 
     @property
     def n(self) -> int:
@@ -145,4 +147,5 @@ def build_interfaces(asm, job, platen_edges=None) -> Interfaces:
         gid=np.arange(k, dtype=np.int64), ia=ia_all, ib=ib_all, gid_a=ia_all.copy(), gid_b=ib_all.copy(),
         rho_a=cat(2), rho_b=cat(3), tangent=geo_cat["tangent"], length=length, width=width, kn=kn, ks=ks,
         breakable=cat(5), failed=np.zeros(k, dtype=np.int32), mode=np.zeros(k, dtype=np.int8),
-        fres=np.zeros(k), fres_pending=np.zeros(k, dtype=np.int8))
+        fres=np.zeros(k), fres_pending=np.zeros(k, dtype=np.int8), contact_amax=np.zeros(k),
+        contact_fnmax=np.zeros(k))

@@ -19,11 +19,10 @@ import math
 
 import numpy as np
 
-from .geometry import (MAXV, boundary_crossings, clip_convex, convex_separated, polygon_area_centroid,
-                       world_vertices)
+from .geometry import (MAXV, boundary_crossings, clip_convex, convex_distance, convex_separated,
+                       polygon_area_centroid, world_vertices)
 from .jit import kernel
 
-CRACKED = 2  # interface modes >= CRACKED are cracks
 
 
 @kernel
@@ -45,123 +44,163 @@ def normal_force(area, amax, fnmax, fres, thickness, a1, a2, l0, kfac):
 
 
 @kernel
-def compute_contact_forces(ca, cb, c_iface, amax, fnmax, mode, fres, fres_pending, position, angle, velocity,
-                           omega, radius, area, shape_ptr, shape_xy, thickness, a1, a2, l0, kfac, mu,
-                           out_force, out_torque_a, out_torque_b, work):
-    """Forces of all candidate pairs. out_force[c] is the force on B [N].
+def pair_contact(a, b, amax, fnmax, fres, position, rot, velocity, omega, radius, area, shape_ptr, shape_xy,
+                 thickness, a1, a2, l0, kfac, mu, work, cross):
+    """Contact of blocks a and b (a has the lower gid).
 
-    Returns (number of touching pairs, largest overlap / smaller block area, its pair index).
-    ``work`` is scratch of shape (4, MAXV, 2).
+    Returns (touching, fx_on_b, fy_on_b, torque_a, torque_b, amax, fnmax, overlap/min area,
+    fres_used). ``fres`` < 0 means "carry the springs' compression -fres over at this first
+    touch"; the returned fres_used is the value to keep.
     """
     pa = work[0]
     pb = work[1]
     ov = work[2]
     tmp = work[3]
+    dxc = position[b, 0] - position[a, 0]
+    dyc = position[b, 1] - position[a, 1]
+    rs = radius[a] + radius[b]
+    if dxc * dxc + dyc * dyc >= rs * rs:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    na = world_vertices(a, position, rot, shape_ptr, shape_xy, pa)
+    nb = world_vertices(b, position, rot, shape_ptr, shape_xy, pb)
+    if convex_separated(pa, na, pb, nb):
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    m = clip_convex(pa, na, pb, nb, ov, tmp)
+    ar, gx, gy = polygon_area_centroid(ov, m)
+    if ar <= 0.0:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    ratio = ar / min(area[a], area[b])
+    if fres < 0.0:
+        # carry the springs' compression over without a jump in force
+        fres = max(0.0, -fres - loading_force(ar, 0.0, thickness, a1, a2, l0))
+    fn, amax, fnmax = normal_force(ar, amax, fnmax, fres, thickness, a1, a2, l0, kfac)
+    # chord P1P2 between the boundary crossings (farthest pair); else the centroid line
+    nc = boundary_crossings(pa, na, pb, nb, cross)
+    sx = 0.0
+    sy = 0.0
+    best = 0.0
+    for i in range(nc):
+        for j in range(i + 1, nc):
+            ex = cross[i, 0] - cross[j, 0]
+            ey = cross[i, 1] - cross[j, 1]
+            d2 = ex * ex + ey * ey
+            if d2 > best:
+                best = d2
+                sx = ex
+                sy = ey
+    if best > 0.0:
+        s_len = math.sqrt(best)
+        usx = sx / s_len
+        usy = sy / s_len
+        nx = -usy
+        ny = usx
+    else:
+        d = math.sqrt(dxc * dxc + dyc * dyc)
+        nx = -dxc / d
+        ny = -dyc / d
+        usx = -ny
+        usy = nx
+    # the normal force on A points from the overlap towards A
+    if nx * (position[a, 0] - gx) + ny * (position[a, 1] - gy) < 0.0:
+        nx = -nx
+        ny = -ny
+    rax = gx - position[a, 0]
+    ray = gy - position[a, 1]
+    rbx = gx - position[b, 0]
+    rby = gy - position[b, 1]
+    vrx = (velocity[a, 0] - omega[a] * ray) - (velocity[b, 0] - omega[b] * rby)
+    vry = (velocity[a, 1] + omega[a] * rax) - (velocity[b, 1] + omega[b] * rbx)
+    vr = math.sqrt(vrx * vrx + vry * vry)
+    fsx = 0.0
+    fsy = 0.0
+    if vr > 0.0 and mu > 0.0:
+        proj = (vrx * usx + vry * usy) / vr
+        fsx = -mu * fn * proj * usx
+        fsy = -mu * fn * proj * usy
+    fax = fn * nx + fsx
+    fay = fn * ny + fsy
+    return (True, -fax, -fay, rax * fay - ray * fax, -(rbx * fay - rby * fax), amax, fnmax, ratio, fres)
+
+
+@kernel
+def compute_contact_forces(ca, cb, gap, moved, amax, fnmax, position, rot, velocity, omega, radius, area,
+                           shape_ptr, shape_xy, thickness, a1, a2, l0, kfac, mu, out_force, out_torque_a,
+                           out_torque_b, work):
+    """Contacts of the candidate pairs (blocks without an interface). out_force[c] is the force
+    on B [N]. Returns (touching pairs, largest overlap / smaller block area, its pair index).
+
+    A pair whose gap at the last rebuild exceeds what its two blocks have moved since
+    (``moved``: |dx| + r |dtheta|) cannot touch and is skipped without geometry.
+    ``work`` is scratch of shape (4, MAXV, 2)."""
     cross = np.empty((8, 2))
     n_touch = 0
     worst = 0.0
     worst_c = -1
     for c in range(ca.shape[0]):
-        out_force[c, 0] = 0.0
-        out_force[c, 1] = 0.0
-        out_torque_a[c] = 0.0
-        out_torque_b[c] = 0.0
-        k = c_iface[c]
-        if k >= 0 and mode[k] < CRACKED:
-            continue
-        a = ca[c]
-        b = cb[c]
-        dxc = position[b, 0] - position[a, 0]
-        dyc = position[b, 1] - position[a, 1]
-        rs = radius[a] + radius[b]
-        touching = False
-        ar = 0.0
-        gx = 0.0
-        gy = 0.0
-        na = 0
-        nb = 0
-        if dxc * dxc + dyc * dyc < rs * rs:
-            na = world_vertices(a, position, angle, shape_ptr, shape_xy, pa)
-            nb = world_vertices(b, position, angle, shape_ptr, shape_xy, pb)
-            if not convex_separated(pa, na, pb, nb):
-                m = clip_convex(pa, na, pb, nb, ov, tmp)
-                ar, gx, gy = polygon_area_centroid(ov, m)
-                if ar > 0.0:
-                    touching = True
-        if not touching:
+        if moved[ca[c]] + moved[cb[c]] < gap[c]:
+            out_force[c, 0] = 0.0
+            out_force[c, 1] = 0.0
+            out_torque_a[c] = 0.0
+            out_torque_b[c] = 0.0
             amax[c] = 0.0
             fnmax[c] = 0.0
-            if k >= 0:
-                fres[k] = 0.0
-                fres_pending[k] = 0
             continue
-        n_touch += 1
-        ratio = ar / min(area[a], area[b])
-        if ratio > worst:
-            worst = ratio
-            worst_c = c
-        f_res = 0.0
-        if k >= 0:
-            if fres_pending[k]:
-                # carry the springs' compression over without a jump in force
-                fres[k] = max(0.0, fres[k] - loading_force(ar, 0.0, thickness, a1, a2, l0))
-                fres_pending[k] = 0
-            f_res = fres[k]
-        fn, amax[c], fnmax[c] = normal_force(ar, amax[c], fnmax[c], f_res, thickness, a1, a2, l0, kfac)
-        # chord P1P2 between the boundary crossings (farthest pair); else the centroid line
-        nc = boundary_crossings(pa, na, pb, nb, cross)
-        sx = 0.0
-        sy = 0.0
-        best = 0.0
-        for i in range(nc):
-            for j in range(i + 1, nc):
-                ex = cross[i, 0] - cross[j, 0]
-                ey = cross[i, 1] - cross[j, 1]
-                d2 = ex * ex + ey * ey
-                if d2 > best:
-                    best = d2
-                    sx = ex
-                    sy = ey
-        if best > 0.0:
-            s_len = math.sqrt(best)
-            usx = sx / s_len
-            usy = sy / s_len
-            nx = -usy
-            ny = usx
-        else:
-            d = math.sqrt(dxc * dxc + dyc * dyc)
-            nx = -dxc / d
-            ny = -dyc / d
-            usx = -ny
-            usy = nx
-        # normal on A points from the overlap towards A
-        if nx * (position[a, 0] - gx) + ny * (position[a, 1] - gy) < 0.0:
-            nx = -nx
-            ny = -ny
-        rax = gx - position[a, 0]
-        ray = gy - position[a, 1]
-        rbx = gx - position[b, 0]
-        rby = gy - position[b, 1]
-        vrx = (velocity[a, 0] - omega[a] * ray) - (velocity[b, 0] - omega[b] * rby)
-        vry = (velocity[a, 1] + omega[a] * rax) - (velocity[b, 1] + omega[b] * rbx)
-        vr = math.sqrt(vrx * vrx + vry * vry)
-        fsx = 0.0
-        fsy = 0.0
-        if vr > 0.0 and mu > 0.0:
-            proj = (vrx * usx + vry * usy) / vr
-            fsx = -mu * fn * proj * usx
-            fsy = -mu * fn * proj * usy
-        fax = fn * nx + fsx
-        fay = fn * ny + fsy
-        out_force[c, 0] = -fax
-        out_force[c, 1] = -fay
-        out_torque_a[c] = rax * fay - ray * fax
-        out_torque_b[c] = -(rbx * fay - rby * fax)
+        touch, fx, fy, ta, tb, am, fm, ratio, _ = pair_contact(
+            ca[c], cb[c], amax[c], fnmax[c], 0.0, position, rot, velocity, omega, radius, area, shape_ptr,
+            shape_xy, thickness, a1, a2, l0, kfac, mu, work, cross)
+        out_force[c, 0] = fx
+        out_force[c, 1] = fy
+        out_torque_a[c] = ta
+        out_torque_b[c] = tb
+        amax[c] = am
+        fnmax[c] = fm
+        if touch:
+            n_touch += 1
+            if ratio > worst:
+                worst = ratio
+                worst_c = c
     return n_touch, worst, worst_c
 
 
 @kernel
-def compute_platen_contacts(n_owned, position, angle, velocity, omega, radius, area, shape_ptr, shape_xy,
+def compute_crack_contacts(cracked, ia, ib, amax, fnmax, fres, fres_pending, position, rot, velocity, omega,
+                           radius, area, shape_ptr, shape_xy, thickness, a1, a2, l0, kfac, mu, out_force,
+                           out_torque_a, out_torque_b, work):
+    """Contacts of cracked interfaces, written into the interfaces' own force slots.
+
+    F_res (the springs' compression at cracking) enters the loading law and is released
+    when the pair separates. Returns (touching pairs, largest overlap ratio, its interface).
+    """
+    cross = np.empty((8, 2))
+    n_touch = 0
+    worst = 0.0
+    worst_k = -1
+    for j in range(cracked.shape[0]):
+        k = cracked[j]
+        f0 = -fres[k] if fres_pending[k] else fres[k]
+        touch, fx, fy, ta, tb, am, fm, ratio, fr = pair_contact(
+            ia[k], ib[k], amax[k], fnmax[k], f0, position, rot, velocity, omega, radius, area, shape_ptr,
+            shape_xy, thickness, a1, a2, l0, kfac, mu, work, cross)
+        out_force[k, 0] = fx
+        out_force[k, 1] = fy
+        out_torque_a[k] = ta
+        out_torque_b[k] = tb
+        amax[k] = am
+        fnmax[k] = fm
+        if touch:
+            fres[k] = fr
+            n_touch += 1
+            if ratio > worst:
+                worst = ratio
+                worst_k = k
+        else:
+            fres[k] = 0.0
+        fres_pending[k] = 0
+    return n_touch, worst, worst_k
+
+
+@kernel
+def compute_platen_contacts(n_owned, position, rot, velocity, omega, radius, area, shape_ptr, shape_xy,
                             bonded, platen_level, platen_vel, platen_vmid, amax_p, fnmax_p, thickness,
                             a1, a2, l0, kfac, mu, dt, out_force, out_torque, out_pwork, work):
     """Block-platen contacts: each platen is the half-plane beyond its level.
@@ -190,7 +229,7 @@ def compute_platen_contacts(n_owned, position, angle, velocity, omega, radius, a
                 amax_p[i, k] = 0.0
                 fnmax_p[i, k] = 0.0
                 continue
-            nv = world_vertices(i, position, angle, shape_ptr, shape_xy, pv)
+            nv = world_vertices(i, position, rot, shape_ptr, shape_xy, pv)
             m = 0
             for v in range(nv):
                 w = v + 1 if v + 1 < nv else 0
@@ -290,3 +329,14 @@ def build_candidates(n_local, position, radius, gid, skin, out_a, out_b):
     if m > cap:
         return -m
     return m
+
+
+@kernel
+def candidate_gaps(ca, cb, position, rot, shape_ptr, shape_xy, out_gap, work):
+    """Distance between the two polygons of every candidate pair at rebuild time [m]."""
+    pa = work[0]
+    pb = work[1]
+    for c in range(ca.shape[0]):
+        na = world_vertices(ca[c], position, rot, shape_ptr, shape_xy, pa)
+        nb = world_vertices(cb[c], position, rot, shape_ptr, shape_xy, pb)
+        out_gap[c] = convex_distance(pa, na, pb, nb)

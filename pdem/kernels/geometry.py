@@ -12,9 +12,10 @@ MAXV = 64  # largest vertex count of a block, and of an overlap polygon
 
 
 @kernel
-def world_vertices(i, position, angle, shape_ptr, shape_xy, out):
-    c = math.cos(angle[i])
-    s = math.sin(angle[i])
+def world_vertices(i, position, rot, shape_ptr, shape_xy, out):
+    """Vertices of block i in world coordinates; rot[i] = (cos, sin) of its angle."""
+    c = rot[i, 0]
+    s = rot[i, 1]
     x = position[i, 0]
     y = position[i, 1]
     m = 0
@@ -146,3 +147,38 @@ def boundary_crossings(p, np_, q, nq, out):
                 out[m, 1] = ay + t * ry
                 m += 1
     return m
+
+
+@kernel
+def _point_segment_d2(px, py, ax, ay, bx, by):
+    ex = bx - ax
+    ey = by - ay
+    l2 = ex * ex + ey * ey
+    t = 0.0
+    if l2 > 0.0:
+        t = ((px - ax) * ex + (py - ay) * ey) / l2
+        t = min(1.0, max(0.0, t))
+    dx = ax + t * ex - px
+    dy = ay + t * ey - py
+    return dx * dx + dy * dy
+
+
+@kernel
+def convex_distance(p, np_, q, nq):
+    """Distance [m] between two convex polygons; 0 when they touch or overlap."""
+    if not convex_separated(p, np_, q, nq):
+        return 0.0
+    best = math.inf
+    for i in range(np_):
+        for j in range(nq):
+            j2 = j + 1 if j + 1 < nq else 0
+            d = _point_segment_d2(p[i, 0], p[i, 1], q[j, 0], q[j, 1], q[j2, 0], q[j2, 1])
+            if d < best:
+                best = d
+    for j in range(nq):
+        for i in range(np_):
+            i2 = i + 1 if i + 1 < np_ else 0
+            d = _point_segment_d2(q[j, 0], q[j, 1], p[i, 0], p[i, 1], p[i2, 0], p[i2, 1])
+            if d < best:
+                best = d
+    return math.sqrt(best)

@@ -22,15 +22,32 @@ from .jit import kernel
 
 
 @kernel
-def gather_forces(n_owned, adj_ptr, adj_pair, adj_side, pair_force, pair_ta, pair_tb, cadj_ptr, cadj_pair,
-                  cadj_side, c_force, c_ta, c_tb, plat_force, plat_torque, force, torque, force_c, torque_c):
+def gather_forces(n_owned, adj_ptr, adj_pair, adj_side, mode, pair_force, pair_ta, pair_tb, cadj_ptr,
+                  cadj_pair, cadj_side, c_force, c_ta, c_tb, plat_force, plat_torque, force, torque, force_c,
+                  torque_c):
+    """Total force and torque of each owned block, and the part due to contacts.
+
+    A cracked interface (mode >= 2) carries a contact force in its slot; it counts as a
+    contact for the energy accounts."""
     for i in range(n_owned):
         fx = 0.0
         fy = 0.0
         tq = 0.0
+        cfx = 0.0
+        cfy = 0.0
+        ctq = 0.0
         for e in range(adj_ptr[i], adj_ptr[i + 1]):
             k = adj_pair[e]
-            if adj_side[e] == 0:
+            if mode[k] >= 2:
+                if adj_side[e] == 0:
+                    cfx -= pair_force[k, 0]
+                    cfy -= pair_force[k, 1]
+                    ctq += pair_ta[k]
+                else:
+                    cfx += pair_force[k, 0]
+                    cfy += pair_force[k, 1]
+                    ctq += pair_tb[k]
+            elif adj_side[e] == 0:
                 fx -= pair_force[k, 0]
                 fy -= pair_force[k, 1]
                 tq += pair_ta[k]
@@ -38,9 +55,6 @@ def gather_forces(n_owned, adj_ptr, adj_pair, adj_side, pair_force, pair_ta, pai
                 fx += pair_force[k, 0]
                 fy += pair_force[k, 1]
                 tq += pair_tb[k]
-        cfx = 0.0
-        cfy = 0.0
-        ctq = 0.0
         for e in range(cadj_ptr[i], cadj_ptr[i + 1]):
             c = cadj_pair[e]
             if cadj_side[e] == 0:
@@ -64,10 +78,11 @@ def gather_forces(n_owned, adj_ptr, adj_pair, adj_side, pair_force, pair_ta, pai
 
 @kernel
 def integrate_central_difference(n_owned, fixed, mass, inertia, radius, force, torque, force_c, torque_c,
-                                 gx, gy, alpha, dt, position, angle, velocity, omega, ref_position,
-                                 ref_angle, e_damping, w_gravity, w_contact):
-    """One step for the owned blocks. Returns the largest displacement bound since the last
-    candidate rebuild [m] (|dx| + r |dtheta|), or NaN if a block's state is not finite."""
+                                 gx, gy, alpha, dt, position, angle, rot, velocity, omega, ref_position,
+                                 ref_angle, moved, e_damping, w_gravity, w_contact):
+    """One step for the owned blocks. ``moved[i]`` gets block i's displacement bound since the
+    last candidate rebuild [m] (|dx| + r |dtheta|); returns its maximum, or NaN if a block's
+    state is not finite."""
     c1 = 1.0 - 0.5 * alpha * dt
     c2 = 1.0 / (1.0 + 0.5 * alpha * dt)
     dmax = 0.0
@@ -101,7 +116,10 @@ def integrate_central_difference(n_owned, fixed, mass, inertia, radius, force, t
         position[i, 0] = x
         position[i, 1] = y
         angle[i] = th
+        rot[i, 0] = math.cos(th)
+        rot[i, 1] = math.sin(th)
         d = math.hypot(x - ref_position[i, 0], y - ref_position[i, 1]) + radius[i] * abs(th - ref_angle[i])
+        moved[i] = d
         if not (d <= dmax):
             if d != d:
                 return math.nan

@@ -23,7 +23,7 @@ MODE_DAMAGED, MODE_TENSION, MODE_SHEAR = 1, 2, 3
 
 @kernel
 def compute_interface_forces(ia, ib, rho_a, rho_b, tangent, width, kn, ks, breakable, failed, mode, fres,
-                             fres_pending, position, angle, platen_level, platen_vmid, nsp, thickness,
+                             fres_pending, position, rot, platen_level, platen_vmid, nsp, thickness,
                              sig_t, cohesion, mu, dt, out_force, out_torque_a, out_torque_b, out_energy,
                              out_pwork, fracture_energy, new_failed, new_shear):
     """Forces of all interfaces; returns the number of springs that failed in this call.
@@ -48,21 +48,20 @@ def compute_interface_forces(ia, ib, rho_a, rho_b, tangent, width, kn, ks, break
         b = ib[k]
         xa = position[a, 0]
         ya = position[a, 1]
-        tha = angle[a]
+        ca = rot[a, 0]
+        sa = rot[a, 1]
         if b >= 0:
             xb = position[b, 0]
             yb = position[b, 1]
-            thb = angle[b]
+            cb = rot[b, 0]
+            sb = rot[b, 1]
             vpy = 0.0
         else:
             xb = 0.0
             yb = platen_level[-1 - b]
-            thb = 0.0
+            cb = 1.0
+            sb = 0.0
             vpy = platen_vmid[-1 - b]
-        ca = math.cos(tha)
-        sa = math.sin(tha)
-        cb = math.cos(thb)
-        sb = math.sin(thb)
         t0x = tangent[k, 0]
         t0y = tangent[k, 1]
         # rectangle centre seen from each body, and the shear direction carried by each
@@ -74,9 +73,12 @@ def compute_interface_forces(ia, ib, rho_a, rho_b, tangent, width, kn, ks, break
         tay = sa * t0x + ca * t0y
         tbx = cb * t0x - sb * t0y
         tby = sb * t0x + cb * t0y
-        thm = 0.5 * (tha + thb)
-        cm = math.cos(thm)
-        sm = math.sin(thm)
+        # frame at the mean angle: the normalised sum of the two rotations
+        cm = ca + cb
+        sm = sa + sb
+        inv = 1.0 / math.sqrt(cm * cm + sm * sm)
+        cm *= inv
+        sm *= inv
         tx = cm * t0x - sm * t0y
         ty = sm * t0x + cm * t0y
         nx = -ty
@@ -84,7 +86,10 @@ def compute_interface_forces(ia, ib, rho_a, rho_b, tangent, width, kn, ks, break
         d0x = (xb + rbx) - (xa + rax)
         d0y = (yb + rby) - (ya + ray)
         w = width[k]
-        area = w * thickness / nsp
+        dw = w / nsp
+        area = dw * thickness
+        f_tension = sig_t * area
+        f_cohesion = cohesion * area
         kn_k = kn[k]
         ks_k = ks[k]
         fx = 0.0
@@ -98,7 +103,7 @@ def compute_interface_forces(ia, ib, rho_a, rho_b, tangent, width, kn, ks, break
             bit = 1 << i
             if fm & bit:
                 continue
-            o = -0.5 * w + (i + 0.5) * w / nsp
+            o = (i + 0.5 - 0.5 * nsp) * dw
             dx = d0x + o * (tbx - tax)
             dy = d0y + o * (tby - tay)
             dn = dx * nx + dy * ny
@@ -106,12 +111,11 @@ def compute_interface_forces(ia, ib, rho_a, rho_b, tangent, width, kn, ks, break
             fn = kn_k * dn
             fs = ks_k * ds
             if breakable[k]:
-                sigma = fn / area
-                tau = fs / area
+                # sigma >= sig_t, or |tau| >= C - mu sigma, with stresses = force / (W t / N)
                 broke = 0
-                if sigma >= sig_t:
+                if fn >= f_tension:
                     broke = MODE_TENSION
-                elif abs(tau) >= cohesion - mu * sigma:
+                elif abs(fs) >= f_cohesion - mu * fn:
                     broke = MODE_SHEAR
                 if broke:
                     fm |= bit
