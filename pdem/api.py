@@ -48,21 +48,27 @@ def prepare_output(out_dir: str, overwrite: bool):
 
 
 def _summary(sim, writer, error=None) -> dict:
+    """The summary of a finished (or failed) run; collective, identical on every rank."""
     m = sim.model
     s = sim.last_sample or {}
     b = m.blocks
     wall = getattr(sim, "wall", 0.0)
-    state_bytes = sum(v.nbytes for v in vars(b).values() if isinstance(v, np.ndarray))
-    state_bytes += sum(v.nbytes for v in vars(m.ifaces).values() if isinstance(v, np.ndarray))
-    work_bytes = sum(v.nbytes for v in vars(sim).values() if isinstance(v, np.ndarray))
-    n = len(b.gid)
-    timers = dict(sim.timers)
+    arrays = [v for obj in (b, m.ifaces, sim) for v in vars(obj).values() if isinstance(v, np.ndarray)]
+    local_bytes = sum(v.nbytes for v in arrays)
+    phases = ("setup", "ghosts", "interfaces", "contacts", "detection", "migration", "integration", "output")
+    mine = {k: float(sim.timers.get(k, 0.0)) for k in phases}
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    local = (b.n_owned, mine, local_bytes, rss, sim.strips.bytes_per_step)
+    per_rank = [local] if sim.comm is None else sim.comm.allgather(local)
+    n = sim.n_global
+    compute = np.array([sum(r[1][k] for k in ("interfaces", "contacts", "integration")) for r in per_rank])
     out = {
         "pdem_version": __version__,
         "job": sim.job.source,
         "n_blocks": int(n),
-        "n_interfaces": int(m.ifaces.n),
+        "n_interfaces": int(m.ifaces.gid.max() + 1) if m.ifaces.n else 0,
         "n_ranks": sim.size,
+        "blocks_per_rank": [int(r[0]) for r in per_rank],
         "steps": sim.step_count,
         "time_step_s": m.dt,
         "critical_time_step_s": m.dt_critical,
@@ -76,17 +82,20 @@ def _summary(sim, writer, error=None) -> dict:
         "final_strain": s.get("strain", 0.0),
         "failed_springs": int(s.get("failed_springs", 0)),
         "cracked_interfaces": int(s.get("cracked_interfaces", 0)),
-        "crack_events": len(sim.events["step"]),
+        "crack_events": int(writer.events_written) if (writer and sim.rank == 0) else None,
         "energy_balance_error": s.get("energy_error", 0.0),
         "stop_reason": "error" if error else sim.stop_reason,
         "error": error or "",
         "candidate_rebuilds": sim.rebuilds,
+        "rebalances": sim.rebalances,
+        "load_imbalance": float(compute.max() / compute.mean()) if compute.mean() > 0 else 1.0,
+        "halo_bytes_per_step": int(sum(r[4] for r in per_rank)),
         "state_sha256": sim.state_sha256(),
-        "time_per_phase_s": {k: timers.get(k, 0.0) for k in ("setup", "ghosts", "interfaces", "contacts",
-                                                             "detection", "integration", "output")},
+        "time_per_phase_s": {k: sum(r[1][k] for r in per_rank) for k in phases},
+        "time_per_phase_per_rank_s": [r[1] for r in per_rank],
         "memory": {
-            "state_bytes_per_block": (state_bytes + work_bytes) / n,
-            "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+            "array_bytes_per_block": sum(r[2] for r in per_rank) / n,
+            "peak_rss_bytes_per_rank": [int(r[3]) for r in per_rank],
         },
         "output": {"writer": writer.mode if writer else "none", "frames": writer.n_frames if writer else 0,
                    "frame_bytes": writer.bytes_frames if writer else 0},
@@ -104,10 +113,17 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
     from .simulation import Simulation
 
     rank = 0 if comm is None else comm.rank
-    if out_dir is not None and rank == 0:
-        prepare_output(out_dir, overwrite)
-    if comm is not None and comm.size > 1:
-        comm.Barrier()
+    if out_dir is not None:
+        problem = None
+        if rank == 0:
+            try:
+                prepare_output(out_dir, overwrite)
+            except InputError as exc:
+                problem = str(exc)
+        if comm is not None and comm.size > 1:
+            problem = comm.bcast(problem, root=0)
+        if problem:
+            raise InputError(problem)
     writer = ResultsWriter(out_dir, comm) if out_dir is not None else None
     sim = Simulation(job, comm=comm, writer=writer, progress=progress)
     error = None

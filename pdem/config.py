@@ -86,6 +86,11 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
         Key("gravity", "vec2", [0.0, 0.0], "m/s^2", "gravitational acceleration [gx, gy]"),
         Key("max_overlap", "float", 0.25, "-", "stop with an error when a contact overlap exceeds this fraction of the smaller block's area", lo=0.0, lo_open=True),
     ),
+    "parallel": (
+        Key("axis", "str", "auto", "-", "axis along which the specimen is cut into strips ('auto': the longest dimension)", choices=("auto", "x", "y")),
+        Key("rebalance_threshold", "float", 1.2, "-", "re-cut the strips at the next rebuild when max/mean of the ranks' compute time exceeds this (0 disables)", lo=0.0),
+        Key("rebalance_interval", "int", 2000, "steps", "measure the load imbalance over this many steps", lo=1),
+    ),
     "output": (
         Key("history_every", "int", 50, "steps", "history sampling interval", lo=1),
         Key("frame_strain", "float", 0.0005, "-", "write a frame every time the nominal strain grows by this much (0 disables)", lo=0.0),
@@ -119,6 +124,7 @@ class Job:
     contact: Any
     loading: Any
     solver: Any
+    parallel: Any
     output: Any
     source: str = "<defaults>"
     base_dir: str = "."

@@ -17,15 +17,16 @@ from collections import defaultdict
 
 import numpy as np
 
-from .errors import SimulationError
+from .errors import InputError, SimulationError
 from .kernels.contacts import (build_candidates, candidate_gaps, compute_contact_forces, compute_crack_contacts,
                                compute_platen_contacts)
 from .kernels.geometry import MAXV
 from .kernels.motion import gather_forces, integrate_central_difference, kinetic_energy
 from .kernels.springs import collect_failures, compute_interface_forces
 from .model import build_model, interface_adjacency
-from .parallel.reduce import exact_sums, global_max
-from .state import BOTTOM, TOP
+from .parallel.reduce import exact_sums, global_max_array
+from .parallel.strips import Strips, balanced_cuts, choose_axis
+from .state import BOTTOM, TOP, blocks_from_records, ifaces_from_records, take_blocks, take_ifaces
 
 HISTORY_FIELDS = (
     "step", "time", "platen_displacement", "strain", "stress", "force_top", "force_bottom", "shear_top",
@@ -33,40 +34,86 @@ HISTORY_FIELDS = (
     "fracture_energy", "contact_energy", "platen_work", "gravity_work", "energy_error", "failed_springs",
     "cracked_interfaces", "contacts",
 )
-PHASES = ("ghosts", "interfaces", "contacts", "integration", "detection", "output")
+PHASES = ("ghosts", "interfaces", "contacts", "integration", "detection", "migration", "output")
+EVENT_KEYS = ("step", "time", "interface", "spring", "x", "y", "mode", "kind")
+EVENT_TYPES = {"step": np.int64, "time": np.float64, "interface": np.int64, "spring": np.int64,
+               "x": np.float64, "y": np.float64, "mode": np.int8, "kind": np.int8}
 
 
 class Simulation:
-    """A run of one job on a communicator (``comm=None`` or size 1: serial)."""
+    """A run of one job on a communicator (``comm=None`` or size 1: one strip)."""
 
     def __init__(self, job, comm=None, writer=None, progress=None, assembly=None):
         self.job = job
-        self.comm = comm
-        self.rank = 0 if comm is None else comm.rank
-        self.size = 1 if comm is None else comm.size
+        self.comm = comm if (comm is not None and comm.size > 1) else None
+        self.rank = 0 if self.comm is None else self.comm.rank
+        self.size = 1 if self.comm is None else self.comm.size
         self.writer = writer
         self.progress = progress
         self.timers = defaultdict(float)
         t0 = time.perf_counter()
         self.model = build_model(job, assembly)
-        self.timers["setup"] += time.perf_counter() - t0
         m = self.model
-        b, f = m.blocks, m.ifaces
-        n, k = b.n, f.n
         self.nsp = job.material.springs_per_interface
         self.step_count = 0
         self.time = 0.0
-        # per-interface work arrays
+        self.skin = job.contact.skin * m.mean_size
+        self.work = np.zeros((4, MAXV, 2))
+        self.rebuilds = 0
+        self.rebalances = 0
+        self.n_touch = 0
+        self.n_global = len(m.blocks.gid)
+        self.decompose()
+        self.timers["setup"] += time.perf_counter() - t0
+        self.peak_stress = 0.0
+        self.strain_at_peak = 0.0
+        self.step_at_peak = 0
+        self.last_sample = None
+        self.events = {key: [] for key in EVENT_KEYS}
+        self.stop_reason = ""
+
+    # ----------------------------------------------------------------- decomposition
+    def decompose(self):
+        """Cut the strips and keep this rank's blocks (owned, then ghosts) and interfaces."""
+        m, job = self.model, self.job
+        b, f = m.blocks, m.ifaces
+        par = job.parallel
+        axis = choose_axis(m.width, m.height, par.axis)
+        halo = 2.0 * float(b.radius.max()) + self.skin
+        deg = np.bincount(f.ia, minlength=b.n) + np.bincount(f.ib[f.ib >= 0], minlength=b.n)
+        cuts = balanced_cuts(b.position[:, axis], 1.0 + 0.5 * deg, self.size)
+        self.strips = Strips(self.comm, axis, cuts, halo)
+        c = b.position[:, axis]
+        self.strips.check_widths(job.source, float(c.min()), float(c.max()))
+        if self.size > 1:
+            owner = self.strips.owner_of(b.position[:, axis])
+            mine = np.nonzero(owner == self.rank)[0]
+            ghost = [i for i in range(b.n) if owner[i] != self.rank
+                     and self.rank in self.strips.ghost_targets(b.position[i, axis], int(owner[i]))]
+            nb = blocks_from_records([take_blocks(b, mine)], [take_blocks(b, ghost)])
+            is_owned = np.zeros(b.n, bool)
+            is_owned[mine] = True
+            keep = is_owned[f.ia] | ((f.ib >= 0) & is_owned[np.maximum(f.ib, 0)])
+            nf = ifaces_from_records([take_ifaces(f, np.nonzero(keep)[0])], nb.gid)
+            m.blocks, m.ifaces = nb, nf
+            self.strips.plan_exchange(nb)
+        self.cand_key = np.zeros(0, dtype=np.int64)
+        self.cand_amax = np.zeros(0)
+        self.cand_fnmax = np.zeros(0)
+        self.localize()
+        self.rebuild_candidates()
+
+    def localize(self):
+        """Derived and scratch arrays of the local blocks and interfaces."""
+        b, f = self.model.blocks, self.model.ifaces
+        n, k = b.n, f.n
         self.pair_force = np.zeros((k, 2))
         self.pair_ta = np.zeros(k)
         self.pair_tb = np.zeros(k)
         self.pair_energy = np.zeros(k)
         self.pair_pwork = np.zeros(k)
-        self.iface_platen_work = np.zeros(k)
-        self.fracture_energy = np.zeros(k)
         self.new_failed = np.zeros(k, dtype=np.int32)
         self.new_shear = np.zeros(k, dtype=np.int32)
-        # per-block work arrays and accumulators
         self.force = np.zeros((n, 2))
         self.torque = np.zeros(n)
         self.force_c = np.zeros((n, 2))
@@ -74,38 +121,65 @@ class Simulation:
         self.plat_force = np.zeros((n, 4))
         self.plat_torque = np.zeros(n)
         self.plat_pwork = np.zeros(n)
-        self.block_platen_work = np.zeros(n)
-        self.amax_p = np.zeros((n, 2))
-        self.fnmax_p = np.zeros((n, 2))
-        self.e_damping = np.zeros(n)
-        self.w_gravity = np.zeros(n)
-        self.w_contact = np.zeros(n)
         self.ke = np.zeros(n)
-        self.rot = np.column_stack([np.cos(b.angle), np.sin(b.angle)])
+        self.moved = np.zeros(n)
         self.cracked = np.nonzero(f.mode >= 2)[0].astype(np.int64)
         self.bonded = np.zeros(n, dtype=np.int8)
         self.bonded[f.ia[f.ib < 0]] = 1
-        self.work = np.zeros((4, MAXV, 2))
-        self.adj = interface_adjacency(f.ia, f.ib, f.gid_a, f.gid_b, b.n_owned, len(b.gid))
-        self.platen_iface = [np.nonzero(f.ib == -1 - p)[0] for p in (BOTTOM, TOP)]
-        self.skin = job.contact.skin * m.mean_size
-        self.cand_key = np.zeros(0, dtype=np.int64)
-        self.cand_amax = np.zeros(0)
-        self.cand_fnmax = np.zeros(0)
-        self.rebuilds = 0
-        self.n_touch = 0
-        self.rebuild_candidates()
-        # loading state
-        self.peak_stress = 0.0
-        self.strain_at_peak = 0.0
-        self.step_at_peak = 0
-        self.last_sample = None
-        self.events = {key: [] for key in ("step", "time", "interface", "spring", "x", "y", "mode", "kind")}
-        self.n_events = 0
-        self.stop_reason = ""
+        self.adj = interface_adjacency(f.ia, f.ib, f.gid_a, f.gid_b, b.n_owned, self.n_global)
+        canon = f.ia < b.n_owned
+        self.platen_iface = [np.nonzero((f.ib == -1 - p) & canon)[0] for p in (BOTTOM, TOP)]
+        self.canonical = canon
 
-    # ----------------------------------------------------------------- candidates
+    def rebuild(self):
+        """Verlet rebuild: move blocks to their owners (several ranks), then new candidates."""
+        t0 = time.perf_counter()
+        if self.size > 1:
+            b, f = self.model.blocks, self.model.ifaces
+            if self.job.parallel.rebalance_threshold > 0:
+                self.maybe_rebalance()
+            touch = self.cand_amax > 0
+            own = touch & (self.ca < b.n_owned)
+            ga, gb = b.gid[self.ca[own]], b.gid[self.cb[own]]
+            recs = (self.cand_key[own], self.cand_amax[own], self.cand_fnmax[own], ga, gb)
+            nb, nf, hist = self.strips.redistribute(b, f, recs)
+            self.model.blocks, self.model.ifaces = nb, nf
+            self.localize()
+            self.cand_key, self.cand_amax, self.cand_fnmax = hist[0], hist[1], hist[2]
+        self.timers["migration"] += time.perf_counter() - t0
+        self.rebuild_candidates()
+
+    def maybe_rebalance(self):
+        """Re-cut the strips when the measured compute time is imbalanced."""
+        par = self.job.parallel
+        if self.step_count - getattr(self, "_last_balance_step", 0) < par.rebalance_interval:
+            return
+        self._last_balance_step = self.step_count
+        busy = sum(self.timers[p] for p in ("interfaces", "contacts", "integration"))
+        spent = busy - getattr(self, "_busy_at_balance", 0.0)
+        self._busy_at_balance = busy
+        b = self.model.blocks
+        no = b.n_owned
+        allt = self.comm.allgather((spent, no))
+        times = np.array([t for t, _ in allt])
+        self.imbalance = float(times.max() / max(times.mean(), 1e-300))
+        if self.imbalance <= par.rebalance_threshold:
+            return
+        ax = self.strips.axis
+        cost = spent / max(no, 1)
+        parts = self.comm.allgather((b.position[:no, ax].copy(), np.full(no, cost)))
+        coord = np.concatenate([p[0] for p in parts])
+        weight = np.concatenate([p[1] for p in parts])
+        cuts = balanced_cuts(coord, weight, self.size)
+        old = self.strips.cuts
+        self.strips.cuts = cuts
+        try:
+            self.strips.check_widths(self.job.source, float(coord.min()), float(coord.max()))
+            self.rebalances += 1
+        except InputError:
+            self.strips.cuts = old
     def rebuild_candidates(self):
+        """Level 1 of contact detection: the Verlet list of candidate pairs, history carried over."""
         t0 = time.perf_counter()
         b, f = self.model.blocks, self.model.ifaces
         cap = max(64, 12 * b.n)
@@ -117,7 +191,9 @@ class Simulation:
                 break
             cap = -m
         ca, cb = out_a[:m], out_b[:m]
-        ngl = len(b.gid)
+        keep = (ca < b.n_owned) | (cb < b.n_owned)  # pairs of two ghosts belong to other ranks
+        ca, cb = ca[keep], cb[keep]
+        ngl = self.n_global
         key = b.gid[ca] * ngl + b.gid[cb]
         order = np.argsort(key, kind="stable")
         ca, cb, key = ca[order], cb[order], key[order]
@@ -138,8 +214,8 @@ class Simulation:
         self.ca, self.cb, self.cand_key = ca, cb, key
         self.cand_amax, self.cand_fnmax = amax, fnmax
         self.cand_gap = np.empty(m)
-        candidate_gaps(ca, cb, b.position, self.rot, b.shape_ptr, b.shape_xy, self.cand_gap, self.work)
-        self.moved = np.zeros(b.n)
+        candidate_gaps(ca, cb, b.position, b.rot, b.shape_ptr, b.shape_xy, self.cand_gap, self.work)
+        self.moved[:] = 0.0
         self.c_force = np.zeros((m, 2))
         self.c_ta = np.zeros(m)
         self.c_tb = np.zeros(m)
@@ -159,6 +235,7 @@ class Simulation:
         self.ref_angle = b.angle.copy()
         self.rebuilds += 1
         self.timers["detection"] += time.perf_counter() - t0
+
 
     # ----------------------------------------------------------------- loading
     def platen_speed_at(self, t: float) -> float:
@@ -183,49 +260,47 @@ class Simulation:
         v_prev = self.platen_velocities(t_now - 0.5 * dt) if t_now > 0 else np.zeros(2)
         v_next = self.platen_velocities(t_now + 0.5 * dt)
         vmid = 0.5 * (v_prev + v_next)
+        th, lu = job.specimen.thickness, (con.a1, con.a2, con.reference_length, con.unloading_factor)
 
         t0 = time.perf_counter()
-        # ghosts: nothing to exchange on one strip
+        self.strips.exchange_ghosts(b, b.rot, self.moved)
         t1 = time.perf_counter()
         n_new = compute_interface_forces(
             f.ia, f.ib, f.rho_a, f.rho_b, f.tangent, f.width, f.kn, f.ks, f.breakable, f.failed, f.mode,
-            f.fres, f.fres_pending, b.position, self.rot, pl.level, vmid, self.nsp, job.specimen.thickness,
-            mat.tensile_strength, mat.cohesion, mat.friction, dt, self.pair_force, self.pair_ta, self.pair_tb,
-            self.pair_energy, self.pair_pwork, self.fracture_energy, self.new_failed, self.new_shear)
-        self.iface_platen_work += self.pair_pwork
+            f.fres, f.fres_pending, b.position, b.rot, pl.level, vmid, self.nsp, th, mat.tensile_strength,
+            mat.cohesion, mat.friction, dt, self.pair_force, self.pair_ta, self.pair_tb, self.pair_energy,
+            self.pair_pwork, f.fracture_energy, self.new_failed, self.new_shear)
+        f.platen_work += self.pair_pwork
         if n_new:
             self.record_failures(n_new)
         t2 = time.perf_counter()
-        th, lu = job.specimen.thickness, (con.a1, con.a2, con.reference_length, con.unloading_factor)
         n_touch, worst, worst_c = compute_contact_forces(
-            self.ca, self.cb, self.cand_gap, self.moved, self.cand_amax, self.cand_fnmax, b.position, self.rot, b.velocity,
-            b.angular_velocity, b.radius, b.area, b.shape_ptr, b.shape_xy, th, *lu, con.friction,
+            self.ca, self.cb, self.cand_gap, self.moved, self.cand_amax, self.cand_fnmax, b.position, b.rot,
+            b.velocity, b.angular_velocity, b.radius, b.area, b.shape_ptr, b.shape_xy, th, *lu, con.friction,
             self.c_force, self.c_ta, self.c_tb, self.work)
         n_crack, worst_k_ratio, worst_k = compute_crack_contacts(
             self.cracked, f.ia, f.ib, f.contact_amax, f.contact_fnmax, f.fres, f.fres_pending, b.position,
-            self.rot, b.velocity, b.angular_velocity, b.radius, b.area, b.shape_ptr, b.shape_xy, th, *lu,
+            b.rot, b.velocity, b.angular_velocity, b.radius, b.area, b.shape_ptr, b.shape_xy, th, *lu,
             con.friction, self.pair_force, self.pair_ta, self.pair_tb, self.work)
         self.n_touch = n_touch + n_crack
         if worst_k_ratio > worst:
             worst, worst_c = worst_k_ratio, -1 - worst_k
+        worst_p = 0.0
         if pl.active:
             worst_p = compute_platen_contacts(
-                b.n_owned, b.position, self.rot, b.velocity, b.angular_velocity, b.radius, b.area, b.shape_ptr,
-                b.shape_xy, self.bonded, pl.level, v_prev, vmid, self.amax_p, self.fnmax_p,
-                job.specimen.thickness, con.a1, con.a2, con.reference_length, con.unloading_factor, pl.friction,
-                dt, self.plat_force, self.plat_torque, self.plat_pwork, self.work)
-            self.block_platen_work += self.plat_pwork
-        else:
-            worst_p = 0.0
+                b.n_owned, b.position, b.rot, b.velocity, b.angular_velocity, b.radius, b.area, b.shape_ptr,
+                b.shape_xy, self.bonded, pl.level, v_prev, vmid, b.amax_p, b.fnmax_p, th, *lu, pl.friction, dt,
+                self.plat_force, self.plat_torque, self.plat_pwork, self.work)
+            b.platen_work[:b.n_owned] += self.plat_pwork[:b.n_owned]
         t3 = time.perf_counter()
-        gather_forces(b.n_owned, *self.adj, f.mode, self.pair_force, self.pair_ta, self.pair_tb, *self.cadj, self.c_force,
-                      self.c_ta, self.c_tb, self.plat_force, self.plat_torque, self.force, self.torque,
+        gather_forces(b.n_owned, *self.adj, f.mode, self.pair_force, self.pair_ta, self.pair_tb, *self.cadj,
+                      self.c_force, self.c_ta, self.c_tb, self.plat_force, self.plat_torque, self.force, self.torque,
                       self.force_c, self.torque_c)
         g = job.solver.gravity
         dmax = integrate_central_difference(
-            b.n_owned, b.fixed, b.mass, b.inertia, b.radius, self.force, self.torque, self.force_c,
-            self.torque_c, g[0], g[1], m.alpha, dt, b.position, b.angle, self.rot, b.velocity, b.angular_velocity,
-            self.ref_position, self.ref_angle, self.moved, self.e_damping, self.w_gravity, self.w_contact)
+            b.n_owned, b.fixed, b.mass, b.inertia, b.radius, self.force, self.torque, self.force_c, self.torque_c,
+            g[0], g[1], m.alpha, dt, b.position, b.angle, b.rot, b.velocity, b.angular_velocity,
+            self.ref_position, self.ref_angle, self.moved, b.e_damping, b.w_gravity, b.w_contact)
         pl.level += dt * v_next
         pl.velocity[:] = v_next
         self.time = t_now + dt
@@ -235,28 +310,41 @@ class Simulation:
         timers["interfaces"] += t2 - t1
         timers["contacts"] += t3 - t2
         timers["integration"] += t4 - t3
-        # checks
-        if not math.isfinite(dmax):
-            bad = np.nonzero(~np.isfinite(b.position).all(axis=1) | ~np.isfinite(b.angle))[0]
-            raise SimulationError(f"step {self.step_count}: the state of block(s) "
-                                  f"{', '.join(str(int(b.gid[i])) for i in bad[:10])} is no longer finite "
-                                  f"(time step {dt:.3g} s too large?)")
-        if max(worst, worst_p) > job.solver.max_overlap:
-            if worst >= worst_p and worst_c >= 0:
-                names = f"blocks {int(b.gid[self.ca[worst_c]])} and {int(b.gid[self.cb[worst_c]])}"
-            elif worst >= worst_p:
-                k = -1 - worst_c
-                names = f"blocks {int(f.gid_a[k])} and {int(f.gid_b[k])} (cracked interface {int(f.gid[k])})"
-            else:
-                names = "a block and a platen"
-            raise SimulationError(f"step {self.step_count}: {names} overlap by {max(worst, worst_p):.0%} of a "
-                                  f"block's area (limit [solver] max_overlap = {job.solver.max_overlap}); "
-                                  "the run is blowing up or loading too fast")
-        if global_max(self.comm, dmax) > 0.5 * self.skin:
-            self.rebuild_candidates()
+        self.check_and_rebuild(dmax, worst, worst_c, worst_p)
+
+    def check_and_rebuild(self, dmax, worst, worst_c, worst_p):
+        """Blow-up checks and the rebuild decision, agreed by every rank in one reduction."""
+        b, f = self.model.blocks, self.model.ifaces
+        bad = 0.0 if math.isfinite(dmax) else 1.0
+        ratio = max(worst, worst_p)
+        flags = global_max_array(self.comm, np.array([bad, ratio, dmax if bad == 0.0 else 0.0]))
+        limit = self.job.solver.max_overlap
+        if flags[0] > 0 or flags[1] > limit:
+            msg = ""
+            if bad:
+                idx = np.nonzero(~np.isfinite(b.position[:b.n_owned]).all(axis=1)
+                                 | ~np.isfinite(b.angle[:b.n_owned]))[0]
+                msg = (f"step {self.step_count}: the state of block(s) "
+                       f"{', '.join(str(int(b.gid[i])) for i in idx[:10])} is no longer finite "
+                       f"(time step {self.model.dt:.3g} s too large?)")
+            elif ratio > limit and ratio == flags[1]:
+                if worst >= worst_p and worst_c >= 0:
+                    names = f"blocks {int(b.gid[self.ca[worst_c]])} and {int(b.gid[self.cb[worst_c]])}"
+                elif worst >= worst_p:
+                    k = -1 - worst_c
+                    names = f"blocks {int(f.gid_a[k])} and {int(f.gid_b[k])} (cracked interface {int(f.gid[k])})"
+                else:
+                    names = "a block and a platen"
+                msg = (f"step {self.step_count}: {names} overlap by {ratio:.0%} of a block's area (limit "
+                       f"[solver] max_overlap = {limit}); the run is blowing up or loading too fast")
+            msgs = [msg] if self.comm is None else self.comm.allgather(msg)
+            raise SimulationError(next(x for x in msgs if x) if any(msgs) else f"step {self.step_count}: blow-up")
+        if flags[2] > 0.5 * self.skin:
+            self.rebuild()
 
     # ----------------------------------------------------------------- events
     def record_failures(self, n_new):
+        """Turn this step's spring failures into events (on the rank that owns block A)."""
         m = self.model
         b, f = m.blocks, m.ifaces
         it = np.empty(n_new, dtype=np.int64)
@@ -272,19 +360,22 @@ class Simulation:
         cracked = sorted(set(int(k) for k in it if f.failed[k] == all_mask))
         if cracked:
             self.cracked = np.concatenate([self.cracked, np.array(cracked, dtype=np.int64)])
+        no = b.n_owned
         for j in range(cnt):
-            for key, val in zip(("step", "time", "interface", "spring", "x", "y", "mode", "kind"),
-                                (step, t, int(f.gid[it[j]]), int(sp[j]), xy[j, 0], xy[j, 1], int(sh[j]), 0)):
+            if f.ia[it[j]] >= no:
+                continue
+            for key, val in zip(EVENT_KEYS, (step, t, int(f.gid[it[j]]), int(sp[j]), xy[j, 0], xy[j, 1],
+                                             int(sh[j]), 0)):
                 ev[key].append(val)
         for k in cracked:
             a = f.ia[k]
+            if a >= no:
+                continue
             c, s = math.cos(b.angle[a]), math.sin(b.angle[a])
             x = b.position[a, 0] + c * f.rho_a[k, 0] - s * f.rho_a[k, 1]
             y = b.position[a, 1] + s * f.rho_a[k, 0] + c * f.rho_a[k, 1]
-            for key, val in zip(("step", "time", "interface", "spring", "x", "y", "mode", "kind"),
-                                (step, t, int(f.gid[k]), -1, x, y, 1 if f.mode[k] == 3 else 0, 1)):
+            for key, val in zip(EVENT_KEYS, (step, t, int(f.gid[k]), -1, x, y, 1 if f.mode[k] == 3 else 0, 1)):
                 ev[key].append(val)
-        self.n_events += cnt + len(cracked)
 
     # ----------------------------------------------------------------- sampling
     def sample(self) -> dict:
@@ -293,20 +384,22 @@ class Simulation:
         b, f, pl = m.blocks, m.ifaces, m.platens
         no = b.n_owned
         kinetic_energy(no, b.mass, b.inertia, b.velocity, b.angular_velocity, self.ke)
-        owned_pair = f.ia < no
+        canon = self.canonical
         bond_fy = [-self.pair_force[idx, 1] for idx in self.platen_iface]
         bond_fx = [-self.pair_force[idx, 0] for idx in self.platen_iface]
         all_mask = (1 << self.nsp) - 1
-        failed_springs = _popcount(f.failed[owned_pair]).astype(float)
+        touching = float(np.count_nonzero((self.cand_amax > 0) & (self.ca < no))
+                         + np.count_nonzero((f.contact_amax[self.cracked] > 0) & canon[self.cracked]))
         cols = [
-            self.ke[:no], self.pair_energy[owned_pair], self.e_damping[:no], self.fracture_energy[owned_pair],
-            self.w_contact[:no], self.block_platen_work[:no], self.iface_platen_work[owned_pair],
-            self.w_gravity[:no], self.plat_force[:no, 1], bond_fy[0], self.plat_force[:no, 3], bond_fy[1],
-            self.plat_force[:no, 0], bond_fx[0], self.plat_force[:no, 2], bond_fx[1], failed_springs,
-            (f.failed[owned_pair] == all_mask).astype(float),
+            self.ke[:no], self.pair_energy[canon], b.e_damping[:no], f.fracture_energy[canon],
+            b.w_contact[:no], b.platen_work[:no], f.platen_work[canon],
+            b.w_gravity[:no], self.plat_force[:no, 1], bond_fy[0], self.plat_force[:no, 3], bond_fy[1],
+            self.plat_force[:no, 0], bond_fx[0], self.plat_force[:no, 2], bond_fx[1],
+            _popcount(f.failed[canon]).astype(float), (f.failed[canon] == all_mask).astype(float),
+            np.array([touching]),
         ]
         (ke, e_el, e_damp, e_frac, w_c, w_pc, w_pb, w_g, fyb_c, fyb_b, fyt_c, fyt_b, fxb_c, fxb_b, fxt_c, fxt_b,
-         nfail, ncrack) = exact_sums(self.comm, cols)
+         nfail, ncrack, ntouch) = exact_sums(self.comm, cols)
         platen_work = w_pc + w_pb
         contact_energy = w_pc - w_c
         dissipated = e_damp + e_frac + contact_energy
@@ -323,7 +416,7 @@ class Simulation:
                     dissipated_energy=dissipated, damping_energy=e_damp, fracture_energy=e_frac,
                     contact_energy=contact_energy, platen_work=platen_work, gravity_work=w_g,
                     energy_error=err if w_in != 0 else 0.0, failed_springs=nfail, cracked_interfaces=ncrack,
-                    contacts=float(self.n_touch))
+                    contacts=ntouch)
 
     # ----------------------------------------------------------------- the run
     def run(self):
@@ -384,16 +477,81 @@ class Simulation:
         return ""
 
     # ----------------------------------------------------------------- results
-    def gathered_state(self):
-        """(gid, position, angle, velocity, angular_velocity) of all blocks sorted by gid, on every rank."""
+    def _gather(self, parts, root_only):
+        if self.comm is None:
+            return parts
+        allp = self.comm.gather(parts, root=0) if root_only else self.comm.allgather(parts)
+        if allp is None:
+            return None
+        return tuple(np.concatenate([p[i] for p in allp]) for i in range(len(parts)))
+
+    def gathered_state(self, root_only=False):
+        """(gid, position, angle, velocity, angular_velocity) of all blocks, sorted by gid.
+
+        Collective; with ``root_only`` only rank 0 gets the arrays (others get None)."""
         b = self.model.blocks
         no = b.n_owned
-        parts = (b.gid[:no], b.position[:no], b.angle[:no], b.velocity[:no], b.angular_velocity[:no])
-        if self.size > 1:
-            allp = self.comm.allgather(parts)
-            parts = tuple(np.concatenate([p[i] for p in allp]) for i in range(5))
+        parts = self._gather((b.gid[:no], b.position[:no], b.angle[:no], b.velocity[:no],
+                              b.angular_velocity[:no]), root_only)
+        if parts is None:
+            return None
         order = np.argsort(parts[0], kind="stable")
         return tuple(p[order] for p in parts)
+
+    def gathered_interfaces(self, root_only=True):
+        """(gid, mode, failed) of all interfaces, sorted by gid (collective)."""
+        f = self.model.ifaces
+        c = self.canonical
+        parts = self._gather((f.gid[c], f.mode[c], f.failed[c]), root_only)
+        if parts is None:
+            return None
+        order = np.argsort(parts[0], kind="stable")
+        return tuple(p[order] for p in parts)
+
+    def gathered_events(self, start: int, root_only=True):
+        """Events recorded since index ``start`` of this rank's list, from all ranks, in
+        canonical order (step, interface, kind, spring). Returns (dict, new start)."""
+        ev = self.events
+        n = len(ev["step"])
+        parts = tuple(np.asarray(ev[k][start:n], dtype=EVENT_TYPES[k]) for k in EVENT_KEYS)
+        parts = self._gather(parts, root_only)
+        if parts is None:
+            return None, n
+        order = np.lexsort((parts[3], parts[7], parts[2], parts[0]))
+        return {k: p[order] for k, p in zip(EVENT_KEYS, parts)}, n
+
+    def gathered_static(self):
+        """Static block and interface data for results.h5, sorted by gid, on rank 0 (collective)."""
+        b, f = self.model.blocks, self.model.ifaces
+        no = b.n_owned
+        rec = take_blocks(b, np.arange(no))
+        c = self.canonical
+        parts = (rec["gid"], rec["shape_count"], rec["shape_xy"], rec["mass"], rec["inertia"], rec["area"],
+                 rec["fixed"], rec["position"], f.gid[c], f.gid_a[c], f.gid_b[c], f.length[c], f.width[c], f.kn[c],
+                 f.ks[c])
+        if self.comm is not None:
+            allp = self.comm.gather(parts, root=0)
+            if allp is None:
+                return None
+        else:
+            allp = [parts]
+        gid = np.concatenate([p[0] for p in allp])
+        counts = np.concatenate([p[1] for p in allp])
+        shapes = [s for p in allp for s in np.split(p[2], np.cumsum(p[1])[:-1])] if len(gid) else []
+        order = np.argsort(gid, kind="stable")
+        ptr = np.zeros(len(gid) + 1, dtype=np.int64)
+        np.cumsum(counts[order], out=ptr[1:])
+        blocks = {"block_id": gid[order], "shape_ptr": ptr,
+                  "shape_xy": np.vstack([shapes[i] for i in order]) if len(gid) else np.zeros((0, 2))}
+        for name, j in (("mass", 3), ("inertia", 4), ("area", 5), ("fixed", 6), ("initial_position", 7)):
+            blocks[name] = np.concatenate([p[j] for p in allp])[order]
+        fg = np.concatenate([p[8] for p in allp])
+        fo = np.argsort(fg, kind="stable")
+        ifaces = {}
+        for name, j in (("interface_id", 8), ("block_a", 9), ("block_b", 10), ("length", 11), ("width", 12),
+                        ("kn", 13), ("ks", 14)):
+            ifaces[name] = np.concatenate([p[j] for p in allp])[fo]
+        return blocks, ifaces
 
     def state_sha256(self) -> str:
         gid, pos, ang, vel, om = self.gathered_state()

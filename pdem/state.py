@@ -31,6 +31,7 @@ class Blocks:
     gid: np.ndarray  # (n,) int64
     position: np.ndarray  # (n, 2) [m], centroid
     angle: np.ndarray  # (n,) [rad]
+    rot: np.ndarray  # (n, 2) (cos, sin) of angle, as computed by the integrator
     velocity: np.ndarray  # (n, 2) [m/s] at the last half step
     angular_velocity: np.ndarray  # (n,) [rad/s] at the last half step
     mass: np.ndarray  # (n,) [kg]
@@ -40,6 +41,12 @@ class Blocks:
     fixed: np.ndarray  # (n,) int8
     shape_ptr: np.ndarray  # (n+1,) int64
     shape_xy: np.ndarray  # (m, 2) [m]
+    e_damping: np.ndarray  # (n,) [J] energy lost to damping so far
+    w_gravity: np.ndarray  # (n,) [J] work of gravity so far
+    w_contact: np.ndarray  # (n,) [J] work of contact forces on the block so far
+    platen_work: np.ndarray  # (n,) [J] work of platen contacts on the block so far
+    amax_p: np.ndarray  # (n, 2) [m^2] A_max of the contact with the bottom / top platen
+    fnmax_p: np.ndarray  # (n, 2) [N] Fn_max of that contact
     n_owned: int
     n_ghost: int = 0
 
@@ -69,6 +76,8 @@ class Interfaces:
     fres_pending: np.ndarray  # (k,) int8: 1 until the first contact evaluation after cracking
     contact_amax: np.ndarray  # (k,) [m^2] A_max of the contact of a cracked interface
     contact_fnmax: np.ndarray  # (k,) [N] Fn_max of that contact
+    fracture_energy: np.ndarray  # (k,) [J] elastic energy released by its failed springs
+    platen_work: np.ndarray  # (k,) [J] work done by a platen through this bond so far
 
     @property
     def n(self) -> int:
@@ -103,9 +112,12 @@ def build_blocks(asm, job) -> Blocks:
     np.maximum.at(radius, owner, np.hypot(shape_xy[:, 0], shape_xy[:, 1]))
     return Blocks(
         gid=np.arange(n, dtype=np.int64), position=asm.centroid.copy(), angle=np.zeros(n),
+        rot=np.column_stack([np.ones(n), np.zeros(n)]),
         velocity=np.zeros((n, 2)), angular_velocity=np.zeros(n),
         mass=rho * t * asm.area, inertia=rho * t * asm.polar_moment, radius=radius, area=asm.area.copy(),
-        fixed=asm.fixed.astype(np.int8).copy(), shape_ptr=asm.vert_ptr.copy(), shape_xy=shape_xy, n_owned=n)
+        fixed=asm.fixed.astype(np.int8).copy(), shape_ptr=asm.vert_ptr.copy(), shape_xy=shape_xy,
+        e_damping=np.zeros(n), w_gravity=np.zeros(n), w_contact=np.zeros(n), platen_work=np.zeros(n),
+        amax_p=np.zeros((n, 2)), fnmax_p=np.zeros((n, 2)), n_owned=n)
 
 
 def build_interfaces(asm, job, platen_edges=None) -> Interfaces:
@@ -148,4 +160,98 @@ def build_interfaces(asm, job, platen_edges=None) -> Interfaces:
         rho_a=cat(2), rho_b=cat(3), tangent=geo_cat["tangent"], length=length, width=width, kn=kn, ks=ks,
         breakable=cat(5), failed=np.zeros(k, dtype=np.int32), mode=np.zeros(k, dtype=np.int8),
         fres=np.zeros(k), fres_pending=np.zeros(k, dtype=np.int8), contact_amax=np.zeros(k),
-        contact_fnmax=np.zeros(k))
+        contact_fnmax=np.zeros(k), fracture_energy=np.zeros(k), platen_work=np.zeros(k))
+
+
+# ---------------------------------------------------------------------- records
+# Persistent per-block and per-interface arrays: what migrates with a block, what a
+# checkpoint holds. Everything else is derived or scratch and rebuilt locally.
+BLOCK_ARRAYS = ("gid", "position", "angle", "rot", "velocity", "angular_velocity", "mass", "inertia", "radius", "area",
+                "fixed", "e_damping", "w_gravity", "w_contact", "platen_work", "amax_p", "fnmax_p")
+IFACE_ARRAYS = ("gid", "gid_a", "gid_b", "rho_a", "rho_b", "tangent", "length", "width", "kn", "ks", "breakable",
+                "failed", "mode", "fres", "fres_pending", "contact_amax", "contact_fnmax", "fracture_energy",
+                "platen_work")
+
+
+def take_blocks(b: Blocks, idx) -> dict:
+    """The records of blocks ``idx`` (local indices) as a dict of arrays."""
+    idx = np.asarray(idx, dtype=np.int64)
+    rec = {name: getattr(b, name)[idx] for name in BLOCK_ARRAYS}
+    counts = np.diff(b.shape_ptr)[idx]
+    rec["shape_count"] = counts
+    if len(idx):
+        seg = np.concatenate([np.arange(b.shape_ptr[i], b.shape_ptr[i + 1]) for i in idx])
+    else:
+        seg = np.zeros(0, dtype=np.int64)
+    rec["shape_xy"] = b.shape_xy[seg].reshape(-1, 2)
+    return rec
+
+
+def blocks_from_records(owned: list, ghosts: list) -> Blocks:
+    """Blocks from record dicts: owned first, then ghosts, each sorted by gid."""
+    parts = []
+    counts = []
+    for group in (owned, ghosts):
+        recs = [r for r in group if len(r["gid"])]
+        if recs:
+            cat = {k: np.concatenate([r[k] for r in recs]) for k in BLOCK_ARRAYS + ("shape_count",)}
+            shapes = [np.split(r["shape_xy"], np.cumsum(r["shape_count"])[:-1]) for r in recs]
+            shapes = [s for group_shapes in shapes for s in group_shapes]
+            order = np.argsort(cat["gid"], kind="stable")
+            cat = {k: v[order] for k, v in cat.items()}
+            cat["shape_xy"] = [shapes[i] for i in order]
+        else:
+            cat = None
+        parts.append(cat)
+        counts.append(0 if cat is None else len(cat["gid"]))
+    live = [p for p in parts if p is not None]
+    if not live:
+        arrs = {k: np.zeros((0, 2) if k in ("position", "rot", "velocity", "amax_p", "fnmax_p") else 0,
+                            dtype=np.int64 if k == "gid" else np.int8 if k == "fixed" else float)
+                for k in BLOCK_ARRAYS}
+        ptr = np.zeros(1, dtype=np.int64)
+        xy = np.zeros((0, 2))
+    else:
+        arrs = {k: np.concatenate([p[k] for p in live]) for k in BLOCK_ARRAYS}
+        cnt = np.concatenate([p["shape_count"] for p in live])
+        ptr = np.zeros(len(cnt) + 1, dtype=np.int64)
+        np.cumsum(cnt, out=ptr[1:])
+        xy = np.vstack([s for p in live for s in p["shape_xy"]])
+    return Blocks(**arrs, shape_ptr=ptr, shape_xy=np.ascontiguousarray(xy), n_owned=counts[0], n_ghost=counts[1])
+
+
+def take_ifaces(f: Interfaces, idx) -> dict:
+    idx = np.asarray(idx, dtype=np.int64)
+    return {name: getattr(f, name)[idx] for name in IFACE_ARRAYS}
+
+
+def ifaces_from_records(recs: list, local_gid: np.ndarray) -> Interfaces:
+    """Interfaces from record dicts, deduplicated and sorted by gid; ia/ib index ``local_gid``.
+
+    ``local_gid`` are the gids of the local blocks in local order (owned sorted, then ghosts
+    sorted).
+    """
+    recs = [r for r in recs if len(r["gid"])]
+    if recs:
+        cat = {k: np.concatenate([r[k] for r in recs]) for k in IFACE_ARRAYS}
+        _, first = np.unique(cat["gid"], return_index=True)
+        cat = {k: np.ascontiguousarray(v[first]) for k, v in cat.items()}
+    else:
+        cat = {k: np.zeros((0, 2) if k in ("rho_a", "rho_b", "tangent") else 0,
+                           dtype=np.int64 if k in ("gid", "gid_a", "gid_b") else
+                           np.int8 if k in ("breakable", "mode", "fres_pending") else
+                           np.int32 if k == "failed" else float) for k in IFACE_ARRAYS}
+    return Interfaces(ia=local_index(local_gid, cat["gid_a"]),
+                      ib=np.where(cat["gid_b"] >= 0, local_index(local_gid, np.maximum(cat["gid_b"], 0)),
+                                  cat["gid_b"]), **cat)
+
+
+def local_index(local_gid: np.ndarray, gids: np.ndarray) -> np.ndarray:
+    """Local indices of ``gids`` (all of which must be local)."""
+    order = np.argsort(local_gid, kind="stable")
+    pos = np.searchsorted(local_gid[order], gids)
+    pos = np.minimum(pos, max(len(order) - 1, 0))
+    if len(gids) and (len(order) == 0 or np.any(local_gid[order][pos] != gids)):
+        missing = gids[(len(order) == 0) | (local_gid[order][pos] != gids)]
+        raise RuntimeError(f"block {int(missing[0])} is needed by an interface but is not on this rank")
+    return order[pos].astype(np.int64) if len(gids) else np.zeros(0, dtype=np.int64)

@@ -65,3 +65,13 @@ def global_min(comm, value: float) -> float:
         return value
     from mpi4py import MPI
     return comm.allreduce(value, op=MPI.MIN)
+
+
+def global_max_array(comm, values: np.ndarray) -> np.ndarray:
+    """Element-wise maximum over ranks of a small float array (one collective)."""
+    if comm is None or comm.size == 1:
+        return values
+    from mpi4py import MPI
+    out = np.empty_like(values)
+    comm.Allreduce(values, out, op=MPI.MAX)
+    return out

@@ -1,0 +1,213 @@
+"""Strip decomposition: ownership, redistribution at rebuilds, and the per-step halo exchange.
+
+The specimen is cut into P strips along one axis (default: its longest dimension). At a
+rebuild (the same step on every rank: when some block has moved half a Verlet skin), the
+owner of every block is the strip that holds its centroid, and `redistribute` moves each
+block, with its accumulators, to its owner; it also sends a copy to every rank whose
+strip lies within the halo width H = 2 r_max + skin of the centroid (a ghost there). An
+interface travels with the blocks it joins: its canonical copy (on the owner of its
+lower-gid block A) goes to the owners of A and B; the same for the history of touching
+contacts. Between rebuilds no block moves more than skin / 2, so every pair that can
+interact has both blocks on each rank that owns one of them.
+
+Pairs that cross a strip boundary are computed on both ranks from bitwise-identical
+copies (each rank applies only the force on its own block): no reverse message, and a
+spring that fails on one rank fails on the other at the same step.
+
+Every step, `exchange_ghosts` sends each neighbour the current state of the blocks that
+are ghosts there, in one packed buffer (x, y, angle, cos, sin, vx, vy, omega, moved),
+ordered by gid on both sides.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InputError
+from ..state import blocks_from_records, ifaces_from_records, take_blocks, take_ifaces
+
+TAG_GHOSTS = 11
+GHOST_WIDTH = 9
+
+
+def choose_axis(width: float, height: float, axis: str) -> int:
+    if axis == "x":
+        return 0
+    if axis == "y":
+        return 1
+    return 0 if width >= height else 1
+
+
+def balanced_cuts(coord: np.ndarray, weight: np.ndarray, n: int) -> np.ndarray:
+    """n-1 cut positions that give each strip about the same total weight."""
+    if n == 1 or len(coord) == 0:
+        return np.zeros(0)
+    order = np.argsort(coord, kind="stable")
+    c = coord[order]
+    w = np.cumsum(weight[order])
+    targets = w[-1] * np.arange(1, n) / n
+    idx = np.searchsorted(w, targets)
+    idx = np.clip(idx, 0, len(c) - 2)
+    return 0.5 * (c[idx] + c[idx + 1])
+
+
+class Strips:
+    """Cut positions along one axis; strip r is [cuts[r-1], cuts[r]) (unbounded at the ends)."""
+
+    def __init__(self, comm, axis: int, cuts: np.ndarray, halo: float):
+        self.comm = comm
+        self.size = 1 if comm is None else comm.size
+        self.rank = 0 if comm is None else comm.rank
+        self.axis = axis
+        self.cuts = np.asarray(cuts, dtype=float)
+        self.halo = halo
+        self.send_idx = {}
+        self.recv_slices = {}
+        self.bytes_per_step = 0
+
+    def owner_of(self, coord: np.ndarray) -> np.ndarray:
+        return np.searchsorted(self.cuts, coord, side="right").astype(np.int64)
+
+    def lo_hi(self, r: int):
+        lo = -np.inf if r == 0 else self.cuts[r - 1]
+        hi = np.inf if r == self.size - 1 else self.cuts[r]
+        return lo, hi
+
+    def check_widths(self, source: str, lo: float, hi: float):
+        """Refuse strips narrower than the halo (ghosts come from the two neighbours only).
+
+        ``lo``, ``hi``: the extent of the block centroids along the axis."""
+        if self.size == 1:
+            return
+        edges = np.concatenate([[lo], self.cuts, [hi]])
+        widths = np.diff(edges)
+        if widths.min() < self.halo:
+            usable = max(1, int((hi - lo) / self.halo))
+            raise InputError(f"{source}: {self.size} strips are too narrow for the halo width {self.halo:.3g} m "
+                             f"(narrowest strip {widths.min():.3g} m); use at most {usable} ranks for this specimen")
+
+    def ghost_targets(self, coord: float, owner: int):
+        """Ranks (other than the owner) whose strip lies within the halo of a centroid."""
+        out = []
+        for q in (owner - 1, owner + 1):
+            if 0 <= q < self.size:
+                lo, hi = self.lo_hi(q)
+                if lo - self.halo <= coord < hi + self.halo:
+                    out.append(q)
+        return out
+
+    # ------------------------------------------------------------------ rebuild
+    def redistribute(self, blocks, ifaces, contact_records):
+        """New (blocks, ifaces, contact history) after moving everything to its owner.
+
+        ``contact_records`` = (keys, amax, fnmax) of touching candidate pairs whose block A
+        is owned here. Collective.
+        """
+        b, f = blocks, ifaces
+        no = b.n_owned
+        ax = self.axis
+        owner = self.owner_of(b.position[:, ax])  # for owned and ghost blocks
+        # 1. owned blocks -> owner (as owned) and neighbours within the halo (as ghosts)
+        dest_owned = [[] for _ in range(self.size)]
+        dest_ghost = [[] for _ in range(self.size)]
+        for i in range(no):
+            q = int(owner[i])
+            dest_owned[q].append(i)
+            for g in self.ghost_targets(b.position[i, ax], q):
+                dest_ghost[g].append(i)
+        # 2. canonical interfaces (A owned here) -> owners of A and B
+        canon = np.nonzero(f.ia < no)[0]
+        dest_if = [[] for _ in range(self.size)]
+        for k in canon:
+            qa = int(owner[f.ia[k]])
+            dest_if[qa].append(k)
+            if f.ib[k] >= 0:
+                qb = int(owner[f.ib[k]])
+                if qb != qa:
+                    dest_if[qb].append(k)
+        # 3. contact history -> owners of A and B (keys encode gids; owners from local positions)
+        keys, amax, fnmax, ga, gb = contact_records
+        dest_c = [[] for _ in range(self.size)]
+        if len(keys):
+            from ..state import local_index
+            la = local_index(b.gid, ga)
+            lb = local_index(b.gid, gb)
+            for j in range(len(keys)):
+                qa, qb = int(owner[la[j]]), int(owner[lb[j]])
+                dest_c[qa].append(j)
+                if qb != qa:
+                    dest_c[qb].append(j)
+        send = []
+        for q in range(self.size):
+            cj = np.array(dest_c[q], dtype=np.int64)
+            send.append((take_blocks(b, dest_owned[q]), take_blocks(b, dest_ghost[q]),
+                         take_ifaces(f, dest_if[q]), (keys[cj], amax[cj], fnmax[cj], ga[cj], gb[cj])))
+        recv = self.comm.alltoall(send) if self.size > 1 else send
+        nb = blocks_from_records([r[0] for r in recv], [r[1] for r in recv])
+        nf = ifaces_from_records([r[2] for r in recv], nb.gid)
+        ck = [r[3] for r in recv]
+        hist = tuple(np.concatenate([c[i] for c in ck]) for i in range(5))
+        if len(hist[0]):
+            _, first = np.unique(hist[0], return_index=True)
+            hist = tuple(h[first] for h in hist)
+        self.plan_exchange(nb)
+        return nb, nf, hist
+
+    def plan_exchange(self, b):
+        """Who gets which of my owned blocks as ghosts, and where each neighbour's ghosts land."""
+        ax = self.axis
+        no = b.n_owned
+        self.send_idx = {}
+        for i in range(no):
+            for g in self.ghost_targets(b.position[i, ax], self.rank):
+                self.send_idx.setdefault(g, []).append(i)
+        self.send_idx = {q: np.array(v, dtype=np.int64) for q, v in self.send_idx.items()}
+        owner = self.owner_of(b.position[no:, ax])
+        self.recv_slices = {}
+        for q in np.unique(owner):
+            idx = no + np.nonzero(owner == q)[0]
+            self.recv_slices[int(q)] = idx  # ghosts are sorted by gid, as the sender's list
+        peers = sorted(set(self.send_idx) | set(self.recv_slices))
+        self.peers = peers
+        self.send_buf = {q: np.empty((len(self.send_idx.get(q, [])), GHOST_WIDTH)) for q in peers}
+        self.recv_buf = {q: np.empty((len(self.recv_slices.get(q, [])), GHOST_WIDTH)) for q in peers}
+        self.bytes_per_step = sum(v.nbytes for v in self.send_buf.values())
+
+    # ------------------------------------------------------------------ every step
+    def exchange_ghosts(self, b, rot, moved):
+        if self.size == 1 or not self.peers:
+            return
+        from mpi4py import MPI
+        reqs = []
+        for q in self.peers:
+            buf = self.recv_buf[q]
+            reqs.append(self.comm.Irecv([buf, MPI.DOUBLE], source=q, tag=TAG_GHOSTS))
+        for q in self.peers:
+            idx = self.send_idx.get(q)
+            buf = self.send_buf[q]
+            if idx is not None and len(idx):
+                _pack(buf, idx, b.position, b.angle, rot, b.velocity, b.angular_velocity, moved)
+            reqs.append(self.comm.Isend([buf, MPI.DOUBLE], dest=q, tag=TAG_GHOSTS))
+        MPI.Request.Waitall(reqs)
+        for q in self.peers:
+            idx = self.recv_slices.get(q)
+            if idx is not None and len(idx):
+                _unpack(self.recv_buf[q], idx, b.position, b.angle, rot, b.velocity, b.angular_velocity, moved)
+
+
+def _pack(buf, idx, position, angle, rot, velocity, omega, moved):
+    buf[:, 0:2] = position[idx]
+    buf[:, 2] = angle[idx]
+    buf[:, 3:5] = rot[idx]
+    buf[:, 5:7] = velocity[idx]
+    buf[:, 7] = omega[idx]
+    buf[:, 8] = moved[idx]
+
+
+def _unpack(buf, idx, position, angle, rot, velocity, omega, moved):
+    position[idx] = buf[:, 0:2]
+    angle[idx] = buf[:, 2]
+    rot[idx] = buf[:, 3:5]
+    velocity[idx] = buf[:, 5:7]
+    omega[idx] = buf[:, 7]
+    moved[idx] = buf[:, 8]

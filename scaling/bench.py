@@ -1,0 +1,115 @@
+"""Single-core speed of pdem: bonded-regime throughput and the paper job's wall time.
+
+    python -m scaling.bench [--blocks 40000] [--steps 300] [--repeats 5] [--paper-repeats 3]
+
+Bonded regime: a prism of the paper's proportions and block size, scaled to --blocks
+blocks, compressed at the paper job's strain rate (pre-peak: no spring has failed);
+the figure is the median over --repeats runs of --steps steps (JIT compiled beforehand).
+Paper job: `jobs/paper-compression-lubricated.toml` from the first step to complete
+failure (the run's own stop criterion), median of --paper-repeats runs, numba cache warm.
+Memory: peak resident set size of a process that builds and steps the --blocks specimen,
+divided by the block count, and the bytes of the state arrays per block.
+Results are printed and written to scaling/results/bench.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PAPER_JOB = os.path.join(ROOT, "jobs", "paper-compression-lubricated.toml")
+
+
+def bonded_job(n_blocks: int):
+    from pdem.config import load_job
+    area = 0.15 * 0.30 * n_blocks / 626.0  # keep the paper's block size
+    width = (area / 2.0) ** 0.5
+    return load_job(PAPER_JOB, overrides=[f"specimen.n_blocks={n_blocks}", f"specimen.width={width}",
+                                          f"specimen.height={2 * width}", "output.history_every=1000000",
+                                          "solver.max_steps=100000000"])
+
+
+def bench_bonded(n_blocks: int, steps: int, repeats: int) -> dict:
+    from pdem.simulation import Simulation
+    t0 = time.perf_counter()
+    sim = Simulation(bonded_job(n_blocks))
+    setup = time.perf_counter() - t0
+    for _ in range(3):
+        sim.step()
+    rates, phases = [], []
+    for _ in range(repeats):
+        sim.timers.clear()
+        t = time.perf_counter()
+        for _ in range(steps):
+            sim.step()
+        dt = time.perf_counter() - t
+        rates.append(n_blocks * steps / dt)
+        phases.append({k: v / steps for k, v in sim.timers.items()})
+    failed = int(sim.model.ifaces.failed.any())
+    state = sum(v.nbytes for v in vars(sim.model.blocks).values() if hasattr(v, "nbytes"))
+    state += sum(v.nbytes for v in vars(sim.model.ifaces).values() if hasattr(v, "nbytes"))
+    work = sum(v.nbytes for v in vars(sim).values() if hasattr(v, "nbytes"))
+    med = statistics.median(rates)
+    mid = phases[rates.index(sorted(rates)[len(rates) // 2])]
+    return {"n_blocks": n_blocks, "n_interfaces": int(sim.model.ifaces.n), "steps_per_run": steps,
+            "repeats": repeats, "block_steps_per_s_median": med, "block_steps_per_s_all": rates,
+            "time_per_step_s_by_phase": mid, "setup_s": setup, "any_spring_failed": bool(failed),
+            "array_bytes_per_block": (state + work) / n_blocks,
+            "peak_rss_bytes_per_block": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 / n_blocks}
+
+
+def bench_paper(repeats: int) -> dict:
+    walls, summaries = [], []
+    for r in range(repeats + 1):  # the first run warms the numba cache and is not counted
+        out = os.path.join(ROOT, "scaling", "runs", "paper")
+        t = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "pdem.cli", "run", PAPER_JOB, "--out", out, "--overwrite",
+                        "--quiet"], check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
+        wall = time.perf_counter() - t
+        s = json.load(open(os.path.join(out, "summary.json")))
+        if r:
+            walls.append(wall)
+            summaries.append(s)
+    s = summaries[-1]
+    return {"process_wall_s_median": statistics.median(walls), "process_wall_s_all": walls,
+            "run_wall_s_median": statistics.median(x["wall_s"] for x in summaries), "steps": s["steps"],
+            "stop_reason": s["stop_reason"], "peak_stress_Pa": s["peak_stress_Pa"],
+            "cracked_interfaces": s["cracked_interfaces"], "block_steps_per_s": s["block_steps_per_s"]}
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--blocks", type=int, default=40000)
+    p.add_argument("--steps", type=int, default=300)
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--paper-repeats", type=int, default=3)
+    p.add_argument("--out", default=os.path.join(ROOT, "scaling", "results", "bench.json"))
+    a = p.parse_args(argv)
+    res = {"machine": {"platform": platform.platform(), "processor": platform.processor(),
+                       "cpus": os.cpu_count(), "python": platform.python_version()},
+           "date": time.strftime("%Y-%m-%d %H:%M:%S")}
+    res["bonded"] = bench_bonded(a.blocks, a.steps, a.repeats)
+    b = res["bonded"]
+    print(f"bonded regime, {b['n_blocks']} blocks: {b['block_steps_per_s_median'] / 1e6:.2f} M block-steps/s "
+          f"(median of {a.repeats}), {b['peak_rss_bytes_per_block']:.0f} B peak RSS per block, "
+          f"{b['array_bytes_per_block']:.0f} B of arrays per block")
+    if a.paper_repeats:
+        res["paper"] = bench_paper(a.paper_repeats)
+        q = res["paper"]
+        print(f"paper job: {q['process_wall_s_median']:.1f} s per run (median of {a.paper_repeats}, whole process), "
+              f"{q['steps']} steps, stop: {q['stop_reason']}, peak {q['peak_stress_Pa'] / 1e6:.2f} MPa")
+    os.makedirs(os.path.dirname(a.out), exist_ok=True)
+    with open(a.out, "w") as fh:
+        json.dump(res, fh, indent=2)
+
+
+if __name__ == "__main__":
+    main()

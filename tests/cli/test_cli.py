@@ -1,0 +1,148 @@
+"""End-to-end: the real `pdem` command in a subprocess, with a timeout."""
+
+import json
+import os
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+JOB = os.path.join(ROOT, "jobs", "paper-compression-lubricated.toml")
+SMALL = ["--set", "specimen.n_blocks=150", "--set", "specimen.width=0.075", "--set", "specimen.height=0.15"]
+
+
+def pdem(*args, timeout=300, cwd=None):
+    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.run([sys.executable, "-m", "pdem.cli", *args], capture_output=True, text=True,
+                          timeout=timeout, env=env, cwd=cwd or ROOT)
+
+
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory):
+    out = str(tmp_path_factory.mktemp("run") / "out")
+    r = pdem("run", JOB, "--out", out, "--quiet", *SMALL)
+    assert r.returncode == 0, r.stderr
+    return out, r
+
+
+def test_run_writes_results_and_summary(small_run):
+    out, r = small_run
+    assert "peak" in r.stdout
+    s = json.load(open(os.path.join(out, "summary.json")))
+    for key in ("n_blocks", "n_interfaces", "n_ranks", "steps", "simulated_time_s", "wall_s", "block_steps_per_s",
+                "peak_stress_Pa", "strain_at_peak", "final_stress_Pa", "failed_springs", "cracked_interfaces",
+                "energy_balance_error", "state_sha256"):
+        assert key in s, key
+    assert s["n_blocks"] == 150 and s["n_ranks"] == 1
+    assert s["peak_stress_Pa"] > 1e6 and s["cracked_interfaces"] > 0
+    assert s["final_stress_Pa"] < 0.5 * s["peak_stress_Pa"]  # softened after the peak
+    assert abs(s["energy_balance_error"]) < 0.02
+    assert len(s["state_sha256"]) == 64
+    with h5py.File(os.path.join(out, "results.h5")) as h5:
+        hist = h5["history"]
+        for name in ("time", "platen_displacement", "strain", "stress", "force_top", "force_bottom",
+                     "kinetic_energy", "elastic_energy", "dissipated_energy", "platen_work", "failed_springs",
+                     "cracked_interfaces"):
+            assert hist[name].shape == hist["time"].shape and hist[name].shape[0] > 10
+        assert np.all(np.diff(hist["time"][()]) > 0)
+        assert np.isclose(hist["stress"][()].max(), s["peak_stress_Pa"])
+        ev = h5["events"]
+        n_spring = int(np.sum(ev["kind"][()] == 0))
+        n_crack = int(np.sum(ev["kind"][()] == 1))
+        assert n_spring == s["failed_springs"] and n_crack == s["cracked_interfaces"]
+        assert set(np.unique(ev["mode"][()])) <= {0, 1}
+        frames = sorted(h5["frames"])
+        assert len(frames) >= 2
+        last = h5["frames"][frames[-1]]
+        assert np.array_equal(last["block_id"][()], np.arange(150))
+        assert last["position"].shape == (150, 2)
+        assert last.attrs["step"] == s["steps"]
+        assert "[specimen]" in h5.attrs["config"]
+
+
+def test_info(small_run):
+    out, _ = small_run
+    r = pdem("info", out)
+    assert r.returncode == 0 and "peak_stress_Pa" in r.stdout and "state_sha256" in r.stdout
+
+
+def test_same_job_same_result(small_run, tmp_path):
+    out, _ = small_run
+    r = pdem("run", JOB, "--out", str(tmp_path / "again"), "--quiet", *SMALL)
+    assert r.returncode == 0, r.stderr
+    a = json.load(open(os.path.join(out, "summary.json")))
+    b = json.load(open(tmp_path / "again" / "summary.json"))
+    assert a["state_sha256"] == b["state_sha256"] and a["steps"] == b["steps"]
+
+
+def test_refuses_to_overwrite(small_run):
+    out, _ = small_run
+    r = pdem("run", JOB, "--out", out, "--quiet", *SMALL)
+    assert r.returncode == 2
+    assert "--overwrite" in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("text, expect", [
+    ("[material]\nyoung_modulus = -1.0\n", "[material] young_modulus = -1.0: must be > 0"),
+    ("[specimen]\nn_blok = 10\n", "[specimen] n_blok: unknown key"),
+    ("[loading]\ntest = 'shear'\n", "[loading] test = 'shear': expected one of"),
+    ("[loading]\ntest = 'tension'\nplatens = 'lubricated'\n", "a tension test needs bonded platens"),
+    ("[solver]\ngravity = [1.0]\n", "[solver] gravity = [1.0]: expected a list of two numbers"),
+    ("[nonsense]\nx = 1\n", "[nonsense]: unknown section"),
+    ("[specimen\n", "not valid TOML"),
+    ("[solver]\ntime_step = 1.0\n", "[solver] time_step = 1: above the stable limit"),
+])
+def test_bad_job_is_one_line_and_exit_2(tmp_path, text, expect):
+    job = tmp_path / "bad.toml"
+    job.write_text(text)
+    for cmd in (["validate", str(job)], ["run", str(job), "--out", str(tmp_path / "o"), "--quiet"]):
+        r = pdem(*cmd)
+        assert r.returncode == 2, (cmd, r.stderr)
+        assert "Traceback" not in r.stderr
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and expect in lines[0] and str(job) in lines[0], lines
+    assert not (tmp_path / "o" / "results.h5").exists()
+
+
+def test_every_error_at_once(tmp_path):
+    job = tmp_path / "bad.toml"
+    job.write_text("[material]\ndensity = 0\npoisson_ratio = 0.7\n[output]\nframes = 3\n")
+    r = pdem("validate", str(job))
+    assert r.returncode == 2
+    assert len(r.stderr.strip().splitlines()) == 3
+
+
+def test_missing_job_file(tmp_path):
+    r = pdem("run", str(tmp_path / "nope.toml"), "--quiet")
+    assert r.returncode == 2 and "no such job file" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_validate_ok():
+    r = pdem("validate", JOB)
+    assert r.returncode == 0 and "626 blocks" in r.stdout
+
+
+def test_blow_up_is_reported_and_results_kept(tmp_path):
+    out = tmp_path / "blow"
+    r = pdem("run", JOB, "--out", str(out), "--quiet", *SMALL, "--set", "solver.max_overlap=1e-6")
+    assert r.returncode == 3, r.stderr
+    assert "overlap" in r.stderr and "Traceback" not in r.stderr
+    s = json.load(open(out / "summary.json"))
+    assert s["stop_reason"] == "error" and "overlap" in s["error"]
+    with h5py.File(out / "results.h5") as h5:
+        assert h5["history"]["time"].shape[0] >= 1 and len(h5["frames"]) >= 1
+
+
+def test_tension_weaker_than_compression(small_run, tmp_path):
+    out, _ = small_run
+    comp = json.load(open(os.path.join(out, "summary.json")))
+    r = pdem("run", JOB, "--out", str(tmp_path / "t"), "--quiet", *SMALL, "--set", "loading.test='tension'",
+             "--set", "loading.platens='glued'")
+    assert r.returncode == 0, r.stderr
+    ten = json.load(open(tmp_path / "t" / "summary.json"))
+    assert 0 < ten["peak_stress_Pa"] < 0.5 * comp["peak_stress_Pa"]
+    assert ten["cracked_interfaces"] > 0
