@@ -86,8 +86,12 @@ def build_model(job, assembly=None) -> Model:
     a_ref = 0.01 * blocks.area
     k_contact = t * (con.a1 / l0 + 2.0 * con.a2 * a_ref / l0 ** 3) * 2.0 * blocks.radius
     omega2 += 2.0 * 2.0 * k_contact * (1.0 / blocks.mass + blocks.radius ** 2 / blocks.inertia)
-    dt_crit = float(2.0 / math.sqrt(omega2.max()))
+    wmax = float(omega2.max()) if len(omega2) else 0.0
+    dt_crit = 2.0 / math.sqrt(wmax) if wmax > 0 else math.inf
     if sol.time_step == "auto":
+        if not math.isfinite(dt_crit):
+            raise InputError(f"{job.source}: [solver] time_step = 'auto': this specimen has no bond and no contact "
+                             "stiffness to take a stable step from; give time_step a value")
         dt = sol.safety_factor * dt_crit
     else:
         dt = float(sol.time_step)

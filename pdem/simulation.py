@@ -63,6 +63,7 @@ class Simulation:
         self.rebalances = 0
         self.n_touch = 0
         self.n_global = len(m.blocks.gid)
+        self.e0 = None
         self.decompose()
         self.timers["setup"] += time.perf_counter() - t0
         self.peak_stress = 0.0
@@ -130,6 +131,10 @@ class Simulation:
         canon = f.ia < b.n_owned
         self.platen_iface = [np.nonzero((f.ib == -1 - p) & canon)[0] for p in (BOTTOM, TOP)]
         self.canonical = canon
+        no = b.n_owned
+        inner = (f.ia < no) & (f.ib < no)  # platen bonds (ib < 0) need no ghost either
+        self.if_inner = np.nonzero(inner)[0].astype(np.int64)
+        self.if_outer = np.nonzero(~inner)[0].astype(np.int64)
 
     def rebuild(self):
         """Verlet rebuild: move blocks to their owners (several ranks), then new candidates."""
@@ -231,6 +236,9 @@ class Simulation:
         np.add.at(ptr, blocks + 1, 1)
         np.cumsum(ptr, out=ptr)
         self.cadj = (ptr, pairs[order].astype(np.int64), sides[order])
+        inner = (ca < b.n_owned) & (cb < b.n_owned)
+        self.c_inner = np.nonzero(inner)[0].astype(np.int64)
+        self.c_outer = np.nonzero(~inner)[0].astype(np.int64)
         self.ref_position = b.position.copy()
         self.ref_angle = b.angle.copy()
         self.rebuilds += 1
@@ -262,29 +270,21 @@ class Simulation:
         vmid = 0.5 * (v_prev + v_next)
         th, lu = job.specimen.thickness, (con.a1, con.a2, con.reference_length, con.unloading_factor)
 
+        # interior pairs (both blocks owned) are computed while the ghost update is in flight
         t0 = time.perf_counter()
-        self.strips.exchange_ghosts(b, b.rot, self.moved)
+        reqs = self.strips.start_exchange(b, b.rot, self.moved)
         t1 = time.perf_counter()
-        n_new = compute_interface_forces(
-            f.ia, f.ib, f.rho_a, f.rho_b, f.tangent, f.width, f.kn, f.ks, f.breakable, f.failed, f.mode,
-            f.fres, f.fres_pending, b.position, b.rot, pl.level, vmid, self.nsp, th, mat.tensile_strength,
-            mat.cohesion, mat.friction, dt, self.pair_force, self.pair_ta, self.pair_tb, self.pair_energy,
-            self.pair_pwork, f.fracture_energy, self.new_failed, self.new_shear)
-        f.platen_work += self.pair_pwork
-        if n_new:
-            self.record_failures(n_new)
+        spring_args = (f.ia, f.ib, f.rho_a, f.rho_b, f.tangent, f.width, f.kn, f.ks, f.breakable, f.failed, f.mode,
+                       f.fres, f.fres_pending, b.position, b.rot, pl.level, vmid, self.nsp, th,
+                       mat.tensile_strength, mat.cohesion, mat.friction, dt, self.pair_force, self.pair_ta,
+                       self.pair_tb, self.pair_energy, self.pair_pwork, f.fracture_energy, self.new_failed,
+                       self.new_shear)
+        contact_args = (self.ca, self.cb, self.cand_gap, self.moved, self.cand_amax, self.cand_fnmax, b.position,
+                        b.rot, b.velocity, b.angular_velocity, b.radius, b.area, b.shape_ptr, b.shape_xy, th, *lu,
+                        con.friction, self.c_force, self.c_ta, self.c_tb, self.work)
+        n_new = compute_interface_forces(self.if_inner, *spring_args)
         t2 = time.perf_counter()
-        n_touch, worst, worst_c = compute_contact_forces(
-            self.ca, self.cb, self.cand_gap, self.moved, self.cand_amax, self.cand_fnmax, b.position, b.rot,
-            b.velocity, b.angular_velocity, b.radius, b.area, b.shape_ptr, b.shape_xy, th, *lu, con.friction,
-            self.c_force, self.c_ta, self.c_tb, self.work)
-        n_crack, worst_k_ratio, worst_k = compute_crack_contacts(
-            self.cracked, f.ia, f.ib, f.contact_amax, f.contact_fnmax, f.fres, f.fres_pending, b.position,
-            b.rot, b.velocity, b.angular_velocity, b.radius, b.area, b.shape_ptr, b.shape_xy, th, *lu,
-            con.friction, self.pair_force, self.pair_ta, self.pair_tb, self.work)
-        self.n_touch = n_touch + n_crack
-        if worst_k_ratio > worst:
-            worst, worst_c = worst_k_ratio, -1 - worst_k
+        n_touch, worst, worst_c = compute_contact_forces(self.c_inner, *contact_args)
         worst_p = 0.0
         if pl.active:
             worst_p = compute_platen_contacts(
@@ -293,6 +293,31 @@ class Simulation:
                 self.plat_force, self.plat_torque, self.plat_pwork, self.work)
             b.platen_work[:b.n_owned] += self.plat_pwork[:b.n_owned]
         t3 = time.perf_counter()
+        self.strips.finish_exchange(reqs, b, b.rot, self.moved)
+        t4 = time.perf_counter()
+        if len(self.if_outer):
+            n_new += compute_interface_forces(self.if_outer, *spring_args)
+        f.platen_work += self.pair_pwork
+        if n_new:
+            self.record_failures(n_new)
+        t5 = time.perf_counter()
+        if len(self.c_outer):
+            n2, w2, c2 = compute_contact_forces(self.c_outer, *contact_args)
+            n_touch += n2
+            if w2 > worst:
+                worst, worst_c = w2, c2
+        n_crack, worst_k_ratio, worst_k = compute_crack_contacts(
+            self.cracked, f.ia, f.ib, f.contact_amax, f.contact_fnmax, f.fres, f.fres_pending, b.position,
+            b.rot, b.velocity, b.angular_velocity, b.radius, b.area, b.shape_ptr, b.shape_xy, th, *lu,
+            con.friction, self.pair_force, self.pair_ta, self.pair_tb, self.work)
+        self.n_touch = n_touch + n_crack
+        if worst_k_ratio > worst:
+            worst, worst_c = worst_k_ratio, -1 - worst_k
+        t6 = time.perf_counter()
+        timers["ghosts"] += (t1 - t0) + (t4 - t3)
+        timers["interfaces"] += (t2 - t1) + (t5 - t4)
+        timers["contacts"] += (t3 - t2) + (t6 - t5)
+        t3 = time.perf_counter()
         gather_forces(b.n_owned, *self.adj, f.mode, self.pair_force, self.pair_ta, self.pair_tb, *self.cadj,
                       self.c_force, self.c_ta, self.c_tb, self.plat_force, self.plat_torque, self.force, self.torque,
                       self.force_c, self.torque_c)
@@ -300,16 +325,13 @@ class Simulation:
         dmax = integrate_central_difference(
             b.n_owned, b.fixed, b.mass, b.inertia, b.radius, self.force, self.torque, self.force_c, self.torque_c,
             g[0], g[1], m.alpha, dt, b.position, b.angle, b.rot, b.velocity, b.angular_velocity,
-            self.ref_position, self.ref_angle, self.moved, b.e_damping, b.w_gravity, b.w_contact)
+            self.ref_position, self.ref_angle, self.moved, b.e_damping, b.w_gravity, b.w_contact,
+            self.step_count == 0)
         pl.level += dt * v_next
         pl.velocity[:] = v_next
         self.time = t_now + dt
         self.step_count += 1
-        t4 = time.perf_counter()
-        timers["ghosts"] += t1 - t0
-        timers["interfaces"] += t2 - t1
-        timers["contacts"] += t3 - t2
-        timers["integration"] += t4 - t3
+        timers["integration"] += time.perf_counter() - t3
         self.check_and_rebuild(dmax, worst, worst_c, worst_p)
 
     def check_and_rebuild(self, dmax, worst, worst_c, worst_p):
@@ -404,7 +426,10 @@ class Simulation:
         contact_energy = w_pc - w_c
         dissipated = e_damp + e_frac + contact_energy
         w_in = platen_work + w_g
-        err = (w_in - ke - e_el - dissipated) / max(abs(platen_work) + abs(w_g), 1e-300)
+        if self.e0 is None:  # energy present at the start (initial velocities)
+            self.e0 = ke if self.step_count == 0 else 0.0
+        scale = abs(platen_work) + abs(w_g) + self.e0
+        err = (w_in + self.e0 - ke - e_el - dissipated) / scale if scale > 0 else 0.0
         force_bottom = (fyb_c + fyb_b)
         force_top = -(fyt_c + fyt_b)
         sign = m.load_sign if m.load_sign != 0 else 1.0
@@ -415,7 +440,7 @@ class Simulation:
                     shear_top=fxt_c + fxt_b, shear_bottom=fxb_c + fxb_b, kinetic_energy=ke, elastic_energy=e_el,
                     dissipated_energy=dissipated, damping_energy=e_damp, fracture_energy=e_frac,
                     contact_energy=contact_energy, platen_work=platen_work, gravity_work=w_g,
-                    energy_error=err if w_in != 0 else 0.0, failed_springs=nfail, cracked_interfaces=ncrack,
+                    energy_error=err, failed_springs=nfail, cracked_interfaces=ncrack,
                     contacts=ntouch)
 
     # ----------------------------------------------------------------- the run

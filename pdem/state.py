@@ -19,6 +19,7 @@ import numpy as np
 
 from .errors import InputError
 from .specimen.interfaces import block_pair_geometry, platen_geometry
+from .specimen.tessellation import contact_shape
 
 # interface states (field `mode`, also written to frames)
 INTACT, DAMAGED, CRACKED_TENSION, CRACKED_SHEAR = 0, 1, 2, 3
@@ -105,9 +106,13 @@ def build_blocks(asm, job) -> Blocks:
     t = job.specimen.thickness
     rho = job.material.density
     n = asm.n_cells
-    counts = asm.vertex_counts
+    # the contact shape is the cell, or its convex hull where the cell is not convex
+    shapes = [contact_shape(asm.polygon(i)) - asm.centroid[i] for i in range(n)]
+    counts = np.array([len(p) for p in shapes], dtype=np.int64)
     owner = np.repeat(np.arange(n), counts)
-    shape_xy = asm.verts - asm.centroid[owner]
+    shape_xy = np.vstack(shapes) if n else np.zeros((0, 2))
+    shape_ptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(counts, out=shape_ptr[1:])
     radius = np.zeros(n)
     np.maximum.at(radius, owner, np.hypot(shape_xy[:, 0], shape_xy[:, 1]))
     return Blocks(
@@ -115,7 +120,7 @@ def build_blocks(asm, job) -> Blocks:
         rot=np.column_stack([np.ones(n), np.zeros(n)]),
         velocity=np.zeros((n, 2)), angular_velocity=np.zeros(n),
         mass=rho * t * asm.area, inertia=rho * t * asm.polar_moment, radius=radius, area=asm.area.copy(),
-        fixed=asm.fixed.astype(np.int8).copy(), shape_ptr=asm.vert_ptr.copy(), shape_xy=shape_xy,
+        fixed=asm.fixed.astype(np.int8).copy(), shape_ptr=shape_ptr, shape_xy=shape_xy,
         e_damping=np.zeros(n), w_gravity=np.zeros(n), w_contact=np.zeros(n), platen_work=np.zeros(n),
         amax_p=np.zeros((n, 2)), fnmax_p=np.zeros((n, 2)), n_owned=n)
 

@@ -123,10 +123,10 @@ def pair_contact(a, b, amax, fnmax, fres, position, rot, velocity, omega, radius
 
 
 @kernel
-def compute_contact_forces(ca, cb, gap, moved, amax, fnmax, position, rot, velocity, omega, radius, area,
+def compute_contact_forces(sel, ca, cb, gap, moved, amax, fnmax, position, rot, velocity, omega, radius, area,
                            shape_ptr, shape_xy, thickness, a1, a2, l0, kfac, mu, out_force, out_torque_a,
                            out_torque_b, work):
-    """Contacts of the candidate pairs (blocks without an interface). out_force[c] is the force
+    """Contacts of the candidate pairs ``sel`` (blocks without an interface). out_force[c] is the force
     on B [N]. Returns (touching pairs, largest overlap / smaller block area, its pair index).
 
     A pair whose gap at the last rebuild exceeds what its two blocks have moved since
@@ -136,7 +136,8 @@ def compute_contact_forces(ca, cb, gap, moved, amax, fnmax, position, rot, veloc
     n_touch = 0
     worst = 0.0
     worst_c = -1
-    for c in range(ca.shape[0]):
+    for j in range(sel.shape[0]):
+        c = sel[j]
         if moved[ca[c]] + moved[cb[c]] < gap[c]:
             out_force[c, 0] = 0.0
             out_force[c, 1] = 0.0

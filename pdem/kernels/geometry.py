@@ -6,6 +6,8 @@ loop allocates nothing.
 
 import math
 
+import numpy as np
+
 from .jit import kernel
 
 MAXV = 64  # largest vertex count of a block, and of an overlap polygon
@@ -120,9 +122,31 @@ def polygon_area_centroid(p, m):
 
 
 @kernel
+def _point_segment_d2(px, py, ax, ay, bx, by):
+    ex = bx - ax
+    ey = by - ay
+    l2 = ex * ex + ey * ey
+    t = 0.0
+    if l2 > 0.0:
+        t = ((px - ax) * ex + (py - ay) * ey) / l2
+        t = min(1.0, max(0.0, t))
+    dx = ax + t * ex - px
+    dy = ay + t * ey - py
+    return dx * dx + dy * dy
+
+
+@kernel
 def boundary_crossings(p, np_, q, nq, out):
-    """Points where the boundaries of p and q cross; returns their count (at most out.shape[0])."""
+    """Points where the boundaries of p and q cross; returns their count (at most out.shape[0]).
+
+    Where an edge of p and an edge of q lie on one line and overlap (aligned faces, e.g. two
+    blocks on the same outline), the overlap counts as one crossing at its midpoint, and the
+    ordinary crossings on that segment are dropped: the chord P1P2 then joins the midpoints
+    of the shared faces instead of a diagonal.
+    """
     m = 0
+    segs = np.empty((4, 4))
+    ns = 0
     for i in range(np_):
         i2 = i + 1 if i + 1 < np_ else 0
         ax = p[i, 0]
@@ -136,31 +160,50 @@ def boundary_crossings(p, np_, q, nq, out):
             sx = q[j2, 0] - bx
             sy = q[j2, 1] - by
             den = rx * sy - ry * sx
-            if den == 0.0:
-                continue
             qpx = bx - ax
             qpy = by - ay
+            if den == 0.0:
+                if qpx * ry - qpy * rx == 0.0 and ns < segs.shape[0]:
+                    r2 = rx * rx + ry * ry
+                    t0 = (qpx * rx + qpy * ry) / r2
+                    t1 = ((qpx + sx) * rx + (qpy + sy) * ry) / r2
+                    lo = max(0.0, min(t0, t1))
+                    hi = min(1.0, max(t0, t1))
+                    if lo < hi:
+                        segs[ns, 0] = ax + lo * rx
+                        segs[ns, 1] = ay + lo * ry
+                        segs[ns, 2] = ax + hi * rx
+                        segs[ns, 3] = ay + hi * ry
+                        ns += 1
+                continue
             t = (qpx * sy - qpy * sx) / den
             u = (qpx * ry - qpy * rx) / den
             if 0.0 <= t < 1.0 and 0.0 <= u < 1.0 and m < out.shape[0]:
                 out[m, 0] = ax + t * rx
                 out[m, 1] = ay + t * ry
                 m += 1
-    return m
-
-
-@kernel
-def _point_segment_d2(px, py, ax, ay, bx, by):
-    ex = bx - ax
-    ey = by - ay
-    l2 = ex * ex + ey * ey
-    t = 0.0
-    if l2 > 0.0:
-        t = ((px - ax) * ex + (py - ay) * ey) / l2
-        t = min(1.0, max(0.0, t))
-    dx = ax + t * ex - px
-    dy = ay + t * ey - py
-    return dx * dx + dy * dy
+    if ns == 0:
+        return m
+    k = 0
+    for c in range(m):
+        on = False
+        for g in range(ns):
+            ex = segs[g, 2] - segs[g, 0]
+            ey = segs[g, 3] - segs[g, 1]
+            scale = ex * ex + ey * ey
+            if _point_segment_d2(out[c, 0], out[c, 1], segs[g, 0], segs[g, 1], segs[g, 2], segs[g, 3]) <= 1e-20 * scale:
+                on = True
+                break
+        if not on:
+            out[k, 0] = out[c, 0]
+            out[k, 1] = out[c, 1]
+            k += 1
+    for g in range(ns):
+        if k < out.shape[0]:
+            out[k, 0] = 0.5 * (segs[g, 0] + segs[g, 2])
+            out[k, 1] = 0.5 * (segs[g, 1] + segs[g, 3])
+            k += 1
+    return k
 
 
 @kernel

@@ -3,11 +3,36 @@
 Every kernel is compiled with on-disk caching (a second run pays no JIT), without
 fastmath (results are bitwise reproducible), and with numpy's error model (a division by
 zero gives inf/nan that the driver's checks catch, never an exception inside a kernel).
+
+numba invalidates a cached kernel only when its own source file changes, not when a
+kernel it calls from another file does. pdem therefore keeps its cache in a folder named
+after a hash of all kernel sources (``$NUMBA_CACHE_DIR`` or ``~/.cache/pdem/numba``, then
+``<hash>/``), so an edited or upgraded kernel is never served stale.
 """
+
+import glob
+import hashlib
+import os
 
 import numba
 
 OPTIONS = dict(cache=True, nogil=True, fastmath=False, error_model="numpy", boundscheck=False)
+
+_PKG = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+_SOURCES = sorted(glob.glob(os.path.join(_PKG, "kernels", "*.py"))
+                  + [os.path.join(_PKG, "specimen", "seeds.py"), os.path.join(_PKG, "parallel", "reduce.py")])
+
+
+def _cache_dir() -> str:
+    h = hashlib.sha256()
+    for path in _SOURCES:
+        with open(path, "rb") as fh:
+            h.update(fh.read())
+    base = os.environ.get("NUMBA_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache", "pdem", "numba")
+    return os.path.join(base, h.hexdigest()[:16])
+
+
+numba.config.CACHE_DIR = _cache_dir()
 
 
 def kernel(fn):

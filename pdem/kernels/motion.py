@@ -79,12 +79,15 @@ def gather_forces(n_owned, adj_ptr, adj_pair, adj_side, mode, pair_force, pair_t
 @kernel
 def integrate_central_difference(n_owned, fixed, mass, inertia, radius, force, torque, force_c, torque_c,
                                  gx, gy, alpha, dt, position, angle, rot, velocity, omega, ref_position,
-                                 ref_angle, moved, e_damping, w_gravity, w_contact):
+                                 ref_angle, moved, e_damping, w_gravity, w_contact, first_step):
     """One step for the owned blocks. ``moved[i]`` gets block i's displacement bound since the
     last candidate rebuild [m] (|dx| + r |dtheta|); returns its maximum, or NaN if a block's
-    state is not finite."""
-    c1 = 1.0 - 0.5 * alpha * dt
-    c2 = 1.0 / (1.0 + 0.5 * alpha * dt)
+    state is not finite. On the first step the stored velocity is v(0) and the update is a half
+    step (h = dt/2) to v(dt/2), the usual start of the scheme; the energy accounts then start
+    from the kinetic energy at t = 0."""
+    h = 0.5 * dt if first_step else dt
+    c1 = 1.0 - 0.5 * alpha * h
+    c2 = 1.0 / (1.0 + 0.5 * alpha * h)
     dmax = 0.0
     for i in range(n_owned):
         if fixed[i]:
@@ -98,15 +101,15 @@ def integrate_central_difference(n_owned, fixed, mass, inertia, radius, force, t
         vx0 = velocity[i, 0]
         vy0 = velocity[i, 1]
         w0 = omega[i]
-        vx = (c1 * vx0 + dt * fx / m) * c2
-        vy = (c1 * vy0 + dt * fy / m) * c2
-        w = (c1 * w0 + dt * torque[i] / inertia[i]) * c2
+        vx = (c1 * vx0 + h * fx / m) * c2
+        vy = (c1 * vy0 + h * fy / m) * c2
+        w = (c1 * w0 + h * torque[i] / inertia[i]) * c2
         bx = 0.5 * (vx0 + vx)
         by = 0.5 * (vy0 + vy)
         bw = 0.5 * (w0 + w)
-        e_damping[i] += alpha * dt * (m * (bx * bx + by * by) + inertia[i] * bw * bw)
-        w_gravity[i] += m * (gx * bx + gy * by) * dt
-        w_contact[i] += (force_c[i, 0] * bx + force_c[i, 1] * by + torque_c[i] * bw) * dt
+        e_damping[i] += alpha * h * (m * (bx * bx + by * by) + inertia[i] * bw * bw)
+        w_gravity[i] += m * (gx * bx + gy * by) * h
+        w_contact[i] += (force_c[i, 0] * bx + force_c[i, 1] * by + torque_c[i] * bw) * h
         velocity[i, 0] = vx
         velocity[i, 1] = vy
         omega[i] = w

@@ -22,11 +22,11 @@ MODE_DAMAGED, MODE_TENSION, MODE_SHEAR = 1, 2, 3
 
 
 @kernel
-def compute_interface_forces(ia, ib, rho_a, rho_b, tangent, width, kn, ks, breakable, failed, mode, fres,
+def compute_interface_forces(sel, ia, ib, rho_a, rho_b, tangent, width, kn, ks, breakable, failed, mode, fres,
                              fres_pending, position, rot, platen_level, platen_vmid, nsp, thickness,
                              sig_t, cohesion, mu, dt, out_force, out_torque_a, out_torque_b, out_energy,
                              out_pwork, fracture_energy, new_failed, new_shear):
-    """Forces of all interfaces; returns the number of springs that failed in this call.
+    """Forces of the interfaces ``sel``; returns the number of springs that failed in this call.
 
     out_force[k] is the force on body B [N]; the force on A is its opposite. Torques [N m]
     are about each body's centroid. out_energy[k] is the elastic energy of the intact springs
@@ -34,7 +34,8 @@ def compute_interface_forces(ia, ib, rho_a, rho_b, tangent, width, kn, ks, break
     """
     all_mask = (1 << nsp) - 1
     n_new = 0
-    for k in range(ia.shape[0]):
+    for j in range(sel.shape[0]):
+        k = sel[j]
         out_force[k, 0] = 0.0
         out_force[k, 1] = 0.0
         out_torque_a[k] = 0.0

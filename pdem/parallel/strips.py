@@ -175,8 +175,13 @@ class Strips:
 
     # ------------------------------------------------------------------ every step
     def exchange_ghosts(self, b, rot, moved):
+        """Blocking exchange (start, then finish)."""
+        self.finish_exchange(self.start_exchange(b, rot, moved), b, rot, moved)
+
+    def start_exchange(self, b, rot, moved):
+        """Post the receives and sends of this step's ghost update; returns the requests."""
         if self.size == 1 or not self.peers:
-            return
+            return None
         from mpi4py import MPI
         reqs = []
         for q in self.peers:
@@ -188,6 +193,13 @@ class Strips:
             if idx is not None and len(idx):
                 _pack(buf, idx, b.position, b.angle, rot, b.velocity, b.angular_velocity, moved)
             reqs.append(self.comm.Isend([buf, MPI.DOUBLE], dest=q, tag=TAG_GHOSTS))
+        return reqs
+
+    def finish_exchange(self, reqs, b, rot, moved):
+        """Wait for the ghost update and write it into the ghost slots."""
+        if reqs is None:
+            return
+        from mpi4py import MPI
         MPI.Request.Waitall(reqs)
         for q in self.peers:
             idx = self.recv_slices.get(q)

@@ -40,18 +40,27 @@ def assembly_from_mesh(mesh, source: str = "<mesh>") -> Assembly:
     pts_m = pts[first]
     cells = []
     fixed = []
+    ids = []
     fixed_data = mesh.cell_data.get("fixed")
+    id_data = mesh.cell_data.get("block_id")
     for bi, block in enumerate(mesh.cells):
         if not any(block.type.startswith(t) for t in CELL_TYPES):
             continue
         data = block.data
         fx = np.asarray(fixed_data[bi]).reshape(-1) if fixed_data is not None else np.zeros(len(data))
+        bid = np.asarray(id_data[bi]).reshape(-1) if id_data is not None else None
         for ci in range(len(data)):
             cells.append(inverse[np.asarray(data[ci], dtype=np.int64)])
             fixed.append(int(fx[ci]) if ci < len(fx) else 0)
+            ids.append(int(bid[ci]) if bid is not None else len(ids))
+    # cells in the order of their block_id cell data when the file has it (pdem's own exports)
+    if id_data is not None and sorted(ids) == list(range(len(ids))):
+        order = np.argsort(ids, kind="stable")
+        cells = [cells[i] for i in order]
+        fixed = [fixed[i] for i in order]
     if not cells:
         raise InputError(f"{source}: no triangle, quad or polygon cells in the mesh")
-    polys, ids = [], []
+    polys, vids = [], []
     tol = 1e-9 * scale
     for c, vid in enumerate(cells):
         p = pts_m[vid]
@@ -64,9 +73,9 @@ def assembly_from_mesh(mesh, source: str = "<mesh>") -> Assembly:
             raise InputError(f"{source}: cell {c} is not convex (split it into convex cells)")
         q = clean(p, tol)
         polys.append(q)
-        ids.append(vid)
+        vids.append(vid)
     edge_cells: dict[tuple[int, int], list[int]] = {}
-    for c, vid in enumerate(ids):
+    for c, vid in enumerate(vids):
         for a, b in zip(vid, np.roll(vid, -1)):
             edge_cells.setdefault((min(a, b), max(a, b)), []).append(c)
     pairs, edges = [], []

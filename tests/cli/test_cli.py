@@ -146,3 +146,60 @@ def test_tension_weaker_than_compression(small_run, tmp_path):
     ten = json.load(open(tmp_path / "t" / "summary.json"))
     assert 0 < ten["peak_stress_Pa"] < 0.5 * comp["peak_stress_Pa"]
     assert ten["cracked_interfaces"] > 0
+
+
+def _mpirun():
+    import shutil
+    exe = shutil.which("mpirun") or shutil.which("mpiexec")
+    if exe is None:
+        pytest.skip("no mpirun")
+    return [exe, "--oversubscribe"] + (["--allow-run-as-root"] if os.geteuid() == 0 else [])
+
+
+def test_two_ranks_match_one_rank(small_run, tmp_path):
+    out, _ = small_run
+    env = dict(os.environ, PYTHONPATH=ROOT)
+    r = subprocess.run(_mpirun() + ["-n", "2", sys.executable, "-m", "pdem.cli", "run", JOB, "--out",
+                       str(tmp_path / "p2"), "--quiet", *SMALL], capture_output=True, text=True, timeout=600,
+                       env=env, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    a = json.load(open(os.path.join(out, "summary.json")))
+    b = json.load(open(tmp_path / "p2" / "summary.json"))
+    assert b["n_ranks"] == 2 and sum(b["blocks_per_rank"]) == 150 and b["halo_bytes_per_step"] > 0
+    assert a["state_sha256"] == b["state_sha256"] and a["steps"] == b["steps"]
+    with h5py.File(os.path.join(out, "results.h5")) as h1, h5py.File(tmp_path / "p2" / "results.h5") as h2:
+        for name in h1["history"]:
+            assert np.array_equal(h1["history"][name][()], h2["history"][name][()]), name
+        for name in h1["events"]:
+            assert np.array_equal(h1["events"][name][()], h2["events"][name][()]), name
+        f1, f2 = sorted(h1["frames"]), sorted(h2["frames"])
+        assert f1 == f2
+        for key in ("position", "interface_mode"):
+            assert np.array_equal(h1["frames"][f1[-1]][key][()], h2["frames"][f2[-1]][key][()])
+
+
+def test_error_on_one_rank_ends_all_ranks(tmp_path):
+    """An exception on rank 1 only: the whole job ends quickly with that rank's message."""
+    script = tmp_path / "boom.py"
+    script.write_text(
+        "import sys\n"
+        "from mpi4py import MPI\n"
+        "import pdem.simulation as s\n"
+        "orig = s.Simulation.step\n"
+        "def step(self):\n"
+        "    if self.rank == 1 and self.step_count == 50:\n"
+        "        raise RuntimeError('disk on fire')\n"
+        "    orig(self)\n"
+        "s.Simulation.step = step\n"
+        "from pdem.cli import main\n"
+        "sys.exit(main(sys.argv[1:]))\n")
+    env = dict(os.environ, PYTHONPATH=ROOT)
+    import time
+    t0 = time.time()
+    r = subprocess.run(_mpirun() + ["-n", "2", sys.executable, str(script), "run", JOB, "--out",
+                       str(tmp_path / "x"), "--quiet", *SMALL], capture_output=True, text=True, timeout=120,
+                       env=env, cwd=ROOT)
+    assert r.returncode != 0
+    assert time.time() - t0 < 100
+    assert "rank 1" in r.stderr and "disk on fire" in r.stderr
+    assert not (tmp_path / "x" / "results.h5").exists()

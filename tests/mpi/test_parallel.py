@@ -126,3 +126,14 @@ def test_narrow_strips_are_refused():
     job = default_job(["specimen.n_blocks=20", "specimen.width=0.02", "specimen.height=0.02"])
     with pytest.raises(InputError, match="use at most"):
         Simulation(job, comm=COMM)
+
+
+def test_recutting_changes_nothing_but_speed():
+    if COMM.size == 1:
+        pytest.skip("needs several ranks")
+    over = ["loading.platens='frictional'", "loading.stop_fraction=0", "loading.max_strain=0.0011",
+            "parallel.rebalance_threshold=1.0000001", "parallel.rebalance_interval=50"]
+    ser, par = run_pair(over)
+    assert par.rebalances > 0
+    assert ser.state_sha256() == par.state_sha256()
+    assert np.array_equal(ser.history["stress"], par.history["stress"])

@@ -62,10 +62,15 @@ def pair_sim():
 
 def call_kernel(fn, values):
     """Call a numba kernel with its arguments picked by name from ``values``."""
-    names = list(inspect.signature(fn.py_func).parameters)
+    py = getattr(fn, "py_func", fn)  # the plain function when NUMBA_DISABLE_JIT=1
+    names = list(inspect.signature(py).parameters)
+    if "sel" in names and "sel" not in values:  # the pairs to compute: all of them
+        values = dict(values, sel=np.arange(len(values["ia"] if "ia" in values else values["ca"]), dtype=np.int64))
+    if "first_step" in names and "first_step" not in values:
+        values = dict(values, first_step=False)
     missing = [n for n in names if n not in values]
     if missing:
-        raise KeyError(f"{fn.py_func.__name__}: no test value for argument(s) {missing}")
+        raise KeyError(f"{py.__name__}: no test value for argument(s) {missing}")
     return fn(**{n: values[n] for n in names})
 
 

@@ -369,8 +369,6 @@ def test_history_is_released_when_the_blocks_separate(corner_sim, shapes):
     assert sim.force[ib, 0] == pytest.approx(_contact_normal_force(sim, (DEP / 2) ** 2), rel=1e-10)
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: collinear edges make boundary_crossings pick one diagonal of the "
-                   "overlap, so two aligned squares pushed together get a tilted normal and a torque")
 def test_aligned_squares_pushed_together_get_a_horizontal_force(pair_sim, shapes):
     """Two side-by-side squares with collinear top and bottom edges (the outline row of any
     specimen) overlapping by 0.1: the configuration is mirror-symmetric about y = 1/2, so the

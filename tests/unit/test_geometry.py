@@ -141,8 +141,6 @@ def test_same_seed_same_specimen_different_seed_different(tess):
     assert not np.allclose(np.sort(a.area), np.sort(c.area))
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: delaunay-dual cells of a uniformly seeded specimen can be non-convex "
-                   "and the blocks keep those shapes, while every contact kernel assumes convex polygons")
 def test_block_shapes_are_convex_with_uniform_delaunay_dual():
     from pdem.model import build_model
     m = build_model(_job("delaunay-dual", 626, seeding='"uniform"'))
@@ -216,8 +214,6 @@ def test_vtu_round_trip_keeps_cells_pairs_and_areas(tess, tmp_path):
     assert np.array_equal(mapped, a.pairs)
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: write_assembly groups cells by vertex count and read_assembly "
-                   "ignores the block_id cell data, so a round trip renumbers the blocks")
 def test_vtu_round_trip_keeps_block_ids(tmp_path):
     a = _assembly("voronoi")
     path = str(tmp_path / "specimen.vtu")

@@ -104,13 +104,15 @@ def test_hanging_block_energy_balance(pair_sim, damping):
                    f"solver.damping={damping}", f"solver.gravity=[{g}, 0.0]", fixed=[1, 0])
     static = m * g / (N_SPRINGS * kn)
     xs = []
+    w_max = 0.0
     for i in range(4 * steps):
         sim.step()
         xs.append(sim.model.blocks.position[1, 0] - 1.5)
-        if i % 50 == 0:
+        if i % 50 == 0 and i >= steps // 10:  # past the start-up (the first half step)
             s = sim.sample()
             balance = s["gravity_work"] - s["kinetic_energy"] - s["elastic_energy"] - s["damping_energy"]
-            assert abs(balance) < 1e-3 * s["gravity_work"]
+            w_max = max(w_max, s["gravity_work"])
+            assert abs(balance) < 1e-3 * w_max  # the oscillation brings the work back near 0
             assert s["energy_error"] == pytest.approx(balance / s["gravity_work"], rel=1e-6, abs=1e-12)
     xs = np.array(xs)
     # block A is held: it does not move at all
@@ -278,8 +280,6 @@ def test_free_block_accelerates_at_g():
     assert s["gravity_work"] == pytest.approx(s["kinetic_energy"], rel=1e-9)
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: the integrator starts from v(-dt/2) = v(0), not v(0) - a(0) dt/2, "
-                   "so a body starting from rest under a load is one half step ahead: x = g t (t + dt) / 2")
 def test_free_fall_distance():
     sim, dt, xs, vs = _fall()
     t = sim.time
@@ -287,8 +287,9 @@ def test_free_fall_distance():
 
 
 def test_damping_law_of_a_free_spinning_block():
-    """C = alpha M and D = alpha I: each step scales v and omega by (1 - alpha dt/2) / (1 + alpha dt/2),
-    and the damping energy is exactly what the block loses."""
+    """C = alpha M and D = alpha I: each step scales v and omega by (1 - alpha dt/2) / (1 + alpha dt/2)
+    (the first, a half step from v(0) to v(dt/2), by (1 - alpha dt/4) / (1 + alpha dt/4)), and the
+    damping energy is exactly what the block loses."""
     alpha = 2.0e4
     sim = _single_block_sim(f"solver.damping={alpha}")
     b = sim.model.blocks
@@ -297,19 +298,19 @@ def test_damping_law_of_a_free_spinning_block():
     ke0 = 0.5 * (b.mass[0] * 0.25 + b.inertia[0] * 4.0)
     dt = sim.model.dt
     r = (1.0 - 0.5 * alpha * dt) / (1.0 + 0.5 * alpha * dt)
+    r_half = (1.0 - 0.25 * alpha * dt) / (1.0 + 0.25 * alpha * dt)
     n = 500
     for _ in range(n):
         sim.step()
-    assert b.velocity[0] == pytest.approx(np.array([0.3, -0.4]) * r ** n, rel=1e-10)
-    assert b.angular_velocity[0] == pytest.approx(2.0 * r ** n, rel=1e-10)
-    assert r ** n < 0.9  # the test sees the damping
+    decay = r_half * r ** (n - 1)
+    assert b.velocity[0] == pytest.approx(np.array([0.3, -0.4]) * decay, rel=1e-10)
+    assert b.angular_velocity[0] == pytest.approx(2.0 * decay, rel=1e-10)
+    assert decay < 0.9  # the test sees the damping
     s = sim.sample()
     assert s["kinetic_energy"] + s["damping_energy"] == pytest.approx(ke0, rel=1e-12)
-    assert s["kinetic_energy"] == pytest.approx(ke0 * r ** (2 * n), rel=1e-10)
+    assert s["kinetic_energy"] == pytest.approx(ke0 * decay ** 2, rel=1e-10)
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: build_model divides by a zero stiffness bound when no bond or "
-                   "contact is stiff (no interfaces, a1 = a2 = 0), even with an explicit time step")
 def test_model_without_any_stiffness_takes_an_explicit_step():
     sim = _single_block_sim("contact.a1=0", "contact.a2=0", "solver.time_step=1e-4")
     assert sim.model.dt == 1e-4
