@@ -14,7 +14,10 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import tomllib
+try:
+    import tomllib
+except ImportError:  # Python 3.10
+    import tomli as tomllib
 from dataclasses import dataclass, field
 from typing import Any
 
