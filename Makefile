@@ -40,8 +40,8 @@ test: setup
 	$(PYTHON) -m pytest -x -q --ignore=tests/mpi tests
 	@if [ -d tests/mpi ]; then \
 	  for n in 2 3; do \
-	    echo "$(MPIRUN) -n $$n $(PYTHON) -m pytest -q --color=no -p no:cacheprovider tests/mpi"; \
-	    $(MPIRUN) -n $$n $(PYTHON) -m pytest -q --color=no -p no:cacheprovider tests/mpi || exit $$?; \
+	    echo "timeout 1200 $(MPIRUN) -n $$n $(PYTHON) -m pytest -q --color=no -p no:cacheprovider tests/mpi"; \
+	    timeout 1200 $(MPIRUN) -n $$n $(PYTHON) -m pytest -q --color=no -p no:cacheprovider tests/mpi || exit $$?; \
 	  done; \
 	fi
 

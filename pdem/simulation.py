@@ -26,7 +26,7 @@ from .kernels.springs import collect_failures, compute_interface_forces
 from .model import build_model, interface_adjacency
 from .parallel.reduce import exact_sums, global_max_array
 from .parallel.strips import Strips, balanced_cuts, choose_axis
-from .state import BOTTOM, TOP, blocks_from_records, ifaces_from_records, take_blocks, take_ifaces
+from .state import BOTTOM, IFACE_ARRAYS, TOP, blocks_from_records, ifaces_from_records, take_blocks, take_ifaces
 
 HISTORY_FIELDS = (
     "step", "time", "platen_displacement", "strain", "stress", "force_top", "force_bottom", "shear_top",
@@ -64,6 +64,7 @@ class Simulation:
         self.n_touch = 0
         self.n_global = len(m.blocks.gid)
         self.e0 = None
+        self.rebuild_pending = False
         self.decompose()
         self.timers["setup"] += time.perf_counter() - t0
         self.peak_stress = 0.0
@@ -105,14 +106,24 @@ class Simulation:
         self.rebuild_candidates()
 
     def localize(self):
-        """Derived and scratch arrays of the local blocks and interfaces."""
+        """Derived and scratch arrays of the local blocks and interfaces.
+
+        Interfaces are put in two runs: interior ones (both blocks owned, or a platen bond)
+        first, those with a ghost after, so the interior run can be computed while the ghost
+        update is in flight."""
         b, f = self.model.blocks, self.model.ifaces
+        no = b.n_owned
+        inner = (f.ia < no) & (f.ib < no)
+        if not np.all(inner[:np.count_nonzero(inner)]):
+            perm = np.concatenate([np.nonzero(inner)[0], np.nonzero(~inner)[0]])
+            for name in IFACE_ARRAYS + ("ia", "ib"):
+                setattr(f, name, np.ascontiguousarray(getattr(f, name)[perm]))
+        self.n_if_inner = int(np.count_nonzero(inner))
         n, k = b.n, f.n
         self.pair_force = np.zeros((k, 2))
         self.pair_ta = np.zeros(k)
         self.pair_tb = np.zeros(k)
         self.pair_energy = np.zeros(k)
-        self.pair_pwork = np.zeros(k)
         self.new_failed = np.zeros(k, dtype=np.int32)
         self.new_shear = np.zeros(k, dtype=np.int32)
         self.force = np.zeros((n, 2))
@@ -131,18 +142,12 @@ class Simulation:
         canon = f.ia < b.n_owned
         self.platen_iface = [np.nonzero((f.ib == -1 - p) & canon)[0] for p in (BOTTOM, TOP)]
         self.canonical = canon
-        no = b.n_owned
-        inner = (f.ia < no) & (f.ib < no)  # platen bonds (ib < 0) need no ghost either
-        self.if_inner = np.nonzero(inner)[0].astype(np.int64)
-        self.if_outer = np.nonzero(~inner)[0].astype(np.int64)
 
     def rebuild(self):
         """Verlet rebuild: move blocks to their owners (several ranks), then new candidates."""
         t0 = time.perf_counter()
         if self.size > 1:
             b, f = self.model.blocks, self.model.ifaces
-            if self.job.parallel.rebalance_threshold > 0:
-                self.maybe_rebalance()
             touch = self.cand_amax > 0
             own = touch & (self.ca < b.n_owned)
             ga, gb = b.gid[self.ca[own]], b.gid[self.cb[own]]
@@ -155,11 +160,9 @@ class Simulation:
         self.rebuild_candidates()
 
     def maybe_rebalance(self):
-        """Re-cut the strips when the measured compute time is imbalanced."""
+        """Every rebalance_interval steps: re-cut the strips (and redistribute) when the
+        ranks' compute time since the last check is imbalanced beyond the threshold."""
         par = self.job.parallel
-        if self.step_count - getattr(self, "_last_balance_step", 0) < par.rebalance_interval:
-            return
-        self._last_balance_step = self.step_count
         busy = sum(self.timers[p] for p in ("interfaces", "contacts", "integration"))
         spent = busy - getattr(self, "_busy_at_balance", 0.0)
         self._busy_at_balance = busy
@@ -180,9 +183,11 @@ class Simulation:
         self.strips.cuts = cuts
         try:
             self.strips.check_widths(self.job.source, float(coord.min()), float(coord.max()))
-            self.rebalances += 1
         except InputError:
             self.strips.cuts = old
+            return
+        self.rebalances += 1
+        self.rebuild_pending = True
     def rebuild_candidates(self):
         """Level 1 of contact detection: the Verlet list of candidate pairs, history carried over."""
         t0 = time.perf_counter()
@@ -211,11 +216,16 @@ class Simulation:
         amax = np.zeros(m)
         fnmax = np.zeros(m)
         if len(self.cand_key):
-            p = np.searchsorted(self.cand_key, key)
-            p = np.minimum(p, len(self.cand_key) - 1)
-            same = self.cand_key[p] == key
-            amax[same] = self.cand_amax[p[same]]
-            fnmax[same] = self.cand_fnmax[p[same]]
+            okeys = np.argsort(self.cand_key, kind="stable")
+            sorted_old = self.cand_key[okeys]
+            p = np.minimum(np.searchsorted(sorted_old, key), len(sorted_old) - 1)
+            same = sorted_old[p] == key
+            amax[same] = self.cand_amax[okeys[p[same]]]
+            fnmax[same] = self.cand_fnmax[okeys[p[same]]]
+        # interior pairs (both blocks owned) first, as for the interfaces
+        inner = (ca < b.n_owned) & (cb < b.n_owned)
+        perm = np.concatenate([np.nonzero(inner)[0], np.nonzero(~inner)[0]])
+        ca, cb, key, amax, fnmax = ca[perm], cb[perm], key[perm], amax[perm], fnmax[perm]
         self.ca, self.cb, self.cand_key = ca, cb, key
         self.cand_amax, self.cand_fnmax = amax, fnmax
         self.cand_gap = np.empty(m)
@@ -236,9 +246,7 @@ class Simulation:
         np.add.at(ptr, blocks + 1, 1)
         np.cumsum(ptr, out=ptr)
         self.cadj = (ptr, pairs[order].astype(np.int64), sides[order])
-        inner = (ca < b.n_owned) & (cb < b.n_owned)
-        self.c_inner = np.nonzero(inner)[0].astype(np.int64)
-        self.c_outer = np.nonzero(~inner)[0].astype(np.int64)
+        self.n_c_inner = int(np.count_nonzero((ca < b.n_owned) & (cb < b.n_owned)))
         self.ref_position = b.position.copy()
         self.ref_angle = b.angle.copy()
         self.rebuilds += 1
@@ -269,6 +277,10 @@ class Simulation:
         v_next = self.platen_velocities(t_now + 0.5 * dt)
         vmid = 0.5 * (v_prev + v_next)
         th, lu = job.specimen.thickness, (con.a1, con.a2, con.reference_length, con.unloading_factor)
+        if self.rebuild_pending:
+            self.rebuild_pending = False
+            self.rebuild()
+            b, f = m.blocks, m.ifaces
 
         # interior pairs (both blocks owned) are computed while the ghost update is in flight
         t0 = time.perf_counter()
@@ -277,14 +289,14 @@ class Simulation:
         spring_args = (f.ia, f.ib, f.rho_a, f.rho_b, f.tangent, f.width, f.kn, f.ks, f.breakable, f.failed, f.mode,
                        f.fres, f.fres_pending, b.position, b.rot, pl.level, vmid, self.nsp, th,
                        mat.tensile_strength, mat.cohesion, mat.friction, dt, self.pair_force, self.pair_ta,
-                       self.pair_tb, self.pair_energy, self.pair_pwork, f.fracture_energy, self.new_failed,
+                       self.pair_tb, self.pair_energy, f.platen_work, f.fracture_energy, self.new_failed,
                        self.new_shear)
         contact_args = (self.ca, self.cb, self.cand_gap, self.moved, self.cand_amax, self.cand_fnmax, b.position,
                         b.rot, b.velocity, b.angular_velocity, b.radius, b.area, b.shape_ptr, b.shape_xy, th, *lu,
                         con.friction, self.c_force, self.c_ta, self.c_tb, self.work)
-        n_new = compute_interface_forces(self.if_inner, *spring_args)
+        n_new = compute_interface_forces(0, self.n_if_inner, *spring_args)
         t2 = time.perf_counter()
-        n_touch, worst, worst_c = compute_contact_forces(self.c_inner, *contact_args)
+        n_touch, worst, worst_c = compute_contact_forces(0, self.n_c_inner, *contact_args)
         worst_p = 0.0
         if pl.active:
             worst_p = compute_platen_contacts(
@@ -295,14 +307,13 @@ class Simulation:
         t3 = time.perf_counter()
         self.strips.finish_exchange(reqs, b, b.rot, self.moved)
         t4 = time.perf_counter()
-        if len(self.if_outer):
-            n_new += compute_interface_forces(self.if_outer, *spring_args)
-        f.platen_work += self.pair_pwork
+        if self.n_if_inner < f.n:
+            n_new += compute_interface_forces(self.n_if_inner, f.n, *spring_args)
         if n_new:
             self.record_failures(n_new)
         t5 = time.perf_counter()
-        if len(self.c_outer):
-            n2, w2, c2 = compute_contact_forces(self.c_outer, *contact_args)
+        if self.n_c_inner < len(self.ca):
+            n2, w2, c2 = compute_contact_forces(self.n_c_inner, len(self.ca), *contact_args)
             n_touch += n2
             if w2 > worst:
                 worst, worst_c = w2, c2
@@ -361,8 +372,13 @@ class Simulation:
                        f"[solver] max_overlap = {limit}); the run is blowing up or loading too fast")
             msgs = [msg] if self.comm is None else self.comm.allgather(msg)
             raise SimulationError(next(x for x in msgs if x) if any(msgs) else f"step {self.step_count}: blow-up")
-        if flags[2] > 0.5 * self.skin:
-            self.rebuild()
+        # rebuilds happen at the start of the next step, so that this step's forces and
+        # energies stay readable for sampling; 0.4 skin leaves a margin for that step
+        if flags[2] > 0.4 * self.skin:
+            self.rebuild_pending = True
+        par = self.job.parallel
+        if self.size > 1 and par.rebalance_threshold > 0 and self.step_count % par.rebalance_interval == 0:
+            self.maybe_rebalance()
 
     # ----------------------------------------------------------------- events
     def record_failures(self, n_new):

@@ -31,7 +31,7 @@ def make_job(n_blocks: int, extra=()):
     return load_job(os.path.join(root, "jobs", "paper-compression-lubricated.toml"),
                     overrides=[f"specimen.n_blocks={n_blocks}", f"specimen.width={width}",
                                f"specimen.height={2 * width}", "output.history_every=100000000",
-                               "solver.max_steps=100000000", "parallel.rebalance_threshold=0", *extra])
+                               "solver.max_steps=100000000", *extra])
 
 
 def crack_everything(sim):
@@ -48,19 +48,23 @@ def main(argv=None):
     p.add_argument("--blocks", type=int, required=True)
     p.add_argument("--steps", type=int, default=100)
     p.add_argument("--chunks", type=int, default=5)
-    p.add_argument("--warmup", type=int, default=20)
+    p.add_argument("--warmup", type=int, default=150)
     p.add_argument("--regime", choices=("bonded", "contact"), default="bonded")
+    p.add_argument("--rebalance", type=float, default=1.03,
+                   help="parallel.rebalance_threshold during the warm-up (0: keep the initial cuts)")
     a = p.parse_args(argv)
     from mpi4py import MPI
     from pdem.simulation import Simulation
     comm = MPI.COMM_WORLD
     t0 = time.perf_counter()
-    sim = Simulation(make_job(a.blocks), comm=comm)
+    sim = Simulation(make_job(a.blocks, [f"parallel.rebalance_threshold={a.rebalance}",
+                                         f"parallel.rebalance_interval={max(1, a.warmup // 3)}"]), comm=comm)
     if a.regime == "contact":
         crack_everything(sim)
     setup = time.perf_counter() - t0
-    for _ in range(a.warmup):
+    for _ in range(a.warmup):  # includes up to three re-cuts of the strips from measured time
         sim.step()
+    object.__setattr__(sim.job.parallel, "rebalance_threshold", 0.0)  # fixed cuts while timing
     sim.timers.clear()
     per_step = []
     for _ in range(a.chunks):
@@ -81,7 +85,7 @@ def main(argv=None):
         out = {"blocks": a.blocks, "ranks": comm.size, "regime": a.regime, "time_per_step_s": t,
                "time_per_step_all_s": per_step, "block_steps_per_s_per_rank": a.blocks / t / comm.size,
                "phases_per_rank_s": allph, "halo_bytes_per_step": sum(halo), "blocks_per_rank": counts,
-               "failed_interfaces": failed, "setup_s": setup}
+               "failed_interfaces": failed, "setup_s": setup, "rebalances": sim.rebalances}
         print(json.dumps(out), flush=True)
 
 

@@ -1,7 +1,7 @@
 """Contacts of the discrete state (paper §2.3): detection and the area-based force law.
 
 Detection has three levels: a cell grid with a Verlet skin gives candidate pairs (level 1,
-`build_candidates`, rebuilt only when a block has moved half a skin); bounding circles and
+`build_candidates`, rebuilt when a block has moved 0.4 skin); bounding circles and
 the separating-axis test reject pairs that cannot touch (level 2); the exact intersection
 of the two convex polygons gives the overlap (level 3).
 
@@ -123,10 +123,10 @@ def pair_contact(a, b, amax, fnmax, fres, position, rot, velocity, omega, radius
 
 
 @kernel
-def compute_contact_forces(sel, ca, cb, gap, moved, amax, fnmax, position, rot, velocity, omega, radius, area,
+def compute_contact_forces(c0, c1, ca, cb, gap, moved, amax, fnmax, position, rot, velocity, omega, radius, area,
                            shape_ptr, shape_xy, thickness, a1, a2, l0, kfac, mu, out_force, out_torque_a,
                            out_torque_b, work):
-    """Contacts of the candidate pairs ``sel`` (blocks without an interface). out_force[c] is the force
+    """Contacts of the candidate pairs c0 <= c < c1 (blocks without an interface). out_force[c] is the force
     on B [N]. Returns (touching pairs, largest overlap / smaller block area, its pair index).
 
     A pair whose gap at the last rebuild exceeds what its two blocks have moved since
@@ -136,8 +136,7 @@ def compute_contact_forces(sel, ca, cb, gap, moved, amax, fnmax, position, rot, 
     n_touch = 0
     worst = 0.0
     worst_c = -1
-    for j in range(sel.shape[0]):
-        c = sel[j]
+    for c in range(c0, c1):
         if moved[ca[c]] + moved[cb[c]] < gap[c]:
             out_force[c, 0] = 0.0
             out_force[c, 1] = 0.0

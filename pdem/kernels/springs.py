@@ -22,26 +22,24 @@ MODE_DAMAGED, MODE_TENSION, MODE_SHEAR = 1, 2, 3
 
 
 @kernel
-def compute_interface_forces(sel, ia, ib, rho_a, rho_b, tangent, width, kn, ks, breakable, failed, mode, fres,
+def compute_interface_forces(k0, k1, ia, ib, rho_a, rho_b, tangent, width, kn, ks, breakable, failed, mode, fres,
                              fres_pending, position, rot, platen_level, platen_vmid, nsp, thickness,
                              sig_t, cohesion, mu, dt, out_force, out_torque_a, out_torque_b, out_energy,
-                             out_pwork, fracture_energy, new_failed, new_shear):
-    """Forces of the interfaces ``sel``; returns the number of springs that failed in this call.
+                             platen_work, fracture_energy, new_failed, new_shear):
+    """Forces of the interfaces k0 <= k < k1; returns the number of springs that failed in this call.
 
     out_force[k] is the force on body B [N]; the force on A is its opposite. Torques [N m]
     are about each body's centroid. out_energy[k] is the elastic energy of the intact springs
-    [J]; out_pwork[k] the work done by a platen on block A in this step (platen bonds) [J].
+    [J]; platen_work[k] accumulates the work done by a platen on block A (platen bonds) [J].
     """
     all_mask = (1 << nsp) - 1
     n_new = 0
-    for j in range(sel.shape[0]):
-        k = sel[j]
+    for k in range(k0, k1):
         out_force[k, 0] = 0.0
         out_force[k, 1] = 0.0
         out_torque_a[k] = 0.0
         out_torque_b[k] = 0.0
         out_energy[k] = 0.0
-        out_pwork[k] = 0.0
         fm = failed[k]
         if fm == all_mask:
             continue
@@ -152,7 +150,7 @@ def compute_interface_forces(sel, ia, ib, rho_a, rho_b, tangent, width, kn, ks, 
         out_torque_b[k] = tqb
         out_energy[k] = energy
         if b < 0:
-            out_pwork[k] = -fy * vpy * dt
+            platen_work[k] -= fy * vpy * dt
     return n_new
 
 

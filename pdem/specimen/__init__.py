@@ -1,7 +1,8 @@
 """Specimen construction: seeds, tessellation, mesh import, interface geometry.
 
 `make_assembly(job)` returns the `Assembly` a job describes, generated from its seed or read
-from its mesh file; it is deterministic and does the same on every rank.
+from its mesh file; it is deterministic and does the same on every rank. Generated seeds
+are numbered along a Z-curve, so block ids (and memory order) follow space.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import numpy as np
 
 from ..errors import InputError
 from .assembly import Assembly
-from .seeds import SEEDINGS
+from .seeds import SEEDINGS, spatial_order
 from .tessellation import _boundary_points, delaunay_dual, voronoi
 
 
@@ -32,6 +33,7 @@ def make_assembly(job) -> Assembly:
     sampler = SEEDINGS[spec.seeding]
     if spec.tessellation == "voronoi":
         seeds = sampler(n, spec.width, spec.height, rng)
+        seeds = seeds[spatial_order(seeds, spec.width, spec.height)]
         return voronoi(seeds, spec.width, spec.height)
     spacing = math.sqrt(spec.width * spec.height / n)
     nb = len(_boundary_points(spec.width, spec.height, spacing))
@@ -40,4 +42,5 @@ def make_assembly(job) -> Assembly:
                          f"(the outline alone takes {nb})")
     margin = 0.35 * spacing
     inner = sampler(n - nb, spec.width - 2 * margin, spec.height - 2 * margin, rng) + margin
+    inner = inner[spatial_order(inner, spec.width, spec.height)]
     return delaunay_dual(inner, spec.width, spec.height, spacing)

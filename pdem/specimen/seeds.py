@@ -78,3 +78,20 @@ def uniform(n: int, width: float, height: float, rng: np.random.Generator) -> np
 
 
 SEEDINGS = {"poisson-disk": poisson_disk, "uniform": uniform}
+
+
+def spatial_order(points: np.ndarray, width: float, height: float) -> np.ndarray:
+    """Permutation that puts points in Morton (Z-curve) order on a grid of about one point
+    per cell: neighbouring blocks get nearby ids, so the kernels read memory in order."""
+    n = len(points)
+    bits = max(1, int(math.ceil(math.log2(max(2.0, math.sqrt(n))))))
+    bits = min(bits, 21)
+    scale = (1 << bits) - 1
+    ext = max(width, height)
+    ix = np.clip((points[:, 0] / ext * scale).astype(np.int64), 0, scale)
+    iy = np.clip((points[:, 1] / ext * scale).astype(np.int64), 0, scale)
+    code = np.zeros(n, dtype=np.int64)
+    for bit in range(bits):
+        code |= ((ix >> bit) & 1) << (2 * bit)
+        code |= ((iy >> bit) & 1) << (2 * bit + 1)
+    return np.argsort(code, kind="stable")

@@ -113,10 +113,11 @@ def test_empty_rank_takes_part():
         if sim.size > 1:
             sim.strips.cuts = np.full(sim.size - 1, 1e9)
             sim.rebuild()
-    ser, par = run_pair(["loading.max_strain=0.0003"], setup=squeeze)
+    ser, par = run_pair(["loading.max_strain=0.0003", "parallel.rebalance_threshold=0"], setup=squeeze)
+    same = ser.state_sha256() == par.state_sha256()  # collective: before any rank-local assertion
     if COMM.size > 1 and COMM.rank > 0:
         assert par.model.blocks.n_owned == 0
-    assert ser.state_sha256() == par.state_sha256()
+    assert same
     assert np.array_equal(ser.history["stress"], par.history["stress"])
 
 

@@ -64,8 +64,9 @@ def call_kernel(fn, values):
     """Call a numba kernel with its arguments picked by name from ``values``."""
     py = getattr(fn, "py_func", fn)  # the plain function when NUMBA_DISABLE_JIT=1
     names = list(inspect.signature(py).parameters)
-    if "sel" in names and "sel" not in values:  # the pairs to compute: all of them
-        values = dict(values, sel=np.arange(len(values["ia"] if "ia" in values else values["ca"]), dtype=np.int64))
+    for lo, hi, arr in (("k0", "k1", "ia"), ("c0", "c1", "ca")):  # the pairs to compute: all of them
+        if lo in names and lo not in values:
+            values = dict(values, **{lo: 0, hi: len(values[arr])})
     if "first_step" in names and "first_step" not in values:
         values = dict(values, first_step=False)
     missing = [n for n in names if n not in values]
@@ -113,7 +114,7 @@ def interface_forces(sim, position=None, angle=None, failed=None):
              platen_vmid=np.zeros(2), nsp=sim.nsp, thickness=job.specimen.thickness,
              sig_t=mat.tensile_strength, cohesion=mat.cohesion, mu=mat.friction, dt=m.dt,
              out_force=np.zeros((k, 2)), out_torque_a=np.zeros(k), out_torque_b=np.zeros(k),
-             out_energy=np.zeros(k), out_pwork=np.zeros(k), fracture_energy=np.zeros(k),
+             out_energy=np.zeros(k), platen_work=np.zeros(k), fracture_energy=np.zeros(k),
              new_failed=np.zeros(k, dtype=np.int32), new_shear=np.zeros(k, dtype=np.int32))
     n_new = call_kernel(compute_interface_forces, v)
     return dict(force=v["out_force"], torque_a=v["out_torque_a"], torque_b=v["out_torque_b"],

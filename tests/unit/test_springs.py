@@ -197,7 +197,7 @@ def _run_single(call_kernel, dn=0.0, ds=0.0, theta_b=0.0, failed=0, sig_t=SIG_T,
              position=position, angle=angle, rot=np.column_stack([np.cos(angle), np.sin(angle)]),
              platen_level=np.zeros(2), platen_vmid=np.zeros(2), nsp=N_SPRINGS, thickness=T, sig_t=sig_t,
              cohesion=cohesion, mu=mu, dt=1e-6, out_force=np.zeros((1, 2)), out_torque_a=np.zeros(1),
-             out_torque_b=np.zeros(1), out_energy=np.zeros(1), out_pwork=np.zeros(1),
+             out_torque_b=np.zeros(1), out_energy=np.zeros(1), platen_work=np.zeros(1),
              fracture_energy=np.zeros(1), new_failed=np.zeros(1, dtype=np.int32),
              new_shear=np.zeros(1, dtype=np.int32))
     n_new = call_kernel(compute_interface_forces, v)
