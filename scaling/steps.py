@@ -50,7 +50,7 @@ def main(argv=None):
     p.add_argument("--chunks", type=int, default=5)
     p.add_argument("--warmup", type=int, default=150)
     p.add_argument("--regime", choices=("bonded", "contact"), default="bonded")
-    p.add_argument("--rebalance", type=float, default=1.03,
+    p.add_argument("--rebalance", type=float, default=0.0,
                    help="parallel.rebalance_threshold during the warm-up (0: keep the initial cuts)")
     a = p.parse_args(argv)
     from mpi4py import MPI
