@@ -203,3 +203,21 @@ def test_error_on_one_rank_ends_all_ranks(tmp_path):
     assert time.time() - t0 < 100
     assert "rank 1" in r.stderr and "disk on fire" in r.stderr
     assert not (tmp_path / "x" / "results.h5").exists()
+
+
+def test_paper_job_peaks_and_softens(tmp_path):
+    """The paper's 626-block compression job, as shipped: a peak, then a softening branch."""
+    r = pdem("run", JOB, "--out", str(tmp_path / "paper"), "--quiet")
+    assert r.returncode == 0, r.stderr
+    s = json.load(open(tmp_path / "paper" / "summary.json"))
+    assert s["n_blocks"] == 626 and s["stop_reason"] == "softened"
+    assert 10e6 < s["peak_stress_Pa"] < 100e6  # tens of MPa, as concrete
+    with h5py.File(tmp_path / "paper" / "results.h5") as h5:
+        stress = h5["history"]["stress"][()]
+        strain = h5["history"]["strain"][()]
+    k = int(np.argmax(stress))
+    assert 0 < k < len(stress) - 1
+    pre = stress[: k // 2]
+    assert np.all(np.diff(pre) > -0.01 * stress[k])  # loading branch rises (to within noise)
+    assert stress[-1] < 0.2 * stress[k] and strain[-1] > strain[k]  # softened after the peak
+    assert s["cracked_interfaces"] > 100 and abs(s["energy_balance_error"]) < 0.02
