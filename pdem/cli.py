@@ -1,4 +1,4 @@
-"""Command line: ``pdem run | validate | info``.
+"""Command line: ``pdem run | validate | info | export``.
 
 This is the one place that starts MPI. A user mistake prints one line per problem and
 exits with status 2 (no traceback); a run that blows up exits with status 3 after writing
@@ -34,6 +34,12 @@ def _parser() -> argparse.ArgumentParser:
     v = sub.add_parser("validate", help="check a job file (and build its specimen) without running it")
     v.add_argument("job")
     v.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
+    e = sub.add_parser("export", help="export frames of an output folder (VTU files for ParaView)")
+    e.add_argument("dir")
+    e.add_argument("--vtu", action="store_true", required=True,
+                   help="write DIR/vtu/frame_<k>.vtu (blocks as polygons, interfaces as lines) and frames.pvd")
+    e.add_argument("--frames", default=None, metavar="K,K,...",
+                   help="frame numbers to export, negative from the end (default: all)")
     i = sub.add_parser("info", help="summarise an output folder")
     i.add_argument("dir")
     i.add_argument("--json", action="store_true", help="print summary.json as it is")
@@ -105,6 +111,19 @@ def cmd_validate(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    from .io.vtu import export_vtu
+    frames = None
+    if args.frames:
+        try:
+            frames = [int(x) for x in args.frames.split(",") if x.strip()]
+        except ValueError:
+            raise InputError(f"--frames {args.frames}: expected comma-separated frame numbers") from None
+    files = export_vtu(args.dir, frames)
+    print(f"pdem: wrote {len(files) - 1} VTU files and {files[-1]}")
+    return 0
+
+
 def cmd_info(args) -> int:
     path = os.path.join(args.dir, "summary.json")
     if not os.path.exists(path):
@@ -135,6 +154,8 @@ def main(argv=None) -> int:
             return cmd_run(args, comm)
         if args.command == "validate":
             return cmd_validate(args)
+        if args.command == "export":
+            return cmd_export(args)
         return cmd_info(args)
     except PdemError as exc:
         rank = 0 if comm is None else comm.rank

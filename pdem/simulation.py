@@ -569,7 +569,7 @@ class Simulation:
         c = self.canonical
         parts = (rec["gid"], rec["shape_count"], rec["shape_xy"], rec["mass"], rec["inertia"], rec["area"],
                  rec["fixed"], rec["position"], f.gid[c], f.gid_a[c], f.gid_b[c], f.length[c], f.width[c], f.kn[c],
-                 f.ks[c])
+                 f.ks[c], f.rho_a[c], f.tangent[c])
         if self.comm is not None:
             allp = self.comm.gather(parts, root=0)
             if allp is None:
@@ -590,7 +590,7 @@ class Simulation:
         fo = np.argsort(fg, kind="stable")
         ifaces = {}
         for name, j in (("interface_id", 8), ("block_a", 9), ("block_b", 10), ("length", 11), ("width", 12),
-                        ("kn", 13), ("ks", 14)):
+                        ("kn", 13), ("ks", 14), ("rho_a", 15), ("tangent", 16)):
             ifaces[name] = np.concatenate([p[j] for p in allp])[fo]
         return blocks, ifaces
 

@@ -1,1 +1,1 @@
-"""Result files: results.h5 (history, events, frames), summary.json."""
+"""Result files: results.h5 (history, events, frames), summary.json, VTU export."""

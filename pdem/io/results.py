@@ -48,6 +48,7 @@ class ResultsWriter:
         h5.attrs["writer"] = self.mode
         h5.attrs["time_step"] = m.dt
         h5.attrs["damping_alpha"] = m.alpha
+        h5.attrs["springs_per_interface"] = sim.nsp
         blocks, ifaces = static
         g = h5.create_group("blocks")
         for key, val in blocks.items():

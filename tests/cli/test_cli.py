@@ -221,3 +221,36 @@ def test_paper_job_peaks_and_softens(tmp_path):
     assert np.all(np.diff(pre) > -0.01 * stress[k])  # loading branch rises (to within noise)
     assert stress[-1] < 0.2 * stress[k] and strain[-1] > strain[k]  # softened after the peak
     assert s["cracked_interfaces"] > 100 and abs(s["energy_balance_error"]) < 0.02
+
+
+def test_export_vtu_frames(small_run):
+    import meshio
+    out, _ = small_run
+    r = pdem("export", out, "--vtu", "--frames", "0,-1")
+    assert r.returncode == 0, r.stderr
+    vtu = os.path.join(out, "vtu")
+    with h5py.File(os.path.join(out, "results.h5")) as h5:
+        names = sorted(h5["frames"])
+        last = h5["frames"][names[-1]]
+        pos, ang = last["position"][()], last["angle"][()]
+        ptr, shape = h5["blocks"]["shape_ptr"][()], h5["blocks"]["shape_xy"][()]
+        n_if = len(h5["interfaces"]["interface_id"])
+        modes = last["interface_mode"][()]
+    mesh = meshio.read(os.path.join(vtu, f"frame_{len(names) - 1:05d}.vtu"))
+    poly = [c for c in mesh.cells if c.type != "line"]
+    lines = [c for c in mesh.cells if c.type == "line"]
+    assert sum(len(c.data) for c in poly) == 150 and sum(len(c.data) for c in lines) == n_if
+    ids = np.concatenate([mesh.cell_data["block_id"][i] for i, c in enumerate(mesh.cells) if c.type != "line"])
+    assert sorted(ids.astype(int)) == list(range(150))
+    # the first cell of the first polygon block, in world coordinates
+    j = int(ids[0])
+    c, s = np.cos(ang[j]), np.sin(ang[j])
+    local = shape[ptr[j]:ptr[j + 1]]
+    world = pos[j] + np.column_stack([c * local[:, 0] - s * local[:, 1], s * local[:, 0] + c * local[:, 1]])
+    assert np.allclose(mesh.points[poly[0].data[0], :2], world, rtol=0, atol=1e-12)
+    k = [i for i, c in enumerate(mesh.cells) if c.type == "line"][0]
+    assert np.array_equal(mesh.cell_data["interface_mode"][k].astype(int), modes)
+    pvd = open(os.path.join(vtu, "frames.pvd")).read()
+    assert pvd.count("<DataSet") == 2 and "frame_00000.vtu" in pvd
+    r = pdem("export", out, "--vtu", "--frames", "999")
+    assert r.returncode == 2 and "frames 0 to" in r.stderr

@@ -1,0 +1,115 @@
+"""VTU export of results.h5 frames through meshio, with a .pvd time series for ParaView.
+
+Each frame becomes one .vtu file: the blocks as polygon cells in world coordinates (cell
+data: block_id, angle, angular_velocity, speed, damage = failed fraction of the springs
+of the block's interfaces) and the interfaces as line cells along their spring line
+(cell data: interface_id, interface_mode 0 intact, 1 partly failed, 2 cracked in tension,
+3 cracked in shear). ``frames.pvd`` lists the files with their times.
+"""
+
+from __future__ import annotations
+
+import os
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+
+from ..errors import InputError
+
+
+def _rotate(xy, angle):
+    c, s = np.cos(angle), np.sin(angle)
+    return np.stack([c * xy[..., 0] - s * xy[..., 1], s * xy[..., 0] + c * xy[..., 1]], axis=-1)
+
+
+def frame_mesh(h5, name: str):
+    """meshio.Mesh of one frame of an open results.h5."""
+    import meshio
+    blocks, ifaces, fr = h5["blocks"], h5["interfaces"], h5["frames"][name]
+    ptr = blocks["shape_ptr"][()]
+    shape = blocks["shape_xy"][()]
+    pos = fr["position"][()]
+    ang = fr["angle"][()]
+    vel = fr["velocity"][()]
+    n = len(pos)
+    counts = np.diff(ptr)
+    owner = np.repeat(np.arange(n), counts)
+    verts = pos[owner] + _rotate(shape, ang[owner])
+    # interfaces: the spring line, carried by block A
+    ga = ifaces["block_a"][()]
+    rho = ifaces["rho_a"][()]
+    tan = ifaces["tangent"][()]
+    half = 0.5 * ifaces["width"][()][:, None] * tan
+    ends = np.concatenate([rho - half, rho + half], axis=1).reshape(-1, 2, 2)
+    line_pts = pos[ga][:, None, :] + _rotate(ends, ang[ga][:, None])
+    points = np.vstack([verts, line_pts.reshape(-1, 2)])
+    points = np.column_stack([points, np.zeros(len(points))])
+    cells, data = [], {"block_id": [], "angle": [], "angular_velocity": [], "speed": [], "damage": [],
+                       "interface_id": [], "interface_mode": []}
+    mode = fr["interface_mode"][()].astype(np.int64)
+    failed = fr["interface_failed"][()]
+    nsp = int(h5.attrs.get("springs_per_interface", 4))
+    nfail = np.zeros(len(failed))
+    for bit in range(nsp):
+        nfail += (failed >> bit) & 1
+    gb = ifaces["block_b"][()]
+    dmg_num = np.bincount(ga, weights=nfail, minlength=n) + np.bincount(gb[gb >= 0], weights=nfail[gb >= 0],
+                                                                        minlength=n)
+    dmg_den = nsp * (np.bincount(ga, minlength=n) + np.bincount(gb[gb >= 0], minlength=n))
+    damage = np.divide(dmg_num, dmg_den, out=np.zeros(n), where=dmg_den > 0)
+    speed = np.hypot(vel[:, 0], vel[:, 1])
+    for k in np.unique(counts):
+        idx = np.nonzero(counts == k)[0]
+        conn = ptr[idx][:, None] + np.arange(k)[None, :]
+        cells.append(("triangle" if k == 3 else "quad" if k == 4 else "polygon", conn))
+        for key, val in (("block_id", blocks["block_id"][()][idx]), ("angle", ang[idx]),
+                         ("angular_velocity", fr["angular_velocity"][()][idx]), ("speed", speed[idx]),
+                         ("damage", damage[idx])):
+            data[key].append(np.asarray(val, dtype=float))
+        data["interface_id"].append(np.full(len(idx), -1.0))
+        data["interface_mode"].append(np.full(len(idx), -1.0))
+    m = len(verts)
+    kf = len(ga)
+    cells.append(("line", m + np.arange(2 * kf).reshape(kf, 2)))
+    for key in ("block_id", "angle", "angular_velocity", "speed", "damage"):
+        data[key].append(np.full(kf, np.nan))
+    data["interface_id"].append(ifaces["interface_id"][()].astype(float))
+    data["interface_mode"].append(mode.astype(float))
+    return meshio.Mesh(points, cells, cell_data=data), float(fr.attrs["time"])
+
+
+def export_vtu(out_dir: str, frames=None) -> list[str]:
+    """Write DIR/vtu/frame_<k>.vtu for the chosen frames (default: all) and DIR/vtu/frames.pvd."""
+    import h5py
+    path = os.path.join(out_dir, "results.h5")
+    if not os.path.exists(path):
+        raise InputError(f"{out_dir}: no results.h5 here")
+    target = os.path.join(out_dir, "vtu")
+    os.makedirs(target, exist_ok=True)
+    written = []
+    with h5py.File(path, "r") as h5:
+        if "rho_a" not in h5["interfaces"]:
+            raise InputError(f"{path}: written by an older pdem without the interface geometry VTU export needs")
+        names = sorted(h5["frames"])
+        if frames is None:
+            chosen = list(range(len(names)))
+        else:
+            chosen = []
+            for f in frames:
+                if not -len(names) <= f < len(names):
+                    raise InputError(f"--frames {f}: the run has frames 0 to {len(names) - 1}")
+                chosen.append(f % len(names))
+        entries = []
+        for k in chosen:
+            mesh, t = frame_mesh(h5, names[k])
+            fn = os.path.join(target, f"frame_{k:05d}.vtu")
+            mesh.write(fn)
+            written.append(fn)
+            entries.append((t, os.path.basename(fn)))
+    pvd = os.path.join(target, "frames.pvd")
+    with open(pvd, "w") as fh:
+        fh.write('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n  <Collection>\n')
+        for t, fn in entries:
+            fh.write(f'    <DataSet timestep="{t!r}" part="0" file={quoteattr(fn)}/>\n')
+        fh.write("  </Collection>\n</VTKFile>\n")
+    return written + [pvd]
