@@ -75,7 +75,8 @@ def _summary(sim, writer, error=None) -> dict:
         "damping_alpha_per_s": m.alpha,
         "simulated_time_s": sim.time,
         "wall_s": wall,
-        "block_steps_per_s": (n * sim.step_count / wall) if wall > 0 else 0.0,
+        "block_steps_per_s": (n * (sim.step_count - sim.start_step) / wall) if wall > 0 else 0.0,
+        "restarted_from_step": sim.start_step,
         "peak_stress_Pa": sim.peak_stress,
         "strain_at_peak": sim.strain_at_peak,
         "final_stress_Pa": s.get("stress", 0.0),
@@ -103,20 +104,37 @@ def _summary(sim, writer, error=None) -> dict:
     return out
 
 
-def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, progress=None) -> RunResult:
-    """Run a job on ``comm`` (None: serial). Writes results.h5 and summary.json to out_dir.
+def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, progress=None, restart=None,
+        stop_requested=None) -> RunResult:
+    """Run a job on ``comm`` (None: serial). Writes results.h5, summary.json and
+    checkpoint.h5 to out_dir.
 
-    Raises `InputError` for bad input and `SimulationError` for a run that blew up; in the
-    latter case the results written so far (and a last frame) are kept.
+    ``restart``: a checkpoint.h5 to continue from (on any rank count); into the folder it
+    came from, the earlier frames are carried over. ``stop_requested``: a callable that
+    returns True when the run should stop cleanly (signals). Raises `InputError` for bad
+    input and `SimulationError` for a run that blew up; in the latter case the results
+    written so far (and a last frame) are kept, and the last checkpoint is left as it was.
     """
+    from .io.checkpoint import check_compatible, read_checkpoint, write_checkpoint
     from .io.results import ResultsWriter
     from .simulation import Simulation
 
     rank = 0 if comm is None else comm.rank
+    ck = None
+    if restart is not None:
+        ck = read_checkpoint(restart)
+        check_compatible(ck, job, restart)
+    previous = None
     if out_dir is not None:
         problem = None
         if rank == 0:
             try:
+                old = os.path.join(out_dir, "results.h5")
+                if ck is not None and os.path.exists(old):
+                    previous = old + ".before-restart"
+                    os.replace(old, previous)
+                    if os.path.exists(os.path.join(out_dir, "summary.json")):
+                        os.remove(os.path.join(out_dir, "summary.json"))
                 prepare_output(out_dir, overwrite)
             except InputError as exc:
                 problem = str(exc)
@@ -125,7 +143,13 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
         if problem:
             raise InputError(problem)
     writer = ResultsWriter(out_dir, comm) if out_dir is not None else None
-    sim = Simulation(job, comm=comm, writer=writer, progress=progress)
+    if writer is not None:
+        writer.previous = previous
+    sim = Simulation(job, comm=comm, writer=writer, progress=progress, checkpoint=ck)
+    sim.stop_requested = stop_requested
+    ckpt_path = os.path.join(out_dir, "checkpoint.h5") if out_dir is not None else None
+    if ckpt_path:
+        sim.checkpointer = lambda s: write_checkpoint(s, ckpt_path)
     error = None
     t0 = time.perf_counter()
     try:
@@ -138,6 +162,8 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
             writer.frame(sim, sim.last_sample)
         summary = _summary(sim, writer, error)
         writer.close(sim, summary)
+        if not error:
+            write_checkpoint(sim, ckpt_path)
         if rank == 0:
             tmp = os.path.join(out_dir, "summary.json.part")
             with open(tmp, "w") as fh:

@@ -1,4 +1,4 @@
-"""Command line: ``pdem run | validate | info | export``.
+"""Command line: ``pdem run | resume | validate | info | export``.
 
 This is the one place that starts MPI. A user mistake prints one line per problem and
 exits with status 2 (no traceback); a run that blows up exits with status 3 after writing
@@ -31,6 +31,12 @@ def _parser() -> argparse.ArgumentParser:
                    help="override a job key (repeatable); the value is read as TOML")
     r.add_argument("--overwrite", action="store_true", help="replace results already in the output folder")
     r.add_argument("--quiet", action="store_true", help="no progress bar (batch logs)")
+    r.add_argument("--restart", metavar="CHECKPOINT", help="continue from a checkpoint.h5 (any rank count)")
+    u = sub.add_parser("resume", help="continue the run in DIR from DIR/checkpoint.h5, with its own job")
+    u.add_argument("dir")
+    u.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a key of the saved job (loading, solver, output: e.g. a new max_strain)")
+    u.add_argument("--quiet", action="store_true")
     v = sub.add_parser("validate", help="check a job file (and build its specimen) without running it")
     v.add_argument("job")
     v.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
@@ -82,14 +88,43 @@ class _Progress:
             self.bar.close()
 
 
+_SIGNALLED = []
+
+
+def _install_signal_handlers():
+    """SIGTERM / SIGUSR1 (what batch schedulers send before the wall-time kill): finish the
+    current sampling interval, write results and a checkpoint, and stop."""
+    import signal
+
+    def handler(signum, frame):
+        _SIGNALLED.append(signum)
+
+    for sig in (signal.SIGTERM, signal.SIGUSR1):
+        signal.signal(sig, handler)
+
+
 def cmd_run(args, comm) -> int:
     from . import api
     rank = 0 if comm is None else comm.rank
-    job = api.load_job(args.job, overrides=args.set)
-    out = args.out or os.path.join("results", os.path.splitext(os.path.basename(args.job))[0])
+    restart = getattr(args, "restart", None)
+    if args.command == "resume":
+        restart = os.path.join(args.dir, "checkpoint.h5")
+        if not os.path.exists(restart):
+            raise InputError(f"{args.dir}: no checkpoint.h5 here to resume from")
+        from .io.checkpoint import read_checkpoint
+        from .config import build_job, tomllib
+        saved = tomllib.loads(read_checkpoint(restart)["attrs"]["config"])
+        job = build_job(saved, source=restart, overrides=args.set)
+        out, overwrite = args.dir, True
+    else:
+        job = api.load_job(args.job, overrides=args.set)
+        out = args.out or os.path.join("results", os.path.splitext(os.path.basename(args.job))[0])
+        overwrite = args.overwrite or restart is not None
+    _install_signal_handlers()
     progress = _Progress(job, enabled=(rank == 0 and not args.quiet and sys.stderr.isatty()))
     try:
-        result = api.run(job, comm=comm, out_dir=out, overwrite=args.overwrite, progress=progress)
+        result = api.run(job, comm=comm, out_dir=out, overwrite=overwrite, progress=progress, restart=restart,
+                         stop_requested=lambda: bool(_SIGNALLED))
     finally:
         progress.close()
     s = result.summary
@@ -149,7 +184,7 @@ def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     comm = None
     try:
-        if args.command == "run":
+        if args.command in ("run", "resume"):
             comm = _comm()
             return cmd_run(args, comm)
         if args.command == "validate":

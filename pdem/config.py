@@ -100,6 +100,8 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
         Key("frame_every", "int", 0, "steps", "also write a frame every this many steps (0 disables)", lo=0),
         Key("frames", "bool", True, "-", "write /frames (first and last frame always, when true)"),
         Key("events", "bool", True, "-", "write the /events crack catalogue"),
+        Key("checkpoint_every", "int", 0, "steps", "write checkpoint.h5 every this many steps (0: only at the end and on SIGTERM/SIGUSR1)", lo=0),
+        Key("checkpoint_minutes", "float", 0.0, "min", "also write checkpoint.h5 every this many minutes of wall time (0 disables)", lo=0.0),
     ),
 }
 

@@ -43,7 +43,7 @@ EVENT_TYPES = {"step": np.int64, "time": np.float64, "interface": np.int64, "spr
 class Simulation:
     """A run of one job on a communicator (``comm=None`` or size 1: one strip)."""
 
-    def __init__(self, job, comm=None, writer=None, progress=None, assembly=None):
+    def __init__(self, job, comm=None, writer=None, progress=None, assembly=None, checkpoint=None):
         self.job = job
         self.comm = comm if (comm is not None and comm.size > 1) else None
         self.rank = 0 if self.comm is None else self.comm.rank
@@ -65,14 +65,43 @@ class Simulation:
         self.n_global = len(m.blocks.gid)
         self.e0 = None
         self.rebuild_pending = False
-        self.decompose()
-        self.timers["setup"] += time.perf_counter() - t0
+        self.next_frame_strain = job.output.frame_strain
         self.peak_stress = 0.0
         self.strain_at_peak = 0.0
         self.step_at_peak = 0
-        self.last_sample = None
+        self.history = {key: [] for key in HISTORY_FIELDS}
         self.events = {key: [] for key in EVENT_KEYS}
+        self.restored_contacts = None
+        if checkpoint is not None:
+            self.restore(checkpoint)
+        self.start_step = self.step_count
+        self.decompose()
+        self.timers["setup"] += time.perf_counter() - t0
+        self.last_sample = None
         self.stop_reason = ""
+        self.stop_requested = None  # a callable returning True when a signal asks to stop
+        self.checkpointer = None  # a callable writing checkpoint.h5 (collective)
+
+    def restore(self, ck):
+        """Replace the fresh model's state by a checkpoint's (before decomposition)."""
+        m = self.model
+        recs = dict(ck["blocks"])
+        m.blocks = blocks_from_records([recs], [])
+        m.ifaces = ifaces_from_records([dict(ck["interfaces"])], m.blocks.gid)
+        m.platens.level[:] = ck["platens"]["level"]
+        m.platens.velocity[:] = ck["platens"]["velocity"]
+        a = ck["attrs"]
+        for key in ("step_count", "step_at_peak"):
+            setattr(self, key, int(a[key]))
+        for key in ("time", "peak_stress", "strain_at_peak", "next_frame_strain"):
+            setattr(self, key, float(a[key]))
+        self.e0 = float(a["e0"]) if a.get("e0_set") else None
+        self.history = {key: list(ck["history"].get(key, [])) for key in HISTORY_FIELDS}
+        if self.rank == 0:
+            self.events = {key: list(ck["events"].get(key, [])) for key in EVENT_KEYS}
+        c = ck["contacts"]
+        order = np.argsort(c["key"], kind="stable")
+        self.restored_contacts = (c["key"][order], c["amax"][order], c["fnmax"][order])
 
     # ----------------------------------------------------------------- decomposition
     def decompose(self):
@@ -99,9 +128,13 @@ class Simulation:
             nf = ifaces_from_records([take_ifaces(f, np.nonzero(keep)[0])], nb.gid)
             m.blocks, m.ifaces = nb, nf
             self.strips.plan_exchange(nb)
-        self.cand_key = np.zeros(0, dtype=np.int64)
-        self.cand_amax = np.zeros(0)
-        self.cand_fnmax = np.zeros(0)
+        if self.restored_contacts is not None:
+            self.cand_key, self.cand_amax, self.cand_fnmax = self.restored_contacts
+            self.restored_contacts = None
+        else:
+            self.cand_key = np.zeros(0, dtype=np.int64)
+            self.cand_amax = np.zeros(0)
+            self.cand_fnmax = np.zeros(0)
         self.localize()
         self.rebuild_candidates()
 
@@ -461,14 +494,20 @@ class Simulation:
 
     # ----------------------------------------------------------------- the run
     def run(self):
-        job, m = self.job, self.model
-        load, out, sol = job.loading, job.output, job.solver
+        job = self.job
+        out, sol = job.output, job.solver
         t_start = time.perf_counter()
-        history = self.history = {key: [] for key in HISTORY_FIELDS}
-        next_frame_strain = out.frame_strain
-        self.sampled(history, self.sample())
-        if self.writer:
-            self.writer.frame(self, self.last_sample)
+        history = self.history
+        fresh = self.step_count == 0
+        if fresh:
+            self.sampled(history, self.sample())
+            if self.writer:
+                self.writer.frame(self, self.last_sample)
+        else:
+            self.last_sample = {key: history[key][-1] for key in HISTORY_FIELDS}
+            if self.writer:
+                self.writer.resume(self)
+        last_ckpt_step, last_ckpt_wall = self.step_count, t_start
         while True:
             self.step()
             if self.step_count % out.history_every == 0 or self.step_count >= sol.max_steps:
@@ -476,10 +515,10 @@ class Simulation:
                 self.sampled(history, s)
                 t0 = time.perf_counter()
                 if self.writer and out.frames:
-                    due = (out.frame_strain > 0 and s["strain"] >= next_frame_strain)
+                    due = (out.frame_strain > 0 and s["strain"] >= self.next_frame_strain)
                     if due:
-                        while next_frame_strain <= s["strain"]:
-                            next_frame_strain += out.frame_strain
+                        while self.next_frame_strain <= s["strain"]:
+                            self.next_frame_strain += out.frame_strain
                     if out.frame_every and self.step_count % out.frame_every < out.history_every:
                         due = True
                     if due:
@@ -488,6 +527,18 @@ class Simulation:
                 if self.progress:
                     self.progress(self, s)
                 reason = self.stop_check(s)
+                # signals and wall-clock checkpoints: one agreed decision for all ranks
+                now = time.perf_counter()
+                flags = global_max_array(self.comm, np.array([
+                    1.0 if (self.stop_requested and self.stop_requested()) else 0.0, now - last_ckpt_wall]))
+                if not reason and flags[0] > 0:
+                    reason = "signal"
+                if self.checkpointer and not reason:
+                    by_steps = out.checkpoint_every and self.step_count - last_ckpt_step >= out.checkpoint_every
+                    by_wall = out.checkpoint_minutes and flags[1] >= 60.0 * out.checkpoint_minutes
+                    if by_steps or by_wall:
+                        self.checkpointer(self)
+                        last_ckpt_step, last_ckpt_wall = self.step_count, time.perf_counter()
                 if reason:
                     self.stop_reason = reason
                     break

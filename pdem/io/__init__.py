@@ -1,1 +1,1 @@
-"""Result files: results.h5 (history, events, frames), summary.json, VTU export."""
+"""Result files: results.h5 (history, events, frames), summary.json, checkpoint.h5, VTU export."""

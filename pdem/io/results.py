@@ -32,6 +32,7 @@ class ResultsWriter:
         self.events_written = 0
         self.hist_written = 0
         self.mode = "serial (rank 0 writes)" if self.comm is None else "gather to rank 0 (h5py serial)"
+        self.previous = None  # results.h5 of the run a restart continues (frames are carried over)
 
     def _open(self, sim):
         static = sim.gathered_static()
@@ -86,6 +87,22 @@ class ResultsWriter:
         self.n_frames += 1
         self.flush(sim)
 
+    def resume(self, sim):
+        """Start the file of a restarted run: static data, the earlier frames up to the
+        checkpoint's step (from ``previous``), and the restored history and events."""
+        if not self.opened:
+            self._open(sim)
+        if self.rank == 0 and self.previous and os.path.exists(self.previous):
+            import h5py
+            with h5py.File(self.previous, "r") as old:
+                for name in sorted(old["frames"]):
+                    if int(old["frames"][name].attrs["step"]) <= sim.step_count:
+                        old.copy(old["frames"][name], self.h5["frames"], name=f"{self.n_frames:05d}")
+                        self.n_frames += 1
+        if self.comm is not None:
+            self.n_frames = self.comm.bcast(self.n_frames, root=0)
+        self.flush(sim)
+
     def flush(self, sim):
         """Append new history rows and events (collective)."""
         events, self.events_start = sim.gathered_events(self.events_start, root_only=True)
@@ -120,3 +137,5 @@ class ResultsWriter:
         self.h5.close()
         self.h5 = None
         os.replace(self.part, self.path)
+        if self.previous and os.path.exists(self.previous):
+            os.remove(self.previous)

@@ -254,3 +254,68 @@ def test_export_vtu_frames(small_run):
     assert pvd.count("<DataSet") == 2 and "frame_00000.vtu" in pvd
     r = pdem("export", out, "--vtu", "--frames", "999")
     assert r.returncode == 2 and "frames 0 to" in r.stderr
+
+
+def test_restart_is_exact_on_another_rank_count(small_run, tmp_path):
+    """Stop at a step limit, resume (1 -> 2 ranks): the same final state and history."""
+    out, _ = small_run
+    part = tmp_path / "part"
+    r = pdem("run", JOB, "--out", str(part), "--quiet", *SMALL, "--set", "solver.max_steps=9000")
+    assert r.returncode == 0, r.stderr
+    s = json.load(open(part / "summary.json"))
+    assert s["stop_reason"] == "max_steps" and (part / "checkpoint.h5").exists()
+    env = dict(os.environ, PYTHONPATH=ROOT)
+    r = subprocess.run(_mpirun() + ["-n", "2", sys.executable, "-m", "pdem.cli", "resume", str(part), "--quiet",
+                                    "--set", "solver.max_steps=2000000"],
+                       capture_output=True, text=True, timeout=600, env=env, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    a = json.load(open(os.path.join(out, "summary.json")))
+    b = json.load(open(part / "summary.json"))
+    assert b["restarted_from_step"] == 9000 and b["n_ranks"] == 2
+    assert a["state_sha256"] == b["state_sha256"] and a["steps"] == b["steps"]
+    with h5py.File(os.path.join(out, "results.h5")) as h1, h5py.File(part / "results.h5") as h2:
+        for name in ("step", "stress", "kinetic_energy", "cracked_interfaces"):
+            assert np.array_equal(h1["history"][name][()], h2["history"][name][()]), name
+        for name in h1["events"]:
+            assert np.array_equal(h1["events"][name][()], h2["events"][name][()]), name
+        steps = [h2["frames"][k].attrs["step"] for k in sorted(h2["frames"])]
+        assert steps[0] == 0 and 9000 in steps and steps[-1] == b["steps"] and steps == sorted(steps)
+
+
+def test_sigterm_writes_a_checkpoint_that_resumes_exactly(tmp_path):
+    slow = SMALL + ["--set", "loading.strain_rate=0.05"]
+    ref = tmp_path / "ref"
+    r = pdem("run", JOB, "--out", str(ref), "--quiet", *slow)
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / "killed"
+    env = dict(os.environ, PYTHONPATH=ROOT)
+    proc = subprocess.Popen([sys.executable, "-m", "pdem.cli", "run", JOB, "--out", str(out), "--quiet", *slow],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    import signal
+    import time
+    t0 = time.time()
+    while not (out / "results.h5.part").exists() and time.time() - t0 < 60:
+        time.sleep(0.05)
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    s = json.load(open(out / "summary.json"))
+    assert s["stop_reason"] == "signal" and (out / "checkpoint.h5").exists()
+    r = pdem("resume", str(out), "--quiet")
+    assert r.returncode == 0, r.stderr
+    a = json.load(open(ref / "summary.json"))
+    b = json.load(open(out / "summary.json"))
+    assert b["restarted_from_step"] > 0 and a["state_sha256"] == b["state_sha256"]
+
+
+def test_bad_checkpoint_is_refused(tmp_path, small_run):
+    d = tmp_path / "bad"
+    d.mkdir()
+    (d / "checkpoint.h5").write_bytes(b"not an HDF5 file at all")
+    r = pdem("resume", str(d), "--quiet")
+    assert r.returncode == 2 and "not a readable checkpoint" in r.stderr and "Traceback" not in r.stderr
+    out, _ = small_run
+    r = pdem("run", JOB, "--restart", os.path.join(out, "checkpoint.h5"), "--out", str(tmp_path / "x"), "--quiet",
+             "--set", "specimen.n_blocks=151", "--set", "specimen.width=0.075", "--set", "specimen.height=0.15")
+    assert r.returncode == 2 and "[specimen] differs from the checkpoint" in r.stderr
