@@ -58,7 +58,8 @@ def _summary(sim, writer, error=None) -> dict:
     phases = ("setup", "ghosts", "interfaces", "contacts", "detection", "migration", "integration", "output")
     mine = {k: float(sim.timers.get(k, 0.0)) for k in phases}
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-    local = (b.n_owned, mine, local_bytes, rss, sim.strips.bytes_per_step)
+    top_iface = int(m.ifaces.gid.max()) if m.ifaces.n else -1
+    local = (b.n_owned, mine, local_bytes, rss, sim.strips.bytes_per_step, top_iface)
     per_rank = [local] if sim.comm is None else sim.comm.allgather(local)
     n = sim.n_global
     compute = np.array([sum(r[1][k] for k in ("interfaces", "contacts", "integration")) for r in per_rank])
@@ -66,7 +67,7 @@ def _summary(sim, writer, error=None) -> dict:
         "pdem_version": __version__,
         "job": sim.job.source,
         "n_blocks": int(n),
-        "n_interfaces": int(m.ifaces.gid.max() + 1) if m.ifaces.n else 0,
+        "n_interfaces": max(r[5] for r in per_rank) + 1,
         "n_ranks": sim.size,
         "blocks_per_rank": [int(r[0]) for r in per_rank],
         "steps": sim.step_count,
