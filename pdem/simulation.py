@@ -590,6 +590,14 @@ class Simulation:
         order = np.argsort(parts[0], kind="stable")
         return tuple(p[order] for p in parts)
 
+    def gathered_ranks(self, root_only=True):
+        """Owner rank of every block, sorted by gid (collective)."""
+        b = self.model.blocks
+        parts = self._gather((b.gid[:b.n_owned], np.full(b.n_owned, self.rank, dtype=np.int64)), root_only)
+        if parts is None:
+            return None
+        return parts[1][np.argsort(parts[0], kind="stable")]
+
     def gathered_interfaces(self, root_only=True):
         """(gid, mode, failed) of all interfaces, sorted by gid (collective)."""
         f = self.model.ifaces

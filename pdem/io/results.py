@@ -14,6 +14,7 @@ import numpy as np
 
 from .. import __version__
 from ..simulation import EVENT_KEYS, EVENT_TYPES, HISTORY_FIELDS
+from .xdmf import frame_points_and_fields, mixed_topology, write_xdmf
 
 
 class ResultsWriter:
@@ -51,6 +52,7 @@ class ResultsWriter:
         h5.attrs["damping_alpha"] = m.alpha
         h5.attrs["springs_per_interface"] = sim.nsp
         blocks, ifaces = static
+        self.static = static
         g = h5.create_group("blocks")
         for key, val in blocks.items():
             g[key] = val
@@ -64,6 +66,8 @@ class ResultsWriter:
         for key in EVENT_KEYS:
             ev.create_dataset(key, shape=(0,), maxshape=(None,), dtype=EVENT_TYPES[key], chunks=(4096,))
         h5.create_group("frames")
+        h5.create_group("xdmf")["topology"] = mixed_topology(blocks["shape_ptr"], len(ifaces["interface_id"]))
+        self.xdmf_frames = []
 
     def frame(self, sim, sample):
         """Write a frame of the current state (collective)."""
@@ -71,6 +75,7 @@ class ResultsWriter:
             self._open(sim)
         state = sim.gathered_state(root_only=True)
         ifs = sim.gathered_interfaces(root_only=True)
+        ranks = sim.gathered_ranks(root_only=True)
         if self.rank == 0:
             gid, pos, ang, vel, om = state
             g = self.h5["frames"].create_group(f"{self.n_frames:05d}")
@@ -83,6 +88,12 @@ class ResultsWriter:
             g["interface_failed"] = ifs[2]
             for key in ("step", "time", "strain", "stress"):
                 g.attrs[key] = sample[key]
+            points, fields = frame_points_and_fields(self.static, pos, ang, vel, om, ranks, ifs[1], ifs[2], sim.nsp)
+            x = g.create_group("xdmf")
+            x["points"] = points
+            for key, val in fields.items():
+                x[key] = val
+            self.xdmf_frames.append((g.name.split("/")[-1], float(sample["time"])))
             self.bytes_frames += sum(a.nbytes for a in state) + ifs[1].nbytes + ifs[2].nbytes
         self.n_frames += 1
         self.flush(sim)
@@ -134,8 +145,14 @@ class ResultsWriter:
             return
         if summary is not None:
             self.h5.attrs["stop_reason"] = summary.get("stop_reason", "")
+        names = [(k, float(self.h5["frames"][k].attrs["time"])) for k in sorted(self.h5["frames"])]
+        n_cells = len(self.static[0]["block_id"]) + len(self.static[1]["interface_id"])
+        topo_len = len(self.h5["xdmf"]["topology"])
+        n_points = len(self.static[0]["shape_xy"]) + 2 * len(self.static[1]["interface_id"])
         self.h5.close()
         self.h5 = None
         os.replace(self.part, self.path)
+        write_xdmf(os.path.join(os.path.dirname(self.path), "results.xdmf"), "results.h5", names, n_cells,
+                   topo_len, n_points)
         if self.previous and os.path.exists(self.previous):
             os.remove(self.previous)

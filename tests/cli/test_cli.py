@@ -319,3 +319,36 @@ def test_bad_checkpoint_is_refused(tmp_path, small_run):
     r = pdem("run", JOB, "--restart", os.path.join(out, "checkpoint.h5"), "--out", str(tmp_path / "x"), "--quiet",
              "--set", "specimen.n_blocks=151", "--set", "specimen.width=0.075", "--set", "specimen.height=0.15")
     assert r.returncode == 2 and "[specimen] differs from the checkpoint" in r.stderr
+
+
+def test_xdmf_time_series_reads_in_vtk(small_run):
+    """results.xdmf through VTK's XDMF reader (what ParaView uses): times, cells, fields."""
+    pytest.importorskip("vtkmodules.vtkIOXdmf2")
+    from vtkmodules.vtkCommonExecutionModel import vtkStreamingDemandDrivenPipeline as Pipeline
+    from vtkmodules.vtkIOXdmf2 import vtkXdmfReader
+    out, _ = small_run
+    with h5py.File(os.path.join(out, "results.h5")) as h5:
+        names = sorted(h5["frames"])
+        times = [float(h5["frames"][k].attrs["time"]) for k in names]
+        last = h5["frames"][names[-1]]
+        pos, ang, modes = last["position"][()], last["angle"][()], last["interface_mode"][()]
+        ptr, shape = h5["blocks"]["shape_ptr"][()], h5["blocks"]["shape_xy"][()]
+        n_if = len(h5["interfaces"]["interface_id"])
+    reader = vtkXdmfReader()
+    reader.SetFileName(os.path.join(out, "results.xdmf"))
+    reader.UpdateInformation()
+    steps = reader.GetOutputInformation(0).Get(Pipeline.TIME_STEPS())
+    assert np.allclose(steps, times, rtol=0, atol=0)
+    reader.UpdateTimeStep(times[-1])
+    reader.Update()
+    grid = reader.GetOutputDataObject(0)
+    assert grid.GetNumberOfCells() == 150 + n_if
+    kinds = [grid.GetCellType(i) for i in range(grid.GetNumberOfCells())]
+    assert set(kinds[:150]) == {7} and set(kinds[150:]) == {4}  # VTK_POLYGON, VTK_POLY_LINE
+    cd = grid.GetCellData()
+    mode = np.array([cd.GetArray("interface_mode").GetValue(i) for i in range(150, 150 + n_if)])
+    assert np.array_equal(mode.astype(int), modes)
+    assert [cd.GetArray("block_id").GetValue(i) for i in range(3)] == [0.0, 1.0, 2.0]
+    c, s = np.cos(ang[0]), np.sin(ang[0])
+    x0 = pos[0] + np.array([c * shape[0, 0] - s * shape[0, 1], s * shape[0, 0] + c * shape[0, 1]])
+    assert np.allclose(grid.GetPoint(0)[:2], x0, rtol=0, atol=1e-12)
