@@ -100,7 +100,9 @@ def _summary(sim, writer, error=None) -> dict:
             "peak_rss_bytes_per_rank": [int(r[3]) for r in per_rank],
         },
         "output": {"writer": writer.mode if writer else "none", "frames": writer.n_frames if writer else 0,
-                   "frame_bytes": writer.bytes_frames if writer else 0},
+                   "frame_bytes": writer.bytes_frames if writer else 0,
+                   "seconds_per_frame": (mine["output"] / writer.n_frames) if writer and writer.n_frames else 0.0,
+                   "bytes_per_frame": (writer.bytes_frames / writer.n_frames) if writer and writer.n_frames else 0},
     }
     return out
 

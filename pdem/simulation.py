@@ -66,6 +66,8 @@ class Simulation:
         self.e0 = None
         self.rebuild_pending = False
         self.next_frame_strain = job.output.frame_strain
+        self.framed_first_crack = False
+        self.framed_peak_step = -1
         self.peak_stress = 0.0
         self.strain_at_peak = 0.0
         self.step_at_peak = 0
@@ -91,8 +93,9 @@ class Simulation:
         m.platens.level[:] = ck["platens"]["level"]
         m.platens.velocity[:] = ck["platens"]["velocity"]
         a = ck["attrs"]
-        for key in ("step_count", "step_at_peak"):
-            setattr(self, key, int(a[key]))
+        for key in ("step_count", "step_at_peak", "framed_peak_step"):
+            setattr(self, key, int(a.get(key, 0)))
+        self.framed_first_crack = bool(a.get("framed_first_crack", False))
         for key in ("time", "peak_stress", "strain_at_peak", "next_frame_strain"):
             setattr(self, key, float(a[key]))
         self.e0 = float(a["e0"]) if a.get("e0_set") else None
@@ -520,6 +523,13 @@ class Simulation:
                         while self.next_frame_strain <= s["strain"]:
                             self.next_frame_strain += out.frame_strain
                     if out.frame_every and self.step_count % out.frame_every < out.history_every:
+                        due = True
+                    # frames around events: the first crack, and just past the peak
+                    if s["cracked_interfaces"] > 0 and not self.framed_first_crack:
+                        self.framed_first_crack = due = True
+                    if (self.peak_stress > 0 and s["stress"] < 0.98 * self.peak_stress
+                            and self.framed_peak_step != self.step_at_peak):
+                        self.framed_peak_step = self.step_at_peak
                         due = True
                     if due:
                         self.writer.frame(self, s)

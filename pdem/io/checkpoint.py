@@ -18,7 +18,8 @@ from ..errors import InputError
 from ..state import BLOCK_ARRAYS, IFACE_ARRAYS, take_blocks, take_ifaces
 
 FORMAT = 1
-SCALARS = ("step_count", "time", "peak_stress", "strain_at_peak", "step_at_peak", "e0", "next_frame_strain")
+SCALARS = ("step_count", "time", "peak_stress", "strain_at_peak", "step_at_peak", "e0", "next_frame_strain",
+           "framed_first_crack", "framed_peak_step")
 SAME_SECTIONS = ("specimen", "material", "contact")
 
 

@@ -352,3 +352,18 @@ def test_xdmf_time_series_reads_in_vtk(small_run):
     c, s = np.cos(ang[0]), np.sin(ang[0])
     x0 = pos[0] + np.array([c * shape[0, 0] - s * shape[0, 1], s * shape[0, 0] + c * shape[0, 1]])
     assert np.allclose(grid.GetPoint(0)[:2], x0, rtol=0, atol=1e-12)
+
+
+def test_frames_at_first_crack_and_past_the_peak(small_run):
+    out, _ = small_run
+    with h5py.File(os.path.join(out, "results.h5")) as h5:
+        hist = h5["history"]
+        step, cracked, stress = hist["step"][()], hist["cracked_interfaces"][()], hist["stress"][()]
+        frame_steps = {int(h5["frames"][k].attrs["step"]) for k in h5["frames"]}
+    first_crack = int(step[np.argmax(cracked > 0)])
+    assert first_crack in frame_steps
+    k = int(np.argmax(stress))
+    past = int(step[k + np.argmax(stress[k:] < 0.98 * stress[k])])
+    assert past in frame_steps
+    s = json.load(open(os.path.join(out, "summary.json")))
+    assert s["output"]["bytes_per_frame"] > 150 * 8 and s["output"]["seconds_per_frame"] > 0
