@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from .geometry import (MAXV, boundary_crossings, clip_convex, convex_distance, convex_separated,
+from .geometry import (boundary_crossings, clip_convex, convex_distance, convex_separated,
                        polygon_area_centroid, world_vertices)
 from .jit import kernel
 

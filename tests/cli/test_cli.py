@@ -332,7 +332,7 @@ def test_xdmf_time_series_reads_in_vtk(small_run):
         times = [float(h5["frames"][k].attrs["time"]) for k in names]
         last = h5["frames"][names[-1]]
         pos, ang, modes = last["position"][()], last["angle"][()], last["interface_mode"][()]
-        ptr, shape = h5["blocks"]["shape_ptr"][()], h5["blocks"]["shape_xy"][()]
+        shape = h5["blocks"]["shape_xy"][()]  # block 0 starts the CSR list
         n_if = len(h5["interfaces"]["interface_id"])
     reader = vtkXdmfReader()
     reader.SetFileName(os.path.join(out, "results.xdmf"))
