@@ -34,7 +34,6 @@ HISTORY_FIELDS = (
     "fracture_energy", "contact_energy", "platen_work", "gravity_work", "energy_error", "failed_springs",
     "cracked_interfaces", "contacts",
 )
-PHASES = ("ghosts", "interfaces", "contacts", "integration", "detection", "migration", "output")
 EVENT_KEYS = ("step", "time", "interface", "spring", "x", "y", "mode", "kind")
 EVENT_TYPES = {"step": np.int64, "time": np.float64, "interface": np.int64, "spring": np.int64,
                "x": np.float64, "y": np.float64, "mode": np.int8, "kind": np.int8}

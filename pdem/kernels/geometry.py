@@ -207,10 +207,8 @@ def boundary_crossings(p, np_, q, nq, out):
 
 
 @kernel
-def convex_distance(p, np_, q, nq):
-    """Distance [m] between two convex polygons; 0 when they touch or overlap."""
-    if not convex_separated(p, np_, q, nq):
-        return 0.0
+def _vertex_edge_d2(p, np_, q, nq):
+    """Smallest squared distance from a vertex of p to an edge of q."""
     best = math.inf
     for i in range(np_):
         for j in range(nq):
@@ -218,10 +216,12 @@ def convex_distance(p, np_, q, nq):
             d = _point_segment_d2(p[i, 0], p[i, 1], q[j, 0], q[j, 1], q[j2, 0], q[j2, 1])
             if d < best:
                 best = d
-    for j in range(nq):
-        for i in range(np_):
-            i2 = i + 1 if i + 1 < np_ else 0
-            d = _point_segment_d2(q[j, 0], q[j, 1], p[i, 0], p[i, 1], p[i2, 0], p[i2, 1])
-            if d < best:
-                best = d
-    return math.sqrt(best)
+    return best
+
+
+@kernel
+def convex_distance(p, np_, q, nq):
+    """Distance [m] between two convex polygons; 0 when they touch or overlap."""
+    if not convex_separated(p, np_, q, nq):
+        return 0.0
+    return math.sqrt(min(_vertex_edge_d2(p, np_, q, nq), _vertex_edge_d2(q, nq, p, np_)))

@@ -53,20 +53,6 @@ def exact_sums(comm, columns) -> list[float]:
     return [math.fsum(np.concatenate([g[i] for g in gathered])) for i in range(len(columns))]
 
 
-def global_max(comm, value: float) -> float:
-    if comm is None or comm.size == 1:
-        return value
-    from mpi4py import MPI
-    return comm.allreduce(value, op=MPI.MAX)
-
-
-def global_min(comm, value: float) -> float:
-    if comm is None or comm.size == 1:
-        return value
-    from mpi4py import MPI
-    return comm.allreduce(value, op=MPI.MIN)
-
-
 def global_max_array(comm, values: np.ndarray) -> np.ndarray:
     """Element-wise maximum over ranks of a small float array (one collective)."""
     if comm is None or comm.size == 1:

@@ -14,7 +14,7 @@ Pairs that cross a strip boundary are computed on both ranks from bitwise-identi
 copies (each rank applies only the force on its own block): no reverse message, and a
 spring that fails on one rank fails on the other at the same step.
 
-Every step, `exchange_ghosts` sends each neighbour the current state of the blocks that
+Every step, `start_exchange` / `finish_exchange` send each neighbour the current state of the blocks that
 are ghosts there, in one packed buffer (x, y, angle, cos, sin, vx, vy, omega, moved),
 ordered by gid on both sides.
 """
@@ -174,10 +174,6 @@ class Strips:
         self.bytes_per_step = sum(v.nbytes for v in self.send_buf.values())
 
     # ------------------------------------------------------------------ every step
-    def exchange_ghosts(self, b, rot, moved):
-        """Blocking exchange (start, then finish)."""
-        self.finish_exchange(self.start_exchange(b, rot, moved), b, rot, moved)
-
     def start_exchange(self, b, rot, moved):
         """Post the receives and sends of this step's ghost update; returns the requests."""
         if self.size == 1 or not self.peers:
