@@ -127,6 +127,11 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
     if restart is not None:
         ck = read_checkpoint(restart)
         check_compatible(ck, job, restart)
+    # before any output or step: the time step, and the strips at this rank count (every
+    # rank finds the same; a restart re-checks the strips on the restored positions). Only
+    # the assembly is kept, for the simulation to reuse.
+    from .checks import check_model
+    assembly = check_model(job, ranks=1 if comm is None else comm.size, strips=ck is None).model.asm
     previous = None
     if out_dir is not None:
         problem = None
@@ -145,10 +150,11 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
             problem = comm.bcast(problem, root=0)
         if problem:
             raise InputError(problem)
-    writer = ResultsWriter(out_dir, comm) if out_dir is not None else None
+    writer = ResultsWriter(out_dir, comm, job.output.writer) if out_dir is not None else None
     if writer is not None:
         writer.previous = previous
-    sim = Simulation(job, comm=comm, writer=writer, progress=progress, checkpoint=ck)
+    sim = Simulation(job, comm=comm, writer=writer, progress=progress, checkpoint=ck,
+                     assembly=assembly)
     sim.stop_requested = stop_requested
     ckpt_path = os.path.join(out_dir, "checkpoint.h5") if out_dir is not None else None
     if ckpt_path:
@@ -200,7 +206,7 @@ class Results:
         import h5py
         with h5py.File(os.path.join(self.out_dir, "results.h5"), "r") as h5:
             g = h5["frames"][self.frame_names[k]]
-            out = {key: v[()] for key, v in g.items()}
+            out = {key: v[()] for key, v in g.items() if isinstance(v, h5py.Dataset)}
             out.update(dict(g.attrs))
         return out
 

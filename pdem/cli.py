@@ -11,6 +11,7 @@ import argparse
 import json
 import os
 import sys
+import warnings
 
 from . import __version__
 from .errors import InputError, PdemError
@@ -37,9 +38,12 @@ def _parser() -> argparse.ArgumentParser:
     u.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a key of the saved job (loading, solver, output: e.g. a new max_strain)")
     u.add_argument("--quiet", action="store_true")
-    v = sub.add_parser("validate", help="check a job file (and build its specimen) without running it")
+    v = sub.add_parser("validate", help="check a job file (and build its specimen) without running it",
+                       epilog=EPILOG)
     v.add_argument("job")
     v.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
+    v.add_argument("--ranks", type=int, default=None, metavar="N",
+                   help="also check that the specimen can be cut into N strips (the rank count of the run)")
     e = sub.add_parser("export", help="export frames of an output folder (VTU files for ParaView)")
     e.add_argument("dir")
     e.add_argument("--vtu", action="store_true", required=True,
@@ -49,6 +53,8 @@ def _parser() -> argparse.ArgumentParser:
     i = sub.add_parser("info", help="summarise an output folder")
     i.add_argument("dir")
     i.add_argument("--json", action="store_true", help="print summary.json as it is")
+    from .plot import add_parser as add_plot_parser
+    add_plot_parser(sub)
     return p
 
 
@@ -137,12 +143,20 @@ def cmd_run(args, comm) -> int:
 
 
 def cmd_validate(args) -> int:
+    from .checks import check_model
     from .config import load_job
-    from .model import build_model
-    job = load_job(args.job, overrides=args.set)
-    m = build_model(job)
-    print(f"{args.job}: ok: {len(m.blocks.gid)} blocks, {m.ifaces.n} interfaces, time step {m.dt:.3g} s "
-          f"(critical {m.dt_critical:.3g} s), damping {m.alpha:.3g} 1/s")
+    errors = [] if args.ranks is None or args.ranks >= 1 else [f"--ranks {args.ranks}: expected a positive integer"]
+    try:
+        job = load_job(args.job, overrides=args.set)
+    except InputError as exc:
+        raise InputError(errors + exc.messages) from None
+    if errors:
+        raise InputError(errors)
+    c = check_model(job, ranks=args.ranks or 1)
+    m = c.model
+    print(f"{args.job}: ok: {len(m.blocks.gid)} blocks, {m.ifaces.n} interfaces, time step {c.dt:.3g} s "
+          f"(critical {m.dt_critical:.3g} s), damping {m.alpha:.3g} 1/s, strips along {c.axis} for up to "
+          f"{c.usable_ranks} ranks")
     return 0
 
 
@@ -183,6 +197,7 @@ def cmd_info(args) -> int:
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     comm = None
+    warnings.showwarning = lambda m, *_: (comm and comm.rank) or print(f"pdem: warning: {m}", file=sys.stderr)
     try:
         if args.command in ("run", "resume"):
             comm = _comm()
@@ -191,6 +206,9 @@ def main(argv=None) -> int:
             return cmd_validate(args)
         if args.command == "export":
             return cmd_export(args)
+        if args.command == "plot":
+            from .plot import main as cmd_plot
+            return cmd_plot(args)
         return cmd_info(args)
     except PdemError as exc:
         rank = 0 if comm is None else comm.rank

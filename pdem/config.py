@@ -12,8 +12,10 @@ file at once, each on one line naming the file, the key, the value and what was 
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import os
+import re
 try:
     import tomllib
 except ImportError:  # Python 3.10
@@ -21,6 +23,7 @@ except ImportError:  # Python 3.10
 from dataclasses import dataclass, field
 from typing import Any
 
+from .checks import cross_key_errors
 from .errors import InputError
 
 
@@ -81,9 +84,9 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
         Key("stop_fraction", "float", 0.2, "-", "after the peak, stop when the stress falls below this fraction of the peak (0 disables)", lo=0.0, hi=1.0, hi_open=True),
     ),
     "solver": (
-        Key("damping", "float-or-auto", "auto", "1/s", "mass-proportional damping alpha (C = alpha M, D = alpha I); 'auto' = 2 damping_ratio omega_1 with omega_1 = pi c / (2 height)"),
+        Key("damping", "float-or-auto", "auto", "1/s", "mass-proportional damping alpha (C = alpha M, D = alpha I); 'auto' = 2 damping_ratio omega_1 with omega_1 = pi c / (2 height)", lo=0.0),
         Key("damping_ratio", "float", 0.5, "-", "damping ratio of the lowest axial mode used by damping = 'auto'", lo=0.0),
-        Key("time_step", "float-or-auto", "auto", "s", "time step; 'auto' = safety_factor times the stable step of the stiffest block"),
+        Key("time_step", "float-or-auto", "auto", "s", "time step; 'auto' = safety_factor times the stable step of the stiffest block; a number must not exceed that stable step", lo=0.0, lo_open=True),
         Key("safety_factor", "float", 0.3, "-", "fraction of the critical time step used by time_step = 'auto'", lo=0.0, hi=1.0, lo_open=True),
         Key("max_steps", "int", 2_000_000, "-", "hard limit on the number of steps", lo=1),
         Key("gravity", "vec2", [0.0, 0.0], "m/s^2", "gravitational acceleration [gx, gy]"),
@@ -102,6 +105,7 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
         Key("events", "bool", True, "-", "write the /events crack catalogue"),
         Key("checkpoint_every", "int", 0, "steps", "write checkpoint.h5 every this many steps (0: only at the end and on SIGTERM/SIGUSR1)", lo=0),
         Key("checkpoint_minutes", "float", 0.0, "min", "also write checkpoint.h5 every this many minutes of wall time (0 disables)", lo=0.0),
+        Key("writer", "str", "auto", "-", "results.h5 writer: 'mpio' (collective, h5py built with MPI), 'serial' (gathered to rank 0), or 'auto' (mpio when available on several ranks)", choices=("auto", "mpio", "serial")),
     ),
 }
 
@@ -210,21 +214,57 @@ def parse_override(text: str) -> tuple[str, str, Any]:
     return section.strip(), key.strip(), value
 
 
-def build_job(data: dict, source: str = "<dict>", base_dir: str = ".", overrides=()) -> Job:
-    """Validate a job dictionary (plus ``section.key=value`` overrides) into a `Job`."""
+def _did_you_mean(name: str, section: str | None) -> str:
+    """'; did you mean ...?' for a misspelt key or section, or a key put in the wrong section."""
+    if section is None:
+        close = difflib.get_close_matches(name, list(SCHEMA), n=1)
+        home = [s for s, keys in SCHEMA.items() if any(k.name == name for k in keys)]
+        return f"; did you mean [{close[0]}]?" if close else (f"; did you mean [{home[0]}] {name}?" if home else "")
+    home = [s for s, keys in SCHEMA.items() if s != section and any(k.name == name for k in keys)]
+    if home:
+        return f"; did you mean [{home[0]}] {name}?"
+    close = difflib.get_close_matches(name, [k.name for k in SCHEMA[section]], n=1)
+    return f"; did you mean {close[0]!r}?" if close else ""
+
+
+def build_job(data: dict, source: str = "<dict>", base_dir: str = ".", overrides=(), check_files: bool = False) -> Job:
+    """Validate a job dictionary (plus ``section.key=value`` overrides) into a `Job`.
+
+    Raises `InputError` listing every problem: unknown sections and keys (with a
+    suggestion), wrong types, values out of range, and the cross-key rules of
+    `pdem.checks.cross_key_errors`. A key set by an override is reported as
+    ``<source> (--set): [section] key ...``. ``check_files``: also check that a mesh file
+    exists (`load_job` does; a dictionary may describe a job to be run elsewhere)."""
     errors: list[str] = []
     data = {s: dict(v) if isinstance(v, dict) else v for s, v in data.items()}
+    from_set = set()
     for text in overrides:
-        section, key, value = parse_override(text)
+        try:
+            section, key, value = parse_override(text)
+        except InputError as exc:
+            errors += exc.messages
+            continue
         data.setdefault(section, {})
         if isinstance(data[section], dict):
             data[section][key] = value
+            from_set.add((section, key))
+
+    def where(section, key=None):
+        by_set = (section, key) in from_set if key is not None else any(s == section for s, _ in from_set)
+        return f"{source}{' (--set)' if by_set else ''}: [{section}]" + (f" {key}" if key is not None else "")
+
     for section in data:
         if section not in SCHEMA:
-            errors.append(f"{source}: [{section}]: unknown section (expected one of {', '.join(SCHEMA)})")
+            if isinstance(data[section], dict):
+                errors.append(f"{where(section)}: unknown section{_did_you_mean(section, None)} "
+                              f"(expected one of {', '.join(SCHEMA)})")
+            else:
+                errors.append(f"{source}: {section} = {_describe(data[section])}: a key outside any section"
+                              f"{_did_you_mean(section, None)} (sections: {', '.join(SCHEMA)})")
         elif not isinstance(data[section], dict):
             errors.append(f"{source}: {section} = {_describe(data[section])}: expected a [{section}] table")
     sections = {}
+    bad = set()
     for name, keys in SCHEMA.items():
         given = data.get(name, {})
         if not isinstance(given, dict):
@@ -232,13 +272,15 @@ def build_job(data: dict, source: str = "<dict>", base_dir: str = ".", overrides
         known = {k.name for k in keys}
         for k in given:
             if k not in known:
-                errors.append(f"{source}: [{name}] {k}: unknown key (known keys: {', '.join(sorted(known))})")
+                errors.append(f"{where(name, k)}: unknown key{_did_you_mean(k, name)} "
+                              f"(known keys: {', '.join(sorted(known))})")
         values = {}
         for key in keys:
             if key.name in given:
-                v, err = _check_value(key, given[key.name], f"{source}: [{name}] {key.name}")
+                v, err = _check_value(key, given[key.name], where(name, key.name))
                 if err:
                     errors.append(err)
+                    bad.add((name, key.name))
                     v = key.default
             else:
                 v = key.default
@@ -246,24 +288,12 @@ def build_job(data: dict, source: str = "<dict>", base_dir: str = ".", overrides
                 v = tuple(v)
             values[key.name] = v
         sections[name] = values
-    errors += _cross_checks(sections, source)
+    given_keys = frozenset((s, k) for s, v in data.items() if isinstance(v, dict) for k in v)
+    errors += cross_key_errors(sections, where, given_keys, base_dir if check_files else None, bad)
     if errors:
         raise InputError(errors)
     built = {name: SECTION_CLASSES[name](**vals) for name, vals in sections.items()}
     return Job(**built, source=source, base_dir=base_dir)
-
-
-def _cross_checks(s: dict, source: str) -> list[str]:
-    errors = []
-    load = s["loading"]
-    if load["test"] == "tension" and load["platens"] in ("lubricated", "frictional"):
-        errors.append(f"{source}: [loading] platens = {load['platens']!r}: a tension test needs bonded platens "
-                      "('glued' or 'fixed')")
-    mat = s["material"]
-    if mat["friction"] * mat["tensile_strength"] >= mat["cohesion"]:
-        errors.append(f"{source}: [material] friction = {mat['friction']}: friction * tensile_strength must be "
-                      "below cohesion, or the shear limit vanishes before the tension cut-off")
-    return errors
 
 
 def load_job(path: str, overrides=()) -> Job:
@@ -276,10 +306,21 @@ def load_job(path: str, overrides=()) -> Job:
     except IsADirectoryError:
         raise InputError(f"{path}: is a directory, expected a TOML job file") from None
     except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: not valid TOML: {exc}") from None
+        raise InputError(_toml_error(path, str(exc))) from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not valid TOML: not UTF-8 text (byte {exc.start})") from None
     except OSError as exc:
         raise InputError(f"{path}: cannot read: {exc.strerror}") from None
-    return build_job(data, source=path, base_dir=os.path.dirname(os.path.abspath(path)), overrides=overrides)
+    return build_job(data, source=path, base_dir=os.path.dirname(os.path.abspath(path)), overrides=overrides,
+                     check_files=True)
+
+
+def _toml_error(path: str, text: str) -> str:
+    """'path: line L, column C: not valid TOML: what' from tomllib's '<what> (at line L, column C)'."""
+    m = re.fullmatch(r"(.*) \(at line (\d+), column (\d+)\)", text, re.S)
+    if m is None:
+        return f"{path}: not valid TOML: {text}"
+    return f"{path}: line {m.group(2)}, column {m.group(3)}: not valid TOML: {m.group(1)}"
 
 
 def default_job(overrides=()) -> Job:

@@ -7,6 +7,9 @@ has and the CLI exits with status 3.
 """
 
 
+import re
+
+
 class PdemError(Exception):
     """Base class of pdem's own errors."""
 
@@ -14,14 +17,15 @@ class PdemError(Exception):
 
 
 class InputError(PdemError):
-    """Bad user input. `messages` holds one line per problem found."""
+    """Bad user input. `messages` holds one line per problem found (a message that arrives
+    with line breaks, say from a reader library, is joined into one line)."""
 
     exit_status = 2
 
     def __init__(self, messages):
         if isinstance(messages, str):
             messages = [messages]
-        self.messages = list(messages)
+        self.messages = [re.sub(r"\s*\n\s*", " ", str(m).strip()) for m in messages]
         super().__init__("\n".join(self.messages))
 
 

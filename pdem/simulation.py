@@ -599,24 +599,6 @@ class Simulation:
         order = np.argsort(parts[0], kind="stable")
         return tuple(p[order] for p in parts)
 
-    def gathered_ranks(self, root_only=True):
-        """Owner rank of every block, sorted by gid (collective)."""
-        b = self.model.blocks
-        parts = self._gather((b.gid[:b.n_owned], np.full(b.n_owned, self.rank, dtype=np.int64)), root_only)
-        if parts is None:
-            return None
-        return parts[1][np.argsort(parts[0], kind="stable")]
-
-    def gathered_interfaces(self, root_only=True):
-        """(gid, mode, failed) of all interfaces, sorted by gid (collective)."""
-        f = self.model.ifaces
-        c = self.canonical
-        parts = self._gather((f.gid[c], f.mode[c], f.failed[c]), root_only)
-        if parts is None:
-            return None
-        order = np.argsort(parts[0], kind="stable")
-        return tuple(p[order] for p in parts)
-
     def gathered_events(self, start: int, root_only=True):
         """Events recorded since index ``start`` of this rank's list, from all ranks, in
         canonical order (step, interface, kind, spring). Returns (dict, new start)."""
@@ -628,39 +610,6 @@ class Simulation:
             return None, n
         order = np.lexsort((parts[3], parts[7], parts[2], parts[0]))
         return {k: p[order] for k, p in zip(EVENT_KEYS, parts)}, n
-
-    def gathered_static(self):
-        """Static block and interface data for results.h5, sorted by gid, on rank 0 (collective)."""
-        b, f = self.model.blocks, self.model.ifaces
-        no = b.n_owned
-        rec = take_blocks(b, np.arange(no))
-        c = self.canonical
-        parts = (rec["gid"], rec["shape_count"], rec["shape_xy"], rec["mass"], rec["inertia"], rec["area"],
-                 rec["fixed"], rec["position"], f.gid[c], f.gid_a[c], f.gid_b[c], f.length[c], f.width[c], f.kn[c],
-                 f.ks[c], f.rho_a[c], f.tangent[c])
-        if self.comm is not None:
-            allp = self.comm.gather(parts, root=0)
-            if allp is None:
-                return None
-        else:
-            allp = [parts]
-        gid = np.concatenate([p[0] for p in allp])
-        counts = np.concatenate([p[1] for p in allp])
-        shapes = [s for p in allp for s in np.split(p[2], np.cumsum(p[1])[:-1])] if len(gid) else []
-        order = np.argsort(gid, kind="stable")
-        ptr = np.zeros(len(gid) + 1, dtype=np.int64)
-        np.cumsum(counts[order], out=ptr[1:])
-        blocks = {"block_id": gid[order], "shape_ptr": ptr,
-                  "shape_xy": np.vstack([shapes[i] for i in order]) if len(gid) else np.zeros((0, 2))}
-        for name, j in (("mass", 3), ("inertia", 4), ("area", 5), ("fixed", 6), ("initial_position", 7)):
-            blocks[name] = np.concatenate([p[j] for p in allp])[order]
-        fg = np.concatenate([p[8] for p in allp])
-        fo = np.argsort(fg, kind="stable")
-        ifaces = {}
-        for name, j in (("interface_id", 8), ("block_a", 9), ("block_b", 10), ("length", 11), ("width", 12),
-                        ("kn", 13), ("ks", 14), ("rho_a", 15), ("tangent", 16)):
-            ifaces[name] = np.concatenate([p[j] for p in allp])[fo]
-        return blocks, ifaces
 
     def state_sha256(self) -> str:
         gid, pos, ang, vel, om = self.gathered_state()

@@ -1,9 +1,20 @@
 """results.h5: history, crack events and frames (layout in docs/output.md).
 
+Two writers share one code path and produce the same file content:
+
+- collective (``mpio``): when h5py is built with MPI and the run has several ranks, all
+  ranks open the file with h5py's MPI driver; every rank is given a contiguous range of
+  block ids and of interface ids (`pdem.parallel.rows.even_bounds`), receives the rows of
+  that range from their owners in one ``alltoall`` and writes them as one slab per
+  dataset. Dataset creation, resizing and attributes are collective and made by every
+  rank with the same arguments; every data write is a collective transfer on every rank,
+  with an empty selection on a rank that has nothing to write (h5py skips empty writes, so
+  those go through the low-level interface).
+- serial (fallback): h5py without MPI, one rank, or ``output.writer = "serial"``: every
+  range is rank 0's (`root_bounds`), so the same routing is a gather, and rank 0 writes.
+
 The file is written under a temporary name (``results.h5.part``) and renamed when the
-run ends, so a results.h5 in an output folder is always complete. Every rank takes part in
-every call (gathers are collective, also for a rank with nothing to send); rank 0 writes
-the rows, sorted by global id.
+run ends, so a results.h5 in an output folder is always complete.
 """
 
 from __future__ import annotations
@@ -13,16 +24,43 @@ import os
 import numpy as np
 
 from .. import __version__
+from ..errors import InputError
+from ..parallel.rows import even_bounds, exclusive_prefix, root_bounds, route_rows, total
 from ..simulation import EVENT_KEYS, EVENT_TYPES, HISTORY_FIELDS
-from .xdmf import frame_points_and_fields, mixed_topology, write_xdmf
+from .xdmf import block_cell_fields, interface_cell_fields, topology_slabs, write_xdmf, CELL_FIELDS
+
+WRITERS = ("auto", "mpio", "serial")
+
+
+def h5py_has_mpi() -> bool:
+    import h5py
+    return bool(h5py.get_config().mpi)
+
+
+def choose_writer(requested: str, n_ranks: int) -> str:
+    """'mpio' or 'serial' for a run on ``n_ranks`` (InputError if mpio is impossible)."""
+    if requested == "serial" or n_ranks == 1:
+        return "serial"
+    if h5py_has_mpi():
+        return "mpio"
+    if requested == "mpio":
+        raise InputError("output.writer = 'mpio': this h5py is built without MPI (see docs/install.md); "
+                         "use 'auto' or 'serial'")
+    return "serial"
 
 
 class ResultsWriter:
     """Writes results.h5 for a `Simulation` (call `frame`, then `close`, on every rank)."""
 
-    def __init__(self, out_dir: str, comm=None):
+    def __init__(self, out_dir: str, comm=None, writer: str = "auto"):
         self.comm = comm if (comm is not None and comm.size > 1) else None
+        self.size = 1 if self.comm is None else self.comm.size
         self.rank = 0 if self.comm is None else self.comm.rank
+        self.kind = choose_writer(writer, self.size)
+        self.collective = self.kind == "mpio"
+        self.io = self.collective or self.rank == 0  # this rank has the file open
+        self.mode = (f"mpio (collective, {self.size} ranks)" if self.collective else
+                     "serial (rank 0 writes)" if self.comm is None else "serial (gather to rank 0)")
         self.path = os.path.join(out_dir, "results.h5")
         self.part = self.path + ".part"
         self.h5 = None
@@ -32,69 +70,161 @@ class ResultsWriter:
         self.events_start = 0
         self.events_written = 0
         self.hist_written = 0
-        self.mode = "serial (rank 0 writes)" if self.comm is None else "gather to rank 0 (h5py serial)"
         self.previous = None  # results.h5 of the run a restart continues (frames are carried over)
+        self.frame_names = []
 
-    def _open(self, sim):
-        static = sim.gathered_static()
-        self.opened = True
-        if self.rank != 0:
+    # ------------------------------------------------------------ low level
+    def _bounds(self, n):
+        return even_bounds(n, self.size) if self.collective else root_bounds(n, self.size)
+
+    def _dataset(self, group, name, shape, dtype, resizable=False):
+        if not self.io:
+            return None
+        if resizable:
+            return group.create_dataset(name, shape=shape, maxshape=(None,) + tuple(shape[1:]), dtype=dtype,
+                                        chunks=(4096,) + tuple(shape[1:]))
+        return group.create_dataset(name, shape=shape, dtype=dtype)
+
+    def _write(self, ds, start, data):
+        """Write rows ``data`` at ``start`` of ``ds``; collective in mpio mode (every rank
+        calls it, with no rows where it has nothing to write)."""
+        if not self.io or ds.shape[0] == 0:
             return
-        import h5py
-        h5 = self.h5 = h5py.File(self.part, "w")
-        m = sim.model
-        h5.attrs["pdem_version"] = __version__
-        h5.attrs["config"] = sim.job.to_toml()
-        h5.attrs["source"] = sim.job.source
-        h5.attrs["n_ranks"] = sim.size
-        h5.attrs["writer"] = self.mode
-        h5.attrs["time_step"] = m.dt
-        h5.attrs["damping_alpha"] = m.alpha
-        h5.attrs["springs_per_interface"] = sim.nsp
-        blocks, ifaces = static
-        self.static = static
-        g = h5.create_group("blocks")
-        for key, val in blocks.items():
-            g[key] = val
-        g = h5.create_group("interfaces")
-        for key, val in ifaces.items():
-            g[key] = val
-        hist = h5.create_group("history")
+        from h5py import h5fd, h5p, h5s
+        data = np.ascontiguousarray(data, dtype=ds.dtype)
+        fspace = ds.id.get_space()
+        if len(data):
+            fspace.select_hyperslab((int(start),) + (0,) * (ds.ndim - 1), data.shape)
+            mspace = h5s.create_simple(data.shape)
+        else:
+            fspace.select_none()
+            data = np.zeros((1,) + ds.shape[1:], dtype=ds.dtype)
+            mspace = h5s.create_simple(data.shape)
+            mspace.select_none()
+        dxpl = h5p.create(h5p.DATASET_XFER)
+        if self.collective:
+            dxpl.set_dxpl_mpio(h5fd.MPIO_COLLECTIVE)
+        ds.id.write(mspace, fspace, data, dxpl=dxpl)
+
+    def _put(self, group, name, start, data, n_total, dtype=None):
+        """Create ``group/name`` with ``n_total`` rows and write this rank's slab."""
+        data = np.asarray(data)
+        ds = self._dataset(group, name, (n_total,) + data.shape[1:], dtype or data.dtype)
+        self._write(ds, start, data)
+        return ds
+
+    def _attr(self, obj, key, value):
+        if self.io:
+            obj.attrs[key] = value
+
+    # ------------------------------------------------------------ the file
+    def _open(self, sim):
+        self.opened = True
+        b, f, m = sim.model.blocks, sim.model.ifaces, sim.model
+        no, c = b.n_owned, sim.canonical
+        self.n = total(self.comm, no)
+        self.k = total(self.comm, int(np.count_nonzero(c)))
+        self.bb, self.fb = self._bounds(self.n), self._bounds(self.k)
+        lo, hi = self.bb[self.rank], self.bb[self.rank + 1]
+        ilo, ihi = self.fb[self.rank], self.fb[self.rank + 1]
+        # static block rows and their vertices (owned blocks' shapes are contiguous)
+        counts = np.diff(b.shape_ptr[:no + 1])
+        gid, mass, inertia, area, fixed, pos0 = route_rows(
+            self.comm, self.bb, b.gid[:no], b.mass[:no], b.inertia[:no], b.area[:no], b.fixed[:no],
+            b.position[:no])
+        _, shape = route_rows(self.comm, self.bb, np.repeat(b.gid[:no], counts), b.shape_xy[:b.shape_ptr[no]])
+        vid = route_rows(self.comm, self.bb, np.repeat(b.gid[:no], counts))[0]
+        if not np.array_equal(gid, np.arange(lo, hi)):
+            raise RuntimeError(f"results writer: block ids of rank {self.rank} are not {lo}..{hi - 1}")
+        my_counts = np.bincount(vid - lo, minlength=hi - lo) if hi > lo else np.zeros(0, dtype=np.int64)
+        self.voff = exclusive_prefix(self.comm, len(shape))
+        self.m = total(self.comm, len(shape))
+        self.my_ptr = np.concatenate([[0], np.cumsum(my_counts)]).astype(np.int64)
+        self.my_shape = shape
+        iid, ga, gb, length, width, kn, ks, rho_a, tangent = route_rows(
+            self.comm, self.fb, f.gid[c], f.gid_a[c], f.gid_b[c], f.length[c], f.width[c], f.kn[c], f.ks[c],
+            f.rho_a[c], f.tangent[c])
+        if not np.array_equal(iid, np.arange(ilo, ihi)):
+            raise RuntimeError(f"results writer: interface ids of rank {self.rank} are not {ilo}..{ihi - 1}")
+        self.my_iid = iid
+        if self.io:
+            import h5py
+            kw = dict(driver="mpio", comm=self.comm) if self.collective else {}
+            self.h5 = h5py.File(self.part, "w", **kw)
+        h5 = self.h5
+        for key, val in (("pdem_version", __version__), ("config", sim.job.to_toml()), ("source", sim.job.source),
+                         ("n_ranks", sim.size), ("writer", self.mode), ("time_step", m.dt),
+                         ("damping_alpha", m.alpha), ("springs_per_interface", sim.nsp)):
+            self._attr(h5, key, val)
+        g = h5.create_group("blocks") if self.io else None
+        self._put(g, "block_id", lo, gid, self.n, np.int64)
+        ptr = self.voff + self.my_ptr
+        self._put(g, "shape_ptr", lo if lo == 0 else lo + 1, ptr if lo == 0 else ptr[1:], self.n + 1, np.int64)
+        self._put(g, "shape_xy", self.voff, shape.reshape(-1, 2), self.m, np.float64)
+        for name, val in (("mass", mass), ("inertia", inertia), ("area", area), ("fixed", fixed),
+                          ("initial_position", pos0)):
+            self._put(g, name, lo, val, self.n)
+        g = h5.create_group("interfaces") if self.io else None
+        for name, val in (("interface_id", iid), ("block_a", ga), ("block_b", gb), ("length", length),
+                          ("width", width), ("kn", kn), ("ks", ks), ("rho_a", rho_a), ("tangent", tangent)):
+            self._put(g, name, ilo, val, self.k)
+        hist = h5.create_group("history") if self.io else None
         for key in HISTORY_FIELDS:
-            hist.create_dataset(key, shape=(0,), maxshape=(None,), dtype="f8", chunks=(1024,))
-        ev = h5.create_group("events")
+            self._dataset(hist, key, (0,), np.float64, resizable=True)
+        ev = h5.create_group("events") if self.io else None
         for key in EVENT_KEYS:
-            ev.create_dataset(key, shape=(0,), maxshape=(None,), dtype=EVENT_TYPES[key], chunks=(4096,))
-        h5.create_group("frames")
-        h5.create_group("xdmf")["topology"] = mixed_topology(blocks["shape_ptr"], len(ifaces["interface_id"]))
-        self.xdmf_frames = []
+            self._dataset(ev, key, (0,), EVENT_TYPES[key], resizable=True)
+        if self.io:
+            h5.create_group("frames")
+        x = h5.create_group("xdmf") if self.io else None
+        (blk_start, blk), (if_start, lines) = topology_slabs(self.my_ptr, lo, self.voff, ilo, ihi - ilo, self.n,
+                                                             self.m)
+        self.topo_len = 2 * self.n + self.m + 4 * self.k
+        ds = self._dataset(x, "topology", (self.topo_len,), np.int64)
+        self._write(ds, blk_start, blk)
+        self._write(ds, if_start, lines)
 
     def frame(self, sim, sample):
         """Write a frame of the current state (collective)."""
         if not self.opened:
             self._open(sim)
-        state = sim.gathered_state(root_only=True)
-        ifs = sim.gathered_interfaces(root_only=True)
-        ranks = sim.gathered_ranks(root_only=True)
-        if self.rank == 0:
-            gid, pos, ang, vel, om = state
-            g = self.h5["frames"].create_group(f"{self.n_frames:05d}")
-            g["block_id"] = gid
-            g["position"] = pos
-            g["angle"] = ang
-            g["velocity"] = vel
-            g["angular_velocity"] = om
-            g["interface_mode"] = ifs[1]
-            g["interface_failed"] = ifs[2]
-            for key in ("step", "time", "strain", "stress"):
-                g.attrs[key] = sample[key]
-            points, fields = frame_points_and_fields(self.static, pos, ang, vel, om, ranks, ifs[1], ifs[2], sim.nsp)
-            x = g.create_group("xdmf")
-            x["points"] = points
-            for key, val in fields.items():
-                x[key] = val
-            self.xdmf_frames.append((g.name.split("/")[-1], float(sample["time"])))
-            self.bytes_frames += sum(a.nbytes for a in state) + ifs[1].nbytes + ifs[2].nbytes
+        b, f = sim.model.blocks, sim.model.ifaces
+        no, c = b.n_owned, sim.canonical
+        lo, ilo = self.bb[self.rank], self.fb[self.rank]
+        damage = _block_damage(b, f, sim.nsp)
+        gid, pos, ang, vel, om, rank, dmg = route_rows(
+            self.comm, self.bb, b.gid[:no], b.position[:no], b.angle[:no], b.velocity[:no],
+            b.angular_velocity[:no], np.full(no, self.rank, dtype=np.int64), damage)
+        ends = _interface_line_ends(b, f, c)
+        iid, mode, failed, line = route_rows(self.comm, self.fb, f.gid[c], f.mode[c], f.failed[c], ends)
+        name = f"{self.n_frames:05d}"
+        g = self.h5["frames"].create_group(name) if self.io else None
+        for key in ("step", "time", "strain", "stress"):
+            self._attr(g, key, sample[key])
+        self._put(g, "block_id", lo, gid, self.n, np.int64)
+        self._put(g, "position", lo, pos, self.n, np.float64)
+        self._put(g, "angle", lo, ang, self.n, np.float64)
+        self._put(g, "velocity", lo, vel, self.n, np.float64)
+        self._put(g, "angular_velocity", lo, om, self.n, np.float64)
+        self._put(g, "interface_mode", ilo, mode, self.k, np.int8)
+        self._put(g, "interface_failed", ilo, failed, self.k, np.int32)
+        x = g.create_group("xdmf") if self.io else None
+        counts = np.diff(self.my_ptr)
+        owner = np.repeat(np.arange(len(gid)), counts)
+        verts = pos[owner] + _rotate(self.my_shape, ang[owner])
+        ds = self._dataset(x, "points", (self.m + 2 * self.k, 2), np.float64)
+        self._write(ds, self.voff, verts)
+        self._write(ds, self.m + 2 * ilo, line.reshape(-1, 2))
+        bf = block_cell_fields(gid, rank, ang, om, vel, dmg)
+        jf = interface_cell_fields(iid, mode)
+        for field in CELL_FIELDS:
+            ds = self._dataset(x, field, (self.n + self.k,), np.float64)
+            self._write(ds, lo, bf[field])
+            self._write(ds, self.n + ilo, jf[field])
+        self.frame_names.append((name, float(sample["time"])))
+        nbytes = sum(a.nbytes for a in (gid, pos, ang, vel, om, mode, failed, verts, line))
+        nbytes += 8 * len(CELL_FIELDS) * (len(gid) + len(iid))
+        self.bytes_frames += total(self.comm, nbytes)
         self.n_frames += 1
         self.flush(sim)
 
@@ -103,56 +233,113 @@ class ResultsWriter:
         checkpoint's step (from ``previous``), and the restored history and events."""
         if not self.opened:
             self._open(sim)
-        if self.rank == 0 and self.previous and os.path.exists(self.previous):
-            import h5py
-            with h5py.File(self.previous, "r") as old:
-                for name in sorted(old["frames"]):
-                    if int(old["frames"][name].attrs["step"]) <= sim.step_count:
-                        old.copy(old["frames"][name], self.h5["frames"], name=f"{self.n_frames:05d}")
-                        self.n_frames += 1
+        previous = self.previous if (self.previous and os.path.exists(self.previous)) else None
         if self.comm is not None:
-            self.n_frames = self.comm.bcast(self.n_frames, root=0)
+            previous = self.comm.bcast(previous, root=0)
+        if previous is None:
+            self.flush(sim)
+            return
+        import h5py
+        with h5py.File(previous, "r") as old:
+            # the state at t = 0 is known only to the earlier file
+            lo, hi = self.bb[self.rank], self.bb[self.rank + 1]
+            if self.io:
+                self._write(self.h5["blocks"]["initial_position"], lo, old["blocks"]["initial_position"][lo:hi])
+            for name in sorted(old["frames"]):
+                grp = old["frames"][name]
+                if int(grp.attrs["step"]) > sim.step_count:
+                    continue
+                new = f"{self.n_frames:05d}"
+                self._copy_group(grp, self.h5["frames"] if self.io else None, new)
+                self.frame_names.append((new, float(grp.attrs["time"])))
+                self.n_frames += 1
         self.flush(sim)
+
+    def _copy_group(self, src, parent, name):
+        """Copy an HDF5 group of the earlier file, every rank writing an even share of rows."""
+        g = parent.create_group(name) if self.io else None
+        for key, val in src.attrs.items():
+            self._attr(g, key, val)
+        for key in sorted(src):
+            item = src[key]
+            if hasattr(item, "shape"):
+                ds = self._dataset(g, key, item.shape, item.dtype)
+                n = item.shape[0]
+                lo, hi = even_bounds(n, self.size)[self.rank:self.rank + 2] if self.collective else (0, n)
+                if self.io:
+                    self._write(ds, lo, item[lo:hi])
+            else:
+                self._copy_group(item, g, key)
 
     def flush(self, sim):
         """Append new history rows and events (collective)."""
         events, self.events_start = sim.gathered_events(self.events_start, root_only=True)
-        if self.rank != 0 or self.h5 is None:
-            return
+        m = len(events["step"]) if events is not None else 0
+        if self.comm is not None:
+            m = self.comm.bcast(m, root=0)
         hist = sim.history
         n = len(hist["step"])
-        if n > self.hist_written:
+        if self.io and n > self.hist_written:
             for key in HISTORY_FIELDS:
                 ds = self.h5["history"][key]
                 ds.resize((n,))
-                ds[self.hist_written:n] = np.asarray(hist[key][self.hist_written:n], dtype=np.float64)
-            self.hist_written = n
-        m = len(events["step"])
-        if m:
+                rows = np.asarray(hist[key][self.hist_written:n], dtype=np.float64)
+                self._write(ds, self.hist_written, rows if self.rank == 0 else rows[:0])
+        self.hist_written = n
+        if self.io and m:
             for key in EVENT_KEYS:
                 ds = self.h5["events"][key]
                 ds.resize((self.events_written + m,))
-                ds[self.events_written:] = events[key]
-            self.events_written += m
-        self.h5.flush()
+                rows = events[key] if self.rank == 0 else np.zeros(0, dtype=EVENT_TYPES[key])
+                self._write(ds, self.events_written, rows)
+        self.events_written += m
+        if self.io:
+            self.h5.flush()
 
     def close(self, sim, summary=None):
         """Write what is left, close, and move the file into place (collective)."""
         if not self.opened:
             self._open(sim)
         self.flush(sim)
+        if summary is not None:
+            self._attr(self.h5, "stop_reason", summary.get("stop_reason", ""))
+        if self.io:
+            self.h5.close()
+            self.h5 = None
+        if self.comm is not None:
+            self.comm.Barrier()
         if self.rank != 0:
             return
-        if summary is not None:
-            self.h5.attrs["stop_reason"] = summary.get("stop_reason", "")
-        names = [(k, float(self.h5["frames"][k].attrs["time"])) for k in sorted(self.h5["frames"])]
-        n_cells = len(self.static[0]["block_id"]) + len(self.static[1]["interface_id"])
-        topo_len = len(self.h5["xdmf"]["topology"])
-        n_points = len(self.static[0]["shape_xy"]) + 2 * len(self.static[1]["interface_id"])
-        self.h5.close()
-        self.h5 = None
         os.replace(self.part, self.path)
-        write_xdmf(os.path.join(os.path.dirname(self.path), "results.xdmf"), "results.h5", names, n_cells,
-                   topo_len, n_points)
+        write_xdmf(os.path.join(os.path.dirname(self.path), "results.xdmf"), "results.h5", self.frame_names,
+                   self.n + self.k, self.topo_len, self.m + 2 * self.k)
         if self.previous and os.path.exists(self.previous):
             os.remove(self.previous)
+
+
+def _rotate(xy, angle):
+    c, s = np.cos(angle), np.sin(angle)
+    return np.stack([c * xy[..., 0] - s * xy[..., 1], s * xy[..., 0] + c * xy[..., 1]], axis=-1)
+
+
+def _interface_line_ends(b, f, sel):
+    """(k, 4) world coordinates of the two ends of the spring line of interfaces ``sel``."""
+    ia = f.ia[sel]
+    half = 0.5 * f.width[sel][:, None] * f.tangent[sel]
+    ends = np.stack([f.rho_a[sel] - half, f.rho_a[sel] + half], axis=1)
+    pts = b.position[ia][:, None, :] + _rotate(ends, b.angle[ia][:, None])
+    return pts.reshape(-1, 4)
+
+
+def _block_damage(b, f, nsp):
+    """Failed fraction of the springs of all interfaces around each owned block."""
+    no = b.n_owned
+    nfail = np.zeros(f.n)
+    for bit in range(nsp):
+        nfail += (f.failed >> bit) & 1
+    num, den = np.zeros(no), np.zeros(no)
+    for side in (f.ia, f.ib):
+        own = (side >= 0) & (side < no)
+        num += np.bincount(side[own], weights=nfail[own], minlength=no)
+        den += nsp * np.bincount(side[own], minlength=no)
+    return np.divide(num, den, out=np.zeros(no), where=den > 0)

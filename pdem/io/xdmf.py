@@ -19,60 +19,40 @@ CELL_FIELDS = ("block_id", "rank", "angle", "angular_velocity", "speed", "damage
                "interface_mode")
 
 
-def mixed_topology(shape_ptr: np.ndarray, n_ifaces: int) -> np.ndarray:
-    """XDMF Mixed connectivity: blocks (3, count, ids...), then interfaces (2, 2, id, id)."""
-    counts = np.diff(shape_ptr)
-    n = len(counts)
-    parts = []
-    for i in range(n):
-        parts.append(np.concatenate([[3, counts[i]], np.arange(shape_ptr[i], shape_ptr[i + 1])]))
-    m = int(shape_ptr[-1])
-    lines = np.column_stack([np.full(n_ifaces, 2), np.full(n_ifaces, 2), m + 2 * np.arange(n_ifaces),
-                             m + 2 * np.arange(n_ifaces) + 1]).reshape(-1)
-    parts.append(lines)
-    return np.concatenate(parts).astype(np.int64) if parts else np.zeros(0, dtype=np.int64)
+def topology_slabs(ptr, lo, voff, ilo, nk, n, m):
+    """This rank's two slabs of the XDMF Mixed connectivity.
 
-
-def _rotate(xy, angle):
-    c, s = np.cos(angle), np.sin(angle)
-    return np.stack([c * xy[..., 0] - s * xy[..., 1], s * xy[..., 0] + c * xy[..., 1]], axis=-1)
-
-
-def frame_points_and_fields(static, pos, ang, vel, om, rank, mode, failed, nsp):
-    """World vertex coordinates (m + 2k, 2) and the per-cell fields of one frame."""
-    blocks, ifaces = static
-    ptr, shape = blocks["shape_ptr"], blocks["shape_xy"]
-    n = len(pos)
+    Blocks lo.. (local CSR ``ptr`` of their vertex counts, first vertex id ``voff``) as
+    ``3, count, vertex ids...``; interfaces ilo..ilo+nk-1 as ``2, 2, id, id`` after all
+    n blocks' m vertices. Returns ((start, slab), (start, slab)) in the global array."""
     counts = np.diff(ptr)
-    owner = np.repeat(np.arange(n), counts)
-    verts = pos[owner] + _rotate(shape, ang[owner])
-    ga, gb = ifaces["block_a"], ifaces["block_b"]
-    half = 0.5 * ifaces["width"][:, None] * ifaces["tangent"]
-    ends = np.concatenate([ifaces["rho_a"] - half, ifaces["rho_a"] + half], axis=1).reshape(-1, 2, 2)
-    line_pts = (pos[ga][:, None, :] + _rotate(ends, ang[ga][:, None])).reshape(-1, 2)
-    points = np.vstack([verts, line_pts])
-    nfail = np.zeros(len(failed))
-    for bit in range(nsp):
-        nfail += (failed >> bit) & 1
-    inner = gb >= 0
-    num = np.bincount(ga, weights=nfail, minlength=n) + np.bincount(gb[inner], weights=nfail[inner], minlength=n)
-    den = nsp * (np.bincount(ga, minlength=n) + np.bincount(gb[inner], minlength=n))
-    damage = np.divide(num, den, out=np.zeros(n), where=den > 0)
-    k = len(ga)
-    nan_k = np.full(k, np.nan)
-    minus_k = np.full(k, -1.0)
-    minus_n = np.full(n, -1.0)
-    fields = {
-        "block_id": np.concatenate([blocks["block_id"].astype(float), minus_k]),
-        "rank": np.concatenate([rank.astype(float), minus_k]),
-        "angle": np.concatenate([ang, nan_k]),
-        "angular_velocity": np.concatenate([om, nan_k]),
-        "speed": np.concatenate([np.hypot(vel[:, 0], vel[:, 1]), nan_k]),
-        "damage": np.concatenate([damage, nan_k]),
-        "interface_id": np.concatenate([minus_n, ifaces["interface_id"].astype(float)]),
-        "interface_mode": np.concatenate([minus_n, mode.astype(float)]),
-    }
-    return points, fields
+    nb = len(counts)
+    blk = np.empty(2 * nb + int(ptr[-1]), dtype=np.int64)
+    head = 2 * np.arange(nb, dtype=np.int64) + ptr[:-1]
+    blk[head] = 3
+    blk[head + 1] = counts
+    body = np.ones(len(blk), dtype=bool)
+    body[head] = body[head + 1] = False
+    blk[body] = voff + np.arange(int(ptr[-1]), dtype=np.int64)
+    j = ilo + np.arange(nk, dtype=np.int64)
+    lines = np.column_stack([np.full(nk, 2), np.full(nk, 2), m + 2 * j, m + 2 * j + 1]).reshape(-1)
+    return (2 * lo + voff, blk), (2 * n + m + 4 * ilo, lines.astype(np.int64))
+
+
+def block_cell_fields(gid, rank, ang, om, vel, damage):
+    """Cell fields of block cells (fields of interfaces hold -1 or NaN)."""
+    minus = np.full(len(gid), -1.0)
+    return {"block_id": gid.astype(float), "rank": rank.astype(float), "angle": ang, "angular_velocity": om,
+            "speed": np.hypot(vel[:, 0], vel[:, 1]), "damage": damage, "interface_id": minus,
+            "interface_mode": minus}
+
+
+def interface_cell_fields(iid, mode):
+    """Cell fields of interface cells (fields of blocks hold -1 or NaN)."""
+    k = len(iid)
+    minus, nan = np.full(k, -1.0), np.full(k, np.nan)
+    return {"block_id": minus, "rank": minus, "angle": nan, "angular_velocity": nan, "speed": nan,
+            "damage": nan, "interface_id": iid.astype(float), "interface_mode": mode.astype(float)}
 
 
 def write_xdmf(path_xdmf: str, h5_name: str, frames: list, n_cells: int, topo_len: int, n_points: int):

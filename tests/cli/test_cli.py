@@ -9,6 +9,8 @@ import h5py
 import numpy as np
 import pytest
 
+from pdem.api import read_results
+
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 JOB = os.path.join(ROOT, "jobs", "paper-compression-lubricated.toml")
 SMALL = ["--set", "specimen.n_blocks=150", "--set", "specimen.width=0.075", "--set", "specimen.height=0.15"]
@@ -61,6 +63,9 @@ def test_run_writes_results_and_summary(small_run):
         assert last["position"].shape == (150, 2)
         assert last.attrs["step"] == s["steps"]
         assert "[specimen]" in h5.attrs["config"]
+    res = read_results(out)  # the Python API reads the same frame back
+    fr = res.frame(-1)
+    assert np.array_equal(fr["block_id"], np.arange(150)) and fr["position"].shape == (150, 2)
 
 
 def test_info(small_run):

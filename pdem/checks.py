@@ -1,0 +1,203 @@
+"""Job checks beyond single keys, before any rank starts work.
+
+Two kinds, both reporting every problem at once, one line each, naming the file, the key,
+the value and what was expected (docs/jobs.md, "Validation"):
+
+- `cross_key_errors`: rules between keys of a job, on the values that passed the schema
+  (called by `config.build_job`; no geometry needed);
+- `check_model`: what needs the built specimen: a numeric time step against the stable
+  limit of this specimen, and the strip decomposition at a rank count against the halo
+  width. `pdem validate` calls it, and `api.run` before the first step.
+
+The rules are those the model needs (see docs/model.md); keys that are merely unused in a
+combination (say `platen_friction` with lubricated platens) are left alone.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from dataclasses import dataclass
+
+from .errors import InputError
+
+CONTACT_PLATENS = ("lubricated", "frictional")
+
+
+def _g(x: float) -> str:
+    return f"{x:g}"
+
+
+def cross_key_errors(s: dict, where, given=frozenset(), base_dir: str = ".", bad=frozenset()) -> list[str]:
+    """Messages for inconsistent key combinations.
+
+    ``s``: {section: {key: value}} with defaults filled in; ``where(section, key)``: the
+    message prefix naming the file and key; ``given``: the (section, key) pairs set in the
+    file or by an override (rules about keys the user never set would only confuse);
+    ``base_dir``: where a relative mesh path is resolved (None: the mesh file is not
+    looked for); ``bad``: the (section, key) pairs that failed their own check (already
+    reported, so the rules that read them are skipped).
+    """
+    errors = []
+
+    def ok(*keys):
+        return not any(tuple(k.split(".")) in bad for k in keys)
+
+    spec, mat, con, load, sol, out = (s[k] for k in ("specimen", "material", "contact", "loading", "solver",
+                                                     "output"))
+    active = load["test"] != "none"
+
+    # loading and platens
+    if ok("loading.test", "loading.platens") and load["test"] == "tension" and load["platens"] in CONTACT_PLATENS:
+        default = "" if ("loading", "platens") in given else " (the default)"
+        errors.append(f"{where('loading', 'platens')} = {load['platens']!r}{default}: a tension test needs bonded "
+                      "platens; expected 'glued' or 'fixed' (contact can only push)")
+    if (ok("loading.test", "loading.platens", "contact.a1", "contact.a2")
+            and load["test"] == "compression" and load["platens"] in CONTACT_PLATENS
+            and con["a1"] == 0.0 and con["a2"] == 0.0):
+        errors.append(f"{where('contact', 'a1')} = 0: with a2 = 0 too the contact law carries no force, and "
+                      f"{load['platens']} platens load the specimen through contact; expected a1 > 0 or a2 > 0")
+
+    # Mohr-Coulomb with a tension cut-off (Eq. 3, Fig. 5): the shear strength
+    # cohesion - friction * sigma must stay positive up to the cut-off sigma_t
+    if (ok("material.friction", "material.tensile_strength", "material.cohesion")
+            and mat["friction"] > 0 and mat["friction"] * mat["tensile_strength"] >= mat["cohesion"]):
+        bound = mat["cohesion"] / mat["friction"]
+        errors.append(f"{where('material', 'tensile_strength')} = {_g(mat['tensile_strength'])}: expected below "
+                      f"cohesion / friction = {bound:.4g} Pa (with friction = {_g(mat['friction'])} the "
+                      f"Mohr-Coulomb shear strength falls to zero at that tension, so the cut-off could never act)")
+
+    # specimen
+    if ok("specimen.file") and spec["file"] and base_dir is not None:
+        errors += mesh_file_errors(spec["file"], base_dir, where("specimen", "file"))
+    if (ok("specimen.file", "specimen.width", "specimen.height", "specimen.mean_block_size")
+            and not spec["file"] and spec["mean_block_size"] > 0):
+        area = spec["width"] * spec["height"]
+        n = round(area / spec["mean_block_size"] ** 2)
+        if n < 2:
+            errors.append(f"{where('specimen', 'mean_block_size')} = {_g(spec['mean_block_size'])}: gives "
+                          f"round(width * height / mean_block_size^2) = {n} blocks; expected at most "
+                          f"{math.sqrt(area / 1.5):.4g} m (2 blocks or more)")
+
+    # output events that could never happen (frames and checkpoints are decided at history samples)
+    every = out["history_every"]
+    for key, what in (("frame_every", "frames"), ("checkpoint_every", "checkpoints")):
+        v = out[key]
+        if not ok(f"output.{key}", "output.history_every", "solver.max_steps"):
+            continue
+        if v > 0 and v % every:
+            errors.append(f"{where('output', key)} = {v}: {what} are decided at history samples; expected a "
+                          f"multiple of output.history_every = {every} (or 0)")
+        elif v >= sol["max_steps"]:
+            errors.append(f"{where('output', key)} = {v}: the run stops at solver.max_steps = {sol['max_steps']}; "
+                          f"expected below it (or 0)")
+    if (ok("loading.test", "loading.max_strain", "output.frames", "output.frame_strain")
+            and active and out["frames"] and ("output", "frame_strain") in given
+            and out["frame_strain"] >= load["max_strain"]):
+        errors.append(f"{where('output', 'frame_strain')} = {_g(out['frame_strain'])}: the run stops at "
+                      f"loading.max_strain = {_g(load['max_strain'])}; expected below it (or 0)")
+    return errors
+
+
+def mesh_file_errors(name: str, base_dir: str, where: str) -> list[str]:
+    """A missing mesh file (or a folder in its place), ``name`` resolved against ``base_dir``."""
+    path = name if os.path.isabs(name) else os.path.normpath(os.path.join(base_dir, name))
+    if os.path.isdir(path):
+        return [f"{where} = {name!r}: is a directory, expected a mesh file"]
+    if not os.path.isfile(path):
+        return [f"{where} = {name!r}: no such mesh file ({path})"]
+    return []
+
+
+# ------------------------------------------------------------------ checks on the built model
+
+@dataclass
+class ModelCheck:
+    """What `check_model` found: the model (built with a harmless time step when the job
+    gives one), the job's time step, and the largest rank count the strips fit."""
+
+    model: object
+    dt: float
+    usable_ranks: int
+    axis: str
+    halo: float
+
+
+def _strip_inputs(m, job):
+    """Axis, halo width, centroid coordinates and weights, as `Simulation.decompose` uses them."""
+    import numpy as np
+
+    from .parallel.strips import choose_axis
+    b, f = m.blocks, m.ifaces
+    axis = choose_axis(m.width, m.height, job.parallel.axis)
+    halo = 2.0 * float(b.radius.max()) + job.contact.skin * m.mean_size
+    deg = np.bincount(f.ia, minlength=b.n) + np.bincount(f.ib[f.ib >= 0], minlength=b.n)
+    return axis, halo, b.position[:, axis], 1.0 + 0.5 * deg
+
+
+def _narrowest_if_too_narrow(coord, weight, axis, halo, n):
+    """None when n strips fit the halo, else the narrowest strip width (the rule of
+    `Strips.check_widths`, applied to the cuts the decomposition would make)."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from .parallel.strips import Strips, balanced_cuts
+    cuts = balanced_cuts(coord, weight, n)
+    strips = Strips(SimpleNamespace(size=n, rank=0), axis, cuts, halo)
+    try:
+        strips.check_widths("", float(coord.min()), float(coord.max()))
+    except InputError:
+        return float(np.diff(np.concatenate([[coord.min()], cuts, [coord.max()]])).min())
+    return None
+
+
+def usable_ranks(coord, weight, axis, halo) -> int:
+    """The largest rank count whose strips fit the halo (n strips need n * halo of extent)."""
+    n = max(1, int((float(coord.max()) - float(coord.min())) / halo))
+    while n > 1 and _narrowest_if_too_narrow(coord, weight, axis, halo, n) is not None:
+        n -= 1
+    return n
+
+
+def check_model(job, ranks: int = 1, assembly=None, strips: bool = True) -> ModelCheck:
+    """Build the job's specimen and model, and check what needs them.
+
+    Raises `InputError` listing every problem: a numeric ``time_step`` above the stable
+    limit, and (``strips``) a rank count whose strips are narrower than the halo. Errors
+    of the specimen itself (an unreadable mesh, no block edge on a bonded platen face)
+    are raised as they are found.
+    """
+    from .model import build_model
+    from .specimen import make_assembly
+    if assembly is None:
+        if job.specimen.file:
+            missing = mesh_file_errors(job.specimen.file, job.base_dir, f"{job.source}: [specimen] file")
+            if missing:
+                raise InputError(missing)
+        assembly = make_assembly(job)
+    dt = job.solver.time_step
+    probe = job
+    if dt != "auto":  # build with a step that always passes, and compare here
+        probe = dataclasses.replace(job, solver=dataclasses.replace(job.solver, time_step=math.ulp(0.0)))
+    m = build_model(probe, assembly)
+    errors = []
+    if dt == "auto":
+        dt = m.dt
+    elif dt > m.dt_critical:
+        errors.append(f"{job.source}: [solver] time_step = {dt:g}: above the stable limit {m.dt_critical:.3g} s of "
+                      f"this specimen; expected <= {m.dt_critical:.3g} s (time_step = 'auto' gives "
+                      f"{job.solver.safety_factor * m.dt_critical:.3g} s)")
+    axis, halo, coord, weight = _strip_inputs(m, job)
+    name = "xy"[axis]
+    usable = usable_ranks(coord, weight, axis, halo)
+    if strips and ranks > 1:
+        narrowest = _narrowest_if_too_narrow(coord, weight, axis, halo, ranks)
+        if narrowest is not None:
+            errors.append(f"{job.source}: ranks = {ranks}: the strips along {name} would be narrower than the halo "
+                          f"width {halo:.3g} m (narrowest {narrowest:.3g} m); use at most {usable} "
+                          f"rank{'s' if usable > 1 else ''} for this specimen")
+    if errors:
+        raise InputError(errors)
+    return ModelCheck(m, float(dt), usable, name, halo)

@@ -1,0 +1,480 @@
+"""``pdem plot``: matplotlib figures (PNG, PDF) from the results.h5 of one or more runs.
+
+Figures: stress–strain curves of several runs overlaid, stress against the displacement
+beyond the peak (overlaid), and per run the crack map and the displacement field at
+chosen frames and the crack-event rate over strain. The data-selection helpers (peak,
+post-peak branch, frame choice, event strains, world geometry) are plain functions of
+arrays, tested on their own; the drawing functions take them and return a matplotlib
+``Figure`` built without pyplot (no global state, no screen), so the Agg and PDF
+back ends are picked by the file name. Matplotlib is imported only when drawing.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+
+import numpy as np
+
+from .errors import InputError
+
+FIGURES = ("stress-strain", "post-peak", "cracks", "displacement", "events")
+FORMATS = ("png", "pdf", "svg")
+
+# interface modes in the frames (pdem/state.py: INTACT, DAMAGED, CRACKED_TENSION, CRACKED_SHEAR)
+MODE_STYLE = {  # mode: (label, colour)
+    1: ("partly failed", "#f2a93b"),
+    2: ("cracked in tension", "#d62728"),
+    3: ("cracked in shear", "#1f5fbf"),
+}
+BLOCK_FACE, BLOCK_EDGE = "#ececec", "#b4b4b4"
+
+
+# ---------------------------------------------------------------- data selection
+
+def peak_index(stress: np.ndarray) -> int:
+    """Index of the peak of a stress history (the first sample of the maximum)."""
+    stress = np.asarray(stress)
+    if stress.size == 0:
+        raise InputError("empty history: nothing to plot")
+    return int(np.argmax(stress))
+
+
+def post_peak(displacement: np.ndarray, stress: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The post-peak branch of a history.
+
+    Parameters
+    ----------
+    displacement : (s,) array
+        Platen displacement [m].
+    stress : (s,) array
+        Stress [Pa].
+
+    Returns
+    -------
+    delta : (p,) array
+        Displacement beyond the peak's displacement [mm], from the peak sample on (starts at 0).
+    stress : (p,) array
+        The stress of those samples [Pa].
+    """
+    i = peak_index(stress)
+    d = np.asarray(displacement, dtype=float)
+    return (d[i:] - d[i]) * 1e3, np.asarray(stress, dtype=float)[i:]
+
+
+def frame_after_peak(frame_steps: np.ndarray, peak_step: float) -> int:
+    """Index of the first frame written after the peak step (the last frame if none is)."""
+    later = np.flatnonzero(np.asarray(frame_steps) > peak_step)
+    return int(later[0]) if later.size else len(frame_steps) - 1
+
+
+def select_frames(frame_steps, frame_strains, peak_step, frames=None, at_strain=None) -> list[int]:
+    """The frames to draw maps of, as indices into the run's frames, in order, without repeats.
+
+    Parameters
+    ----------
+    frame_steps, frame_strains : (f,) arrays
+        Step and strain of every frame.
+    peak_step : float
+        Step of the stress peak.
+    frames : list of int, optional
+        Frame indices, negative from the end.
+    at_strain : list of float, optional
+        Strains: the frame nearest to each is taken.
+
+    Returns
+    -------
+    list of int
+        By default the frame just past the peak and the last frame.
+    """
+    n = len(frame_steps)
+    if n == 0:
+        raise InputError("no frames in results.h5")
+    chosen = []
+    for k in frames or []:
+        if not -n <= k < n:
+            raise InputError(f"--frames {k}: out of range (the run has {n} frames, 0..{n - 1})")
+        chosen.append(k % n)
+    strains = np.asarray(frame_strains, dtype=float)
+    for e in at_strain or []:
+        chosen.append(int(np.argmin(np.abs(strains - e))))
+    if not chosen:
+        chosen = [frame_after_peak(frame_steps, peak_step), n - 1]
+    return sorted(set(chosen))
+
+
+def event_strains(event_step, history_step, history_strain) -> np.ndarray:
+    """Strain at each event, interpolated in the history by step."""
+    return np.interp(np.asarray(event_step, dtype=float), np.asarray(history_step, dtype=float),
+                     np.asarray(history_strain, dtype=float))
+
+
+def _rotate(xy, angle):
+    c, s = np.cos(angle), np.sin(angle)
+    return np.stack([c * xy[..., 0] - s * xy[..., 1], s * xy[..., 0] + c * xy[..., 1]], axis=-1)
+
+
+def block_polygons(shape_ptr, shape_xy, position, angle) -> list[np.ndarray]:
+    """World polygons of the blocks: a list of n arrays (count_i, 2) [m]."""
+    counts = np.diff(shape_ptr)
+    owner = np.repeat(np.arange(len(counts)), counts)
+    verts = position[owner] + _rotate(shape_xy, angle[owner])
+    return np.split(verts, shape_ptr[1:-1])
+
+
+def interface_segments(ifaces: dict, position, angle) -> np.ndarray:
+    """World segments (k, 2, 2) [m] of the interfaces, along their spring line (block A's side)."""
+    ga = ifaces["block_a"]
+    half = 0.5 * ifaces["width"][:, None] * ifaces["tangent"]
+    ends = np.stack([ifaces["rho_a"] - half, ifaces["rho_a"] + half], axis=1)
+    return position[ga][:, None, :] + _rotate(ends, angle[ga][:, None])
+
+
+def parse_list(text: str | None, kind, option: str) -> list:
+    """A comma-separated option value as a list of ``kind`` (InputError naming the option)."""
+    if not text:
+        return []
+    try:
+        return [kind(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise InputError(f"{option} {text}: expected comma-separated {kind.__name__} values") from None
+
+
+# ---------------------------------------------------------------- one run
+
+class Run:
+    """The parts of an output folder that the figures need (static data and frames read on demand)."""
+
+    def __init__(self, out_dir: str):
+        from . import api
+        self.dir = out_dir
+        self.path = os.path.join(out_dir, "results.h5")
+        if not os.path.isdir(out_dir):
+            raise InputError(f"{out_dir}: no such folder")
+        try:
+            res = api.read_results(out_dir)
+            import h5py
+            with h5py.File(self.path, "r") as h5:
+                self.frame_names = sorted(h5["frames"])
+                attrs = [h5["frames"][k].attrs for k in self.frame_names]
+                self.frame_steps = np.array([a["step"] for a in attrs], dtype=float)
+                self.frame_strains = np.array([a["strain"] for a in attrs], dtype=float)
+        except InputError:
+            raise
+        except (OSError, KeyError) as exc:
+            raise InputError(f"{self.path}: not a readable pdem results file ({exc})") from None
+        self.history, self.events, self.summary = res.history, res.events, res.summary
+        self.job = os.path.splitext(os.path.basename(str(res.attrs.get("source", ""))))[0]
+        self.label = os.path.basename(os.path.normpath(os.path.abspath(out_dir)))
+        if len(self.history.get("stress", ())) == 0:
+            raise InputError(f"{out_dir}: the history in results.h5 is empty")
+        self._static = None
+
+    @property
+    def peak(self) -> int:
+        return peak_index(self.history["stress"])
+
+    @property
+    def peak_step(self) -> float:
+        return float(self.history["step"][self.peak])
+
+    def static(self):
+        """Blocks (shape_ptr, shape_xy) and interfaces (block_a, width, tangent, rho_a)."""
+        if self._static is None:
+            import h5py
+            with h5py.File(self.path, "r") as h5:
+                b = {k: h5["blocks"][k][()] for k in ("shape_ptr", "shape_xy")}
+                i = {k: h5["interfaces"][k][()] for k in ("block_a", "block_b", "width", "tangent", "rho_a")}
+            self._static = (b, i)
+        return self._static
+
+    def frame(self, k: int, fields=("position", "angle", "interface_mode")) -> dict:
+        """Arrays of frame k (sorted by id) and its attributes step, time, strain, stress."""
+        import h5py
+        with h5py.File(self.path, "r") as h5:
+            g = h5["frames"][self.frame_names[k]]  # k may be negative, from the end
+            out = {f: g[f][()] for f in fields}
+            out.update({a: g.attrs[a] for a in ("step", "time", "strain", "stress")})
+        return out
+
+
+def unique_labels(runs: list[Run], labels: list[str] | None = None) -> list[str]:
+    """Legend labels: the given ones, else the folder names, else (on a clash) the job names."""
+    if labels:
+        if len(labels) != len(runs):
+            raise InputError(f"--labels: {len(labels)} labels for {len(runs)} runs")
+        return labels
+    names = [r.label for r in runs]
+    if len(set(names)) < len(names):
+        jobs = [r.job or r.label for r in runs]
+        names = jobs if len(set(jobs)) == len(jobs) else [os.path.normpath(r.dir) for r in runs]
+    return names
+
+
+# ---------------------------------------------------------------- figures
+
+def _figure(w=6.4, h=4.6, layout="constrained"):
+    from matplotlib.figure import Figure
+    return Figure(figsize=(w, h), layout=layout)
+
+
+def _style(ax):
+    ax.grid(True, color="#dddddd", linewidth=0.6)
+    ax.set_axisbelow(True)
+
+
+def figure_stress_strain(runs, labels):
+    """Stress [MPa] against strain [10^-3] of several runs, the peaks marked."""
+    fig = _figure()
+    ax = fig.add_subplot()
+    for run, label in zip(runs, labels):
+        e, s = run.history["strain"] * 1e3, run.history["stress"] / 1e6
+        i = run.peak
+        (line,) = ax.plot(e, s, linewidth=1.6, label=f"{label} (peak {s[i]:.1f} MPa)")
+        ax.plot(e[i], s[i], "o", color=line.get_color(), markersize=5)
+    ax.set_xlabel("strain [10$^{-3}$]")
+    ax.set_ylabel("stress [MPa]")
+    ax.set_xlim(left=0)
+    ax.set_ylim(bottom=0)
+    ax.set_title("stress–strain")
+    ax.legend(frameon=False)
+    _style(ax)
+    return fig
+
+
+def figure_post_peak(runs, labels):
+    """Stress [MPa] against displacement beyond the peak [mm] of several runs."""
+    fig = _figure()
+    ax = fig.add_subplot()
+    for run, label in zip(runs, labels):
+        d, s = post_peak(run.history["platen_displacement"], run.history["stress"])
+        ax.plot(d, s / 1e6, linewidth=1.6, label=label)
+    ax.set_xlabel("displacement beyond the peak [mm]")
+    ax.set_ylabel("stress [MPa]")
+    ax.set_xlim(left=0)
+    ax.set_ylim(bottom=0)
+    ax.set_title("post-peak response")
+    ax.legend(frameon=False)
+    _style(ax)
+    return fig
+
+
+def _map_axes(run, fr, title):
+    """A figure shaped like the specimen (axes box = data box, equal aspect); returns fig, ax, polys.
+
+    Fixed-aspect axes with an outside legend or colour bar defeat constrained layout, so the
+    axes are placed by hand, with room on the right, and the tight bounding box at saving
+    trims the margins.
+    """
+    b, _ = run.static()
+    polys = [p * 1e3 for p in block_polygons(b["shape_ptr"], b["shape_xy"], fr["position"], fr["angle"])]
+    xy = np.concatenate(polys) if polys else np.zeros((1, 2))
+    pad = 0.02 * max(float(np.ptp(xy, axis=0).max()), 1e-9)
+    lo, hi = xy.min(axis=0) - pad, xy.max(axis=0) + pad
+    aspect = (hi[1] - lo[1]) / (hi[0] - lo[0])
+    ah = 6.0                                           # axes height [in]
+    aw = ah / aspect                                   # axes width [in]
+    if aw > 11.0:                                      # a wide specimen (beam): limit the width
+        aw, ah = 11.0, 11.0 * aspect
+    elif aw < 1.5:                                     # a slender one: limit the height
+        aw, ah = 1.5, min(1.5 * aspect, 9.0)
+    left, bottom, right, top = 0.9, 0.6, 3.2, 0.5      # margins [in]
+    w, h = left + aw + right, bottom + ah + top
+    fig = _figure(w, h, layout=None)
+    ax = fig.add_axes((left / w, bottom / h, aw / w, ah / h))
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    ax.set_title(title, fontsize=10)
+    return fig, ax, polys
+
+
+def _frame_title(run, label, k, fr):
+    return (f"{label}: frame {k}, strain {fr['strain'] * 1e3:.3f}×10$^{{-3}}$, "
+            f"stress {fr['stress'] / 1e6:.1f} MPa")
+
+
+def _sizes(n_blocks):
+    """Line widths (block edges, crack lines) that stay readable from 10^2 to 10^5 blocks."""
+    scale = math.sqrt(600.0 / max(n_blocks, 1))
+    return min(0.5, 0.5 * scale), float(np.clip(2.2 * scale, 0.25, 2.2))
+
+
+def figure_cracks(run, label, k):
+    """Crack map of frame k: blocks light, interfaces coloured by mode (intact not drawn)."""
+    k %= len(run.frame_names)
+    from matplotlib.collections import LineCollection, PolyCollection
+    from matplotlib.lines import Line2D
+    fr = run.frame(k)
+    fig, ax, polys = _map_axes(run, fr, _frame_title(run, label, k, fr))
+    n = len(polys)
+    edge_lw, crack_lw = _sizes(n)
+    big = n > 20000  # rasterise the collections in vector files: 10^5 polygons make a slow PDF
+    ax.add_collection(PolyCollection(polys, facecolors=BLOCK_FACE, edgecolors=BLOCK_EDGE, linewidths=edge_lw,
+                                     rasterized=big))
+    _, ifaces = run.static()
+    seg = interface_segments(ifaces, fr["position"], fr["angle"]) * 1e3
+    mode = fr["interface_mode"]
+    handles = []
+    for m, (name, colour) in MODE_STYLE.items():
+        sel = mode == m
+        lw = crack_lw * (0.7 if m == 1 else 1.0)
+        ax.add_collection(LineCollection(seg[sel], colors=colour, linewidths=lw, capstyle="round",
+                                         rasterized=big, zorder=2 + m))
+        handles.append(Line2D([], [], color=colour, linewidth=2.0, label=f"{name} ({int(sel.sum())})"))
+    handles.append(Line2D([], [], color="none", label=f"intact ({int((mode == 0).sum())}, not drawn)"))
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False, fontsize=9,
+              title="interfaces", title_fontsize=9, alignment="left", borderaxespad=0.0)
+    return fig
+
+
+def figure_displacement(run, label, k):
+    """Blocks of frame k coloured by their displacement magnitude since frame 0 [mm]."""
+    k %= len(run.frame_names)
+    from matplotlib.collections import PolyCollection
+    fr = run.frame(k, fields=("position", "angle"))
+    x0 = run.frame(0, fields=("position",))["position"]
+    u = np.hypot(*(fr["position"] - x0).T) * 1e3
+    fig, ax, polys = _map_axes(run, fr, _frame_title(run, label, k, fr))
+    edge_lw, _ = _sizes(len(polys))
+    # a few loose blocks after the peak would squeeze everything else into one colour: clip at the 99.5th percentile
+    top = float(np.percentile(u, 99.5)) if u.size else 1.0
+    clipped = u.size and top < u.max()
+    pc = PolyCollection(polys, array=u, cmap="viridis", edgecolors="face" if len(polys) > 20000 else "#ffffff40",
+                        linewidths=edge_lw * 0.6, rasterized=len(polys) > 20000, antialiased=len(polys) <= 20000)
+    pc.set_clim(0.0, top if top > 0 else 1.0)
+    ax.add_collection(pc)
+    box = ax.get_position()
+    cax = fig.add_axes((box.x1 + 0.2 / fig.get_figwidth(), box.y0 + 0.1 * box.height,
+                        0.18 / fig.get_figwidth(), 0.8 * box.height))
+    fig.colorbar(pc, cax=cax, extend="max" if clipped else "neither",
+                 label="displacement magnitude since frame 0 [mm]")
+    return fig
+
+
+def _nice_width(span, bins=60):
+    """A round bin width (1, 2 or 5 x 10^k) giving about ``bins`` bins over ``span``."""
+    raw = max(span, 1e-300) / bins
+    p = 10 ** math.floor(math.log10(raw))
+    return next(f * p for f in (1, 2, 5, 10) if f * p >= raw)
+
+
+def _sci(x):
+    p = math.floor(math.log10(x))
+    m = x / 10 ** p
+    return f"{m:g}×10$^{{{p}}}$" if round(m) != 1 else f"10$^{{{p}}}$"
+
+
+def figure_events(run, label):
+    """Interface cracks per strain bin (tension and shear stacked), spring failures and the stress curve."""
+    fig = _figure(7.0, 4.6)
+    ax = fig.add_subplot()
+    h, ev = run.history, run.events
+    e_hist = h["strain"]
+    e_ev = event_strains(ev.get("step", np.zeros(0)), h["step"], e_hist)
+    lo, hi = 0.0, max(float(e_hist.max()), 1e-12)
+    width = _nice_width(hi - lo)
+    edges = np.arange(lo, hi + width, width)
+    kind, mode = ev.get("kind", np.zeros(0)), ev.get("mode", np.zeros(0))
+    crack_t = np.histogram(e_ev[(kind == 1) & (mode == 0)], edges)[0]
+    crack_s = np.histogram(e_ev[(kind == 1) & (mode == 1)], edges)[0]
+    springs = np.histogram(e_ev[kind == 0], edges)[0]
+    x, w = edges[:-1] * 1e3, width * 1e3
+    ax.bar(x, crack_t, width=w, align="edge", color=MODE_STYLE[2][1], label=f"cracks in tension ({crack_t.sum()})")
+    ax.bar(x, crack_s, width=w, align="edge", bottom=crack_t, color=MODE_STYLE[3][1],
+           label=f"cracks in shear ({crack_s.sum()})")
+    ax.stairs(springs, edges * 1e3, color="#555555", linewidth=1.0, label=f"spring failures ({springs.sum()})")
+    ax.set_xlabel("strain [10$^{-3}$]")
+    ax.set_ylabel(f"events per strain interval of {_sci(width)}")
+    ax.set_xlim(lo, hi * 1e3)
+    ax.set_ylim(bottom=0)
+    ax.set_title(f"{label}: crack events")
+    _style(ax)
+    ax2 = ax.twinx()
+    ax2.plot(e_hist * 1e3, h["stress"] / 1e6, color="#2a9d4b", linewidth=1.2, label="stress")
+    ax2.set_ylabel("stress [MPa]", color="#2a9d4b")
+    ax2.tick_params(axis="y", colors="#2a9d4b")
+    ax2.set_ylim(bottom=0)
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, loc="upper left", frameon=False, fontsize=9)
+    return fig
+
+
+# ---------------------------------------------------------------- command
+
+def add_parser(subparsers):
+    """Register ``pdem plot`` on an argparse subparsers object."""
+    p = subparsers.add_parser("plot", help="figures (PNG, PDF) of one or more output folders")
+    p.add_argument("dirs", nargs="+", metavar="DIR", help="output folders holding results.h5")
+    p.add_argument("--out", metavar="FOLDER",
+                   help="write every figure here (default: DIR/plots/ per run, overlays in the first DIR's plots/)")
+    p.add_argument("--format", default="png,pdf", metavar="png,pdf", help="file formats (png, pdf, svg)")
+    p.add_argument("--which", default=",".join(FIGURES), metavar="NAMES",
+                   help=f"figures to draw (default all: {','.join(FIGURES)})")
+    p.add_argument("--frames", metavar="K,K,...", help="frames of the maps, negative from the end "
+                   "(default: the frame just past the peak and the last frame)")
+    p.add_argument("--at-strain", metavar="E,E,...", help="maps at the frames nearest these strains")
+    p.add_argument("--labels", metavar="A,B,...", help="legend labels, one per DIR (default: folder names)")
+    p.add_argument("--dpi", type=int, default=150, help="resolution of PNGs and of the rasterised maps of "
+                   "large runs in PDF/SVG [dots per inch] (default 150)")
+    return p
+
+
+def _save(fig, folder, stem, formats, dpi):
+    os.makedirs(folder, exist_ok=True)
+    paths = []
+    for ext in formats:
+        path = os.path.join(folder, f"{stem}.{ext}")
+        fig.savefig(path, dpi=dpi, bbox_inches="tight", pad_inches=0.08)
+        print(path, flush=True)
+        paths.append(path)
+    return paths
+
+
+def main(args) -> int:
+    """Run ``pdem plot`` on parsed arguments; raises `InputError` (exit 2) for bad input."""
+    which = parse_list(args.which, str, "--which")
+    bad = [w for w in which if w not in FIGURES]
+    if bad:
+        raise InputError(f"--which {args.which}: unknown figure {bad[0]!r} (choose from {', '.join(FIGURES)})")
+    formats = [f.lower() for f in parse_list(args.format, str, "--format")]
+    bad = [f for f in formats if f not in FORMATS]
+    if bad or not formats:
+        raise InputError(f"--format {args.format}: expected some of {', '.join(FORMATS)}")
+    frames = parse_list(args.frames, int, "--frames")
+    at_strain = parse_list(args.at_strain, float, "--at-strain")
+    runs = [Run(d) for d in args.dirs]
+    labels = unique_labels(runs, parse_list(args.labels, str, "--labels"))
+    chosen = {}  # frames of the maps, checked for every run before anything is drawn
+    for run in runs:
+        try:
+            chosen[run.dir] = select_frames(run.frame_steps, run.frame_strains, run.peak_step, frames, at_strain)
+        except InputError as exc:
+            raise InputError(f"{run.dir}: {exc}") from None
+    written = []
+    try:
+        overlay_dir = args.out or os.path.join(args.dirs[0], "plots")
+        if "stress-strain" in which:
+            written += _save(figure_stress_strain(runs, labels), overlay_dir, "stress-strain", formats, args.dpi)
+        if "post-peak" in which:
+            written += _save(figure_post_peak(runs, labels), overlay_dir, "post-peak", formats, args.dpi)
+        for run, label in zip(runs, labels):
+            folder = args.out or os.path.join(run.dir, "plots")
+            prefix = re.sub(r"[^\w.+-]+", "_", label).strip("_") + "-" if args.out else ""
+            maps = [m for m in ("cracks", "displacement") if m in which]
+            if maps:
+                for k in chosen[run.dir]:
+                    for m in maps:
+                        fig = figure_cracks(run, label, k) if m == "cracks" else figure_displacement(run, label, k)
+                        written += _save(fig, folder, f"{prefix}{m}-{k:05d}", formats, args.dpi)
+            if "events" in which:
+                written += _save(figure_events(run, label), folder, f"{prefix}events", formats, args.dpi)
+    except OSError as exc:
+        raise InputError(f"{exc.filename or ''}: cannot write the figure: {exc.strerror}") from None
+    if not written:
+        print("pdem: no figures asked for (--which)")
+    return 0
