@@ -25,7 +25,7 @@ export OMPI_MCA_rmaps_base_oversubscribe := 1
 export PRTE_MCA_rmaps_default_mapping_policy := :oversubscribe
 endif
 
-.PHONY: setup demo test bench clean distclean
+.PHONY: setup demo test bench paper clean distclean
 
 setup: $(STAMP)
 
@@ -47,6 +47,11 @@ test: setup
 
 bench: setup
 	$(PYTHON) -m scaling.bench
+
+# Every experiment of the paper (§4, Figs. 7-12) and the checks around it, 2 jobs at a time,
+# into results/paper/; figures into docs/figures/. See docs/validation.md.
+paper: setup
+	$(PYTHON) scripts/paper.py --mpirun "$(MPIRUN)"
 
 clean:
 	rm -rf results build dist .pytest_cache .hypothesis *.egg-info

@@ -12,9 +12,12 @@ Example::
 
 from __future__ import annotations
 
+import errno
 import json
 import os
+import re
 import resource
+import tempfile
 import time
 from dataclasses import dataclass
 
@@ -32,8 +35,28 @@ class RunResult:
     out_dir: str | None
 
 
-def prepare_output(out_dir: str, overwrite: bool):
-    """Refuse to clobber results unless asked; check the folder can be written."""
+BYTES_NEEDED_PER_BLOCK = 4096  # about four frames and two checkpoints of one block
+
+
+class OutputError(SimulationError):
+    """The output could not be written (disk full, ...): exit status 3. On several ranks
+    the rank that meets it ends the job (the others may be waiting in a collective)."""
+
+    abort_all = True
+
+
+def _size(n: float) -> str:
+    for unit in ("B", "kB", "MB", "GB"):
+        if n < 1000 or unit == "GB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1000
+    return ""  # pragma: no cover
+
+
+def prepare_output(out_dir: str, overwrite: bool, need_bytes: int = 0):
+    """Refuse to clobber results unless asked; check, by writing a probe file, that the
+    folder can be written, and that it has ``need_bytes`` free (counting the files an
+    overwrite replaces); remove what a killed run left half-written (``*.part``)."""
     existing = [f for f in ("results.h5", "summary.json") if os.path.exists(os.path.join(out_dir, f))]
     if existing and not overwrite:
         raise InputError(f"{out_dir}: already holds {', '.join(existing)} (use --overwrite to replace)")
@@ -41,10 +64,107 @@ def prepare_output(out_dir: str, overwrite: bool):
         os.makedirs(out_dir, exist_ok=True)
     except OSError as exc:
         raise InputError(f"{out_dir}: cannot create the output folder: {exc.strerror}") from None
-    if not os.access(out_dir, os.W_OK):
-        raise InputError(f"{out_dir}: the output folder is not writable")
-    for f in existing:
-        os.remove(os.path.join(out_dir, f))
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".pdem-write-test-", dir=out_dir)
+        os.close(fd)
+        os.remove(probe)
+    except OSError as exc:
+        raise InputError(f"{out_dir}: the output folder is not writable: {exc.strerror}") from None
+    if need_bytes:
+        try:
+            st = os.statvfs(out_dir)
+            free = st.f_bavail * st.f_frsize + sum(os.path.getsize(os.path.join(out_dir, f)) for f in existing)
+        except OSError:
+            free = need_bytes  # cannot tell: do not refuse
+        if free < need_bytes:
+            raise InputError(f"{out_dir}: only {_size(free)} free on its disk; this run needs at least "
+                             f"{_size(need_bytes)} (a few frames and checkpoints)")
+    for f in existing + ["results.h5.part", "results.xdmf.part", "summary.json.part", "checkpoint.h5.part"]:
+        if os.path.exists(os.path.join(out_dir, f)):
+            os.remove(os.path.join(out_dir, f))
+
+
+def _remove(path: str):
+    try:
+        os.remove(path)
+    except OSError:
+        pass
+
+
+def _describe_output_error(exc: BaseException, out_dir: str, need_bytes: int) -> str | None:
+    """For an exception that is a failed file operation (an OSError, or an HDF5 error that
+    reports a system error), one line: the file and why ("disk full: " first if so)."""
+    text = str(exc)
+    code = re.search(r"errno = (\d+)", text)  # HDF5 names the file and the system error
+    if not isinstance(exc, OSError) and code is None and "file write failed" not in text:
+        return None
+    code = int(code.group(1)) if code else getattr(exc, "errno", None)
+    found = re.search(r"filename = '([^']*)'", text)
+    path = getattr(exc, "filename", None) or (found.group(1) if found else f"in {out_dir}")
+    found = re.search(r"error message = '([^']*)'", text)
+    reason = found.group(1) if found else (getattr(exc, "strerror", None) or text)
+    reason = re.sub(r"\s*\n\s*", " ", reason)
+    full = code in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
+    if not full and code is None:  # MPI-IO does not pass the system error on: look at the disk
+        try:
+            st = os.statvfs(out_dir)
+            full = st.f_bavail * st.f_frsize < max(need_bytes, 1 << 20)
+        except OSError:
+            pass
+    return f"{'disk full: ' if full else ''}cannot write {path}: {reason}"
+
+
+def _abandon_output(sim, writer, out_dir: str, message: str, output_failed: bool):
+    """After an exception in the run or its output, on the rank(s) that met it: close
+    what can be closed without the other ranks, remove half-written files, put back the
+    results.h5 of the run a restart continued, and leave a summary.json that says what
+    happened. checkpoint.h5, the last good checkpoint, is not touched.
+
+    After a failed write (``output_failed``) HDF5 cannot close results.h5.part (it would
+    write again, and may crash): the file is truncated, to give its space back at once,
+    and removed, and its handle is left to the end of the process (`pdem.cli` then exits
+    without the interpreter's clean-up)."""
+    if sim.size == 1 and writer.h5 is not None and not output_failed:
+        try:
+            writer.h5.close()
+        except Exception:  # noqa: BLE001 - the file is abandoned either way
+            pass
+        writer.h5 = None
+    for name in ("results.h5.part", "results.xdmf.part", "checkpoint.h5.part", "checkpoint-error.h5.part",
+                 "summary.json.part"):
+        path = os.path.join(out_dir, name)
+        if os.path.exists(path):
+            try:
+                os.truncate(path, 0)
+            except OSError:
+                pass
+            _remove(path)
+    results = os.path.join(out_dir, "results.h5")
+    if writer.previous and os.path.exists(writer.previous) and not os.path.exists(results):
+        try:
+            os.replace(writer.previous, results)
+        except OSError:
+            pass
+    summary = {}
+    if sim.size == 1:
+        try:
+            summary = _summary(sim, None, message)
+        except Exception:  # noqa: BLE001 - a short summary will do
+            summary = {}
+    summary.update({"pdem_version": __version__, "job": sim.job.source, "n_ranks": sim.size,
+                    "steps": sim.step_count, "restarted_from_step": sim.start_step, "stop_reason": "error",
+                    "error": message, "results": "results.h5" if os.path.exists(results) else None,
+                    "checkpoint": "checkpoint.h5" if os.path.exists(os.path.join(out_dir, "checkpoint.h5"))
+                    else None})
+    if sim.rank != 0 and os.path.exists(os.path.join(out_dir, "summary.json")):
+        return  # rank 0's account (it met the error too) comes first
+    tmp = os.path.join(out_dir, f"summary.json.part{sim.rank}")
+    try:
+        with open(tmp, "w") as fh:
+            json.dump(summary, fh, indent=2)
+        os.replace(tmp, os.path.join(out_dir, "summary.json"))
+    except OSError:
+        _remove(tmp)
 
 
 def _summary(sim, writer, error=None) -> dict:
@@ -115,8 +235,12 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
     ``restart``: a checkpoint.h5 to continue from (on any rank count); into the folder it
     came from, the earlier frames are carried over. ``stop_requested``: a callable that
     returns True when the run should stop cleanly (signals). Raises `InputError` for bad
-    input and `SimulationError` for a run that blew up; in the latter case the results
-    written so far (and a last frame) are kept, and the last checkpoint is left as it was.
+    input (also an output folder that cannot be written or has too little free space) and
+    `SimulationError` for a run that blew up; in the latter case the results written so
+    far (and a last frame) are kept, and the last checkpoint is left as it was. Raises
+    `OutputError` (a `SimulationError`) when an output cannot be written (disk full): the
+    half-written files are removed, summary.json says what happened, and checkpoint.h5 is
+    the last good one. After any other exception, too, no half-written file is left.
     """
     from .io.checkpoint import check_compatible, read_checkpoint, write_checkpoint
     from .io.results import ResultsWriter
@@ -131,7 +255,9 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
     # rank finds the same; a restart re-checks the strips on the restored positions). Only
     # the assembly is kept, for the simulation to reuse.
     from .checks import check_model
-    assembly = check_model(job, ranks=1 if comm is None else comm.size, strips=ck is None).model.asm
+    checked = check_model(job, ranks=1 if comm is None else comm.size, strips=ck is None)
+    assembly = checked.model.asm
+    need_bytes = BYTES_NEEDED_PER_BLOCK * len(checked.model.blocks.gid)
     previous = None
     if out_dir is not None:
         problem = None
@@ -143,9 +269,11 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
                     os.replace(old, previous)
                     if os.path.exists(os.path.join(out_dir, "summary.json")):
                         os.remove(os.path.join(out_dir, "summary.json"))
-                prepare_output(out_dir, overwrite)
+                prepare_output(out_dir, overwrite, need_bytes)
             except InputError as exc:
                 problem = str(exc)
+                if previous is not None:  # the run does not start: its results stay as they were
+                    os.replace(previous, old)
         if comm is not None and comm.size > 1:
             problem = comm.bcast(problem, root=0)
         if problem:
@@ -162,10 +290,35 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
     error = None
     t0 = time.perf_counter()
     try:
-        sim.run()
-    except SimulationError as exc:
-        error = str(exc)
-        sim.wall = time.perf_counter() - t0
+        try:
+            sim.run()
+        except SimulationError as exc:
+            error = str(exc)
+            sim.wall = time.perf_counter() - t0
+        summary = _finish_output(sim, writer, out_dir, ckpt_path, error)
+    except (Exception, KeyboardInterrupt) as exc:
+        # an output that cannot be written (disk full), or an internal error: no half-written
+        # file is left behind, and a summary says what happened
+        if writer is None:
+            raise
+        message = _describe_output_error(exc, out_dir, need_bytes)
+        if message:
+            if sim.size > 1 and sim.rank != 0:
+                time.sleep(1.0)  # rank 0 speaks for the job (its abort ends this rank); else this one does
+            _abandon_output(sim, writer, out_dir, message, output_failed=True)
+            raise OutputError(message) from None
+        what = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"internal error: {type(exc).__name__}"
+        _abandon_output(sim, writer, out_dir, f"{what}: {exc}".rstrip(": "), output_failed=False)
+        raise
+    if error:
+        raise SimulationError(error)
+    return RunResult(summary, getattr(sim, "history", {}), out_dir)
+
+
+def _finish_output(sim, writer, out_dir, ckpt_path, error) -> dict:
+    """The last frame, results.h5 moved into place, the final checkpoint, summary.json."""
+    from .io.checkpoint import write_checkpoint
+    rank = sim.rank
     if writer is not None:
         if sim.last_sample is not None:
             writer.frame(sim, sim.last_sample)
@@ -173,6 +326,9 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
         writer.close(sim, summary)
         if not error:
             write_checkpoint(sim, ckpt_path)
+        else:  # the state at the failure, for inspection; checkpoint.h5 stays the last good one
+            write_checkpoint(sim, os.path.join(out_dir, "checkpoint-error.h5"))
+            summary["error_checkpoint"] = "checkpoint-error.h5"
         if rank == 0:
             tmp = os.path.join(out_dir, "summary.json.part")
             with open(tmp, "w") as fh:
@@ -180,9 +336,7 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
             os.replace(tmp, os.path.join(out_dir, "summary.json"))
     else:
         summary = _summary(sim, None, error)
-    if error:
-        raise SimulationError(error)
-    return RunResult(summary, getattr(sim, "history", {}), out_dir)
+    return summary
 
 
 class Results:

@@ -80,6 +80,9 @@ def cross_key_errors(s: dict, where, given=frozenset(), base_dir: str = ".", bad
                           f"round(width * height / mean_block_size^2) = {n} blocks; expected at most "
                           f"{math.sqrt(area / 1.5):.4g} m (2 blocks or more)")
 
+    # outlines (pdem/specimen/outlines.py)
+    errors += outline_errors(spec, where, ok)
+
     # output events that could never happen (frames and checkpoints are decided at history samples)
     every = out["history_every"]
     for key, what in (("frame_every", "frames"), ("checkpoint_every", "checkpoints")):
@@ -97,6 +100,41 @@ def cross_key_errors(s: dict, where, given=frozenset(), base_dir: str = ".", bad
             and out["frame_strain"] >= load["max_strain"]):
         errors.append(f"{where('output', 'frame_strain')} = {_g(out['frame_strain'])}: the run stops at "
                       f"loading.max_strain = {_g(load['max_strain'])}; expected below it (or 0)")
+    return errors
+
+
+def outline_errors(spec: dict, where, ok) -> list[str]:
+    """A non-rectangular outline: generator only (Voronoi), a notch inside the beam, a convex polygon."""
+    errors = []
+    shape = spec["outline"]
+    if not ok("specimen.outline") or shape == "rectangle":
+        return errors
+    if ok("specimen.file") and spec["file"]:
+        errors.append(f"{where('specimen', 'outline')} = {shape!r}: the outline of a generated specimen; with "
+                      "specimen.file the mesh gives the shape (expected 'rectangle' or no file)")
+    if ok("specimen.tessellation") and spec["tessellation"] != "voronoi":
+        errors.append(f"{where('specimen', 'tessellation')} = {spec['tessellation']!r}: outline = {shape!r} is "
+                      "built from clipped Voronoi cells; expected 'voronoi'")
+    if shape == "disc" and ok("specimen.outline_segments") and spec["outline_segments"] % 2:
+        errors.append(f"{where('specimen', 'outline_segments')} = {spec['outline_segments']}: expected an even "
+                      "number (a flat edge at the top and at the bottom)")
+    if shape == "notched-beam" and ok("specimen.notch_width", "specimen.notch_depth", "specimen.width",
+                                      "specimen.height"):
+        for key, full in (("notch_width", "width"), ("notch_depth", "height")):
+            if not 0.0 < spec[key] < spec[full]:
+                errors.append(f"{where('specimen', key)} = {_g(spec[key])}: a notched beam needs 0 < {key} < "
+                              f"{full} = {_g(spec[full])}")
+    if shape == "polygon" and ok("specimen.outline_points"):
+        import numpy as np
+
+        from .specimen.polygons import is_convex, signed_area
+        pts = np.array(spec["outline_points"], dtype=float).reshape(-1, 2)
+        area = signed_area(pts) if len(pts) >= 3 else 0.0
+        if len(pts) < 3 or area == 0.0:
+            errors.append(f"{where('specimen', 'outline_points')}: expected at least 3 points enclosing an area")
+        elif not is_convex(pts if area > 0 else pts[::-1], 0.0):
+            errors.append(f"{where('specimen', 'outline_points')}: the polygon is not convex (or its points are "
+                          "not in order around it); expected a convex polygon")
     return errors
 
 

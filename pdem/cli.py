@@ -2,7 +2,10 @@
 
 This is the one place that starts MPI. A user mistake prints one line per problem and
 exits with status 2 (no traceback); a run that blows up exits with status 3 after writing
-what it has; an unexpected error on any rank aborts every rank with that rank's message.
+what it has, as does one whose output cannot be written (disk full: one line, the rank
+that meets it ends the job); an unexpected error on any rank aborts every rank with that
+rank's message. SIGTERM, SIGUSR1 and a first Ctrl-C stop the run cleanly with a
+checkpoint; a second Ctrl-C stops it at once (docs/output.md, "Faults and safety").
 """
 
 from __future__ import annotations
@@ -16,8 +19,10 @@ import warnings
 from . import __version__
 from .errors import InputError, PdemError
 
-EPILOG = """exit status: 0 success, 2 bad input (job file, mesh, options, output folder),
-3 the run blew up (results written so far are kept), 1 internal error."""
+EPILOG = """exit status: 0 success (also after SIGTERM, SIGUSR1 or one Ctrl-C: stopped with a checkpoint),
+2 bad input (job file, mesh, options, checkpoint, an output folder that is not writable or too full),
+3 the run blew up (results written so far are kept) or its output could not be written (disk full;
+the last checkpoint is kept), 1 internal error, 130 a second Ctrl-C."""
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -50,6 +55,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="write DIR/vtu/frame_<k>.vtu (blocks as polygons, interfaces as lines) and frames.pvd")
     e.add_argument("--frames", default=None, metavar="K,K,...",
                    help="frame numbers to export, negative from the end (default: all)")
+    e.add_argument("--pieces", action="store_true",
+                   help="write each frame as DIR/vtu/frame_<k>.pvtu with one .vtu piece per owner rank")
     i = sub.add_parser("info", help="summarise an output folder")
     i.add_argument("dir")
     i.add_argument("--json", action="store_true", help="print summary.json as it is")
@@ -95,18 +102,71 @@ class _Progress:
 
 
 _SIGNALLED = []
+_OUT = []  # the output folder of the run, for a second Ctrl-C
+PARTS = ("results.h5.part", "results.xdmf.part", "checkpoint.h5.part", "summary.json.part")
 
 
-def _install_signal_handlers():
-    """SIGTERM / SIGUSR1 (what batch schedulers send before the wall-time kill): finish the
-    current sampling interval, write results and a checkpoint, and stop."""
+def _stop_at_once(rank: int):
+    """The second Ctrl-C: leave no half-written file and a summary that says so, and exit
+    now with status 130 (an exception raised here could land in a destructor, where Python
+    drops it). checkpoint.h5 is always complete: it is the last one written."""
+    out = _OUT[0] if _OUT else None
+    if out:
+        for name in PARTS:
+            path = os.path.join(out, name)
+            try:
+                os.truncate(path, 0)
+                os.remove(path)
+            except OSError:
+                pass
+        if rank == 0:
+            has = {f: os.path.exists(os.path.join(out, f)) for f in ("results.h5", "checkpoint.h5")}
+            s = {"pdem_version": __version__, "stop_reason": "error", "error": "interrupted at once (second Ctrl-C)",
+                 "results": "results.h5" if has["results.h5"] else None,
+                 "checkpoint": "checkpoint.h5" if has["checkpoint.h5"] else None}
+            try:
+                with open(os.path.join(out, "summary.json.part"), "w") as fh:
+                    json.dump(s, fh, indent=2)
+                os.replace(os.path.join(out, "summary.json.part"), os.path.join(out, "summary.json"))
+            except OSError:
+                pass
+    print("pdem: interrupted at once; checkpoint.h5, if any, is the last one written", file=sys.stderr, flush=True)
+    os._exit(130)
+
+
+def _install_signal_handlers(rank: int = 0):
+    """SIGTERM / SIGUSR1 (what batch schedulers send before the wall-time kill) and SIGINT
+    (Ctrl-C): finish the current sampling interval, write results and a checkpoint, and
+    stop. A second SIGINT stops at once (`_stop_at_once`)."""
     import signal
 
     def handler(signum, frame):
+        if signum == signal.SIGINT and signal.SIGINT in _SIGNALLED:
+            _stop_at_once(rank)
         _SIGNALLED.append(signum)
+        if signum == signal.SIGINT and rank == 0:
+            print("pdem: interrupted: stopping with a checkpoint at the end of this sampling interval "
+                  "(Ctrl-C again to stop at once)", file=sys.stderr, flush=True)
 
-    for sig in (signal.SIGTERM, signal.SIGUSR1):
+    for sig in (signal.SIGTERM, signal.SIGUSR1, signal.SIGINT):
         signal.signal(sig, handler)
+
+
+def _quiet_hdf5_aftermath():
+    """After a failed HDF5 write (disk full), h5py reports again, for every object of that
+    file freed later, "Exception ignored ... file write failed": pdem's own one-line error
+    says it once."""
+    unraisable, excepthook = sys.unraisablehook, sys.excepthook
+
+    def quiet_unraisable(u):
+        if "file write failed" not in str(u.exc_value):
+            unraisable(u)
+
+    def quiet_excepthook(kind, value, tb):  # h5py's deallocators print through this too
+        if "file write failed" not in str(value):
+            excepthook(kind, value, tb)
+
+    sys.unraisablehook, sys.excepthook = quiet_unraisable, quiet_excepthook
 
 
 def cmd_run(args, comm) -> int:
@@ -126,7 +186,9 @@ def cmd_run(args, comm) -> int:
         job = api.load_job(args.job, overrides=args.set)
         out = args.out or os.path.join("results", os.path.splitext(os.path.basename(args.job))[0])
         overwrite = args.overwrite or restart is not None
-    _install_signal_handlers()
+    _OUT[:] = [out]
+    _install_signal_handlers(rank)
+    _quiet_hdf5_aftermath()
     progress = _Progress(job, enabled=(rank == 0 and not args.quiet and sys.stderr.isatty()))
     try:
         result = api.run(job, comm=comm, out_dir=out, overwrite=overwrite, progress=progress, restart=restart,
@@ -138,7 +200,7 @@ def cmd_run(args, comm) -> int:
         print(f"pdem: {s['n_blocks']} blocks, {s['steps']} steps in {s['wall_s']:.1f} s "
               f"({s['block_steps_per_s'] / 1e6:.2f} M block-steps/s), peak {s['peak_stress_Pa'] / 1e6:.2f} MPa "
               f"at strain {s['strain_at_peak']:.3e}, {s['cracked_interfaces']} cracks, stop: {s['stop_reason']}; "
-              f"results in {out}")
+              f"results in {out} (writer: {s['output']['writer']})")
     return 0
 
 
@@ -168,8 +230,9 @@ def cmd_export(args) -> int:
             frames = [int(x) for x in args.frames.split(",") if x.strip()]
         except ValueError:
             raise InputError(f"--frames {args.frames}: expected comma-separated frame numbers") from None
-    files = export_vtu(args.dir, frames)
-    print(f"pdem: wrote {len(files) - 1} VTU files and {files[-1]}")
+    files = export_vtu(args.dir, frames, pieces=args.pieces)
+    kind = "VTU/PVTU" if args.pieces else "VTU"
+    print(f"pdem: wrote {len(files) - 1} {kind} files and {files[-1]}")
     return 0
 
 
@@ -212,12 +275,24 @@ def main(argv=None) -> int:
         return cmd_info(args)
     except PdemError as exc:
         rank = 0 if comm is None else comm.rank
+        several = comm is not None and comm.size > 1
+        if getattr(exc, "abort_all", False):
+            # an output that could not be written (disk full): met on this rank only, the
+            # others may wait in a collective; and HDF5 may crash at exit on a file whose
+            # close failed, so end here, past the interpreter's clean-up
+            print(f"pdem: error: {f'rank {rank}: ' if several else ''}{exc}", file=sys.stderr, flush=True)
+            sys.stdout.flush()
+            if several:
+                comm.Abort(exc.exit_status)
+            os._exit(exc.exit_status)
         if rank == 0 or not isinstance(exc, InputError):
             for line in str(exc).splitlines():
                 print(f"pdem: error: {line}", file=sys.stderr)
         return exc.exit_status
     except KeyboardInterrupt:
-        print("pdem: interrupted", file=sys.stderr)
+        print("pdem: interrupted at once; checkpoint.h5, if any, is the last one written", file=sys.stderr, flush=True)
+        if comm is not None and comm.size > 1:
+            comm.Abort(130)
         return 130
     except Exception as exc:  # an internal error: end every rank, not just this one
         if comm is not None and comm.size > 1:

@@ -32,7 +32,7 @@ class Key:
     """One job-file key: type, default, unit, constraints and doc."""
 
     name: str
-    kind: str  # float | int | str | bool | vec2 | float-or-auto
+    kind: str  # float | int | str | bool | vec2 | vec4 | points | float-or-auto
     default: Any
     unit: str = "-"
     doc: str = ""
@@ -55,6 +55,12 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
         Key("aggregate_fraction", "float", 0.75, "-", "area fraction of the rigid aggregate core in each cell", lo=0.0, hi=1.0, lo_open=True, hi_open=True),
         Key("seed", "int", 1, "-", "random seed of the specimen generator", lo=0),
         Key("file", "str", "", "-", "meshio-readable polygon assembly (polygon/triangle/quad cells, optional integer cell data `fixed`); path relative to the job file; replaces the generator"),
+        Key("outline", "str", "rectangle", "-", "specimen outline: width x height rectangle, disc of `diameter`, rectangle with a notch at mid-span from the bottom, or the convex polygon `outline_points` (voronoi only)", choices=("rectangle", "disc", "notched-beam", "polygon")),
+        Key("diameter", "float", 0.0, "m", "disc diameter (0: width)", lo=0.0),
+        Key("outline_segments", "int", 64, "-", "sides of the regular polygon that approximates a disc (even: flat edges at top and bottom)", lo=8, hi=4096),
+        Key("notch_width", "float", 0.0, "m", "width of the notch of a notched beam, centred at x = width/2", lo=0.0),
+        Key("notch_depth", "float", 0.0, "m", "depth of that notch from the bottom face y = 0", lo=0.0),
+        Key("outline_points", "points", [], "m", "vertices [[x, y], ...] of a convex polygon outline (outline = 'polygon')"),
     ),
     "material": (
         Key("density", "float", 2400.0, "kg/m^3", "density of the block (aggregate + paste)", lo=0.0, lo_open=True),
@@ -90,6 +96,7 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
         Key("safety_factor", "float", 0.3, "-", "fraction of the critical time step used by time_step = 'auto'", lo=0.0, hi=1.0, lo_open=True),
         Key("max_steps", "int", 2_000_000, "-", "hard limit on the number of steps", lo=1),
         Key("gravity", "vec2", [0.0, 0.0], "m/s^2", "gravitational acceleration [gx, gy]"),
+        Key("domain_margin", "float", 1.0, "-", "stop with an error when a block's centroid leaves the specimen's bounding box enlarged by this many specimen sizes on every side", lo=0.0, lo_open=True),
         Key("max_overlap", "float", 0.25, "-", "stop with an error when a contact overlap exceeds this fraction of the smaller block's area", lo=0.0, lo_open=True),
     ),
     "parallel": (
@@ -108,6 +115,103 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
         Key("writer", "str", "auto", "-", "results.h5 writer: 'mpio' (collective, h5py built with MPI), 'serial' (gathered to rank 0), or 'auto' (mpio when available on several ranks)", choices=("auto", "mpio", "serial")),
     ),
 }
+
+
+# [[groups]]: blocks with a prescribed condition (docs/jobs.md, "Boundary conditions and outlines")
+GROUP_KEYS: tuple[Key, ...] = (
+    Key("name", "str", "", "-", "group name (letters, digits, '_', '-'); its history columns are group_<name>_fx, _fy, _ux, _uy"),
+    Key("region", "vec4", [], "m", "select the blocks whose centroid lies in [xmin, ymin, xmax, ymax]"),
+    Key("near", "vec2", [], "m", "select the `count` blocks whose centroids are nearest to [x, y]"),
+    Key("count", "int", 1, "-", "number of blocks selected by `near`", lo=1),
+    Key("fixed", "bool", False, "-", "condition: the blocks do not move"),
+    Key("velocity", "vec2", [], "m/s", "condition: the blocks move rigidly at [vx, vy] (ramped up over loading.ramp_time), rotation held"),
+    Key("force", "vec2", [], "N", "condition: a constant external force [fx, fy] on the group, spread over its blocks by mass"),
+    Key("components", "str", "xy", "-", "velocity components a fixed or velocity condition holds; the others stay free ('y' with fixed = true: a roller); rotation is held with 'xy' only", choices=("xy", "x", "y")),
+)
+
+
+@dataclass(frozen=True)
+class Group:
+    """One [[groups]] table: a selection of blocks and its condition (``kind``)."""
+
+    name: str
+    kind: str  # fixed | velocity | force
+    region: tuple = ()
+    near: tuple = ()
+    count: int = 1
+    fixed: bool = False
+    velocity: tuple = ()
+    force: tuple = ()
+    components: str = "xy"
+
+    def as_dict(self) -> dict:
+        d = {"name": self.name}
+        d.update({"region": self.region} if self.region else {"near": self.near, "count": self.count})
+        d.update({"fixed": True} if self.kind == "fixed" else {self.kind: getattr(self, self.kind)})
+        if self.components != "xy":
+            d["components"] = self.components
+        return d
+
+
+def _groups(raw, source: str, errors: list) -> tuple:
+    """Validate the [[groups]] array of tables; problems go to ``errors`` as groups[i].key lines."""
+    if not isinstance(raw, list) or any(not isinstance(g, dict) for g in raw):
+        errors.append(f"{source}: groups = {_describe(raw)}: expected [[groups]] tables (an array of tables)")
+        return ()
+    out, names = [], {}
+    known = {k.name: k for k in GROUP_KEYS}
+    for i, given in enumerate(raw):
+        at = f"{source}: groups[{i}]"
+        vals, ok = {}, True
+        for k in given:
+            if k not in known:
+                close = difflib.get_close_matches(k, list(known), n=1)
+                errors.append(f"{at}.{k}: unknown key{'; did you mean ' + repr(close[0]) + '?' if close else ''} "
+                              f"(known keys: {', '.join(sorted(known))})")
+                ok = False
+        for key in GROUP_KEYS:
+            if key.name in given:
+                v, err = _check_value(key, given[key.name], f"{at}.{key.name}")
+                if err:
+                    errors.append(err)
+                    ok = False
+                    continue
+                vals[key.name] = v
+        name = vals.get("name", "")
+        if "name" not in given:
+            errors.append(f"{at}: no name; expected name = \"...\" (letters, digits, '_', '-')")
+            ok = False
+        elif "name" in vals and not re.fullmatch(r"[A-Za-z0-9_-]+", name):
+            errors.append(f"{at}.name = {name!r}: expected letters, digits, '_' or '-' (it names history columns)")
+            ok = False
+        elif name in names:
+            errors.append(f"{at}.name = {name!r}: already the name of groups[{names[name]}]")
+            ok = False
+        names.setdefault(name, i)
+        selectors = [k for k in ("region", "near") if k in given]
+        if len(selectors) != 1:
+            errors.append(f"{at}: {'both ' + ' and '.join(selectors) if selectors else 'no selection'}; expected "
+                          "exactly one of region = [xmin, ymin, xmax, ymax] or near = [x, y] (with count = n)")
+            ok = False
+        if "count" in given and "near" not in given:
+            errors.append(f"{at}.count = {_describe(given['count'])}: count goes with near = [x, y]")
+            ok = False
+        r = vals.get("region")
+        if r and (r[0] >= r[2] or r[1] >= r[3]):
+            errors.append(f"{at}.region = {list(r)}: expected [xmin, ymin, xmax, ymax] with xmin < xmax and ymin < ymax")
+            ok = False
+        conds = [k for k in ("fixed", "velocity", "force") if k in given and not (k == "fixed" and given[k] is False)]
+        if len(conds) != 1:
+            errors.append(f"{at}: {'both ' + ' and '.join(conds) if conds else 'no condition'}; expected exactly one "
+                          "of fixed = true, velocity = [vx, vy] or force = [fx, fy]")
+            ok = False
+        if "components" in given and "force" in given:
+            errors.append(f"{at}.components = {_describe(given['components'])}: goes with fixed or velocity, "
+                          "not with force")
+            ok = False
+        if ok:
+            out.append(Group(kind=conds[0], **vals))
+    return tuple(out)
 
 
 def _section_class(name: str, keys: tuple[Key, ...]):
@@ -137,9 +241,13 @@ class Job:
     output: Any
     source: str = "<defaults>"
     base_dir: str = "."
+    groups: tuple = ()  # of Group
 
     def as_dict(self) -> dict:
-        return {name: dataclasses.asdict(getattr(self, name)) for name in SCHEMA}
+        d = {name: dataclasses.asdict(getattr(self, name)) for name in SCHEMA}
+        if self.groups:
+            d["groups"] = [g.as_dict() for g in self.groups]
+        return d
 
     def to_toml(self) -> str:
         return dump_toml(self.as_dict())
@@ -186,6 +294,18 @@ def _check_value(key: Key, value, where: str) -> tuple[Any, str | None]:
     elif kind == "bool":
         if not isinstance(value, bool):
             return value, f"{shown}: expected true or false"
+    elif kind == "points":
+        if (not isinstance(value, (list, tuple))
+                or any(not isinstance(p, (list, tuple)) or len(p) != 2
+                       or any(isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) for v in p)
+                       for p in value)):
+            return value, f"{shown}: expected a list of points [[x, y], ...]"
+        return tuple(tuple(float(v) for v in p) for p in value), None
+    elif kind == "vec4":
+        if (not isinstance(value, (list, tuple)) or len(value) != 4
+                or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value)):
+            return value, f"{shown}: expected a list of four numbers"
+        return tuple(float(v) for v in value), None
     elif kind == "vec2":
         if (not isinstance(value, (list, tuple)) or len(value) != 2
                 or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value)):
@@ -253,6 +373,13 @@ def build_job(data: dict, source: str = "<dict>", base_dir: str = ".", overrides
         by_set = (section, key) in from_set if key is not None else any(s == section for s, _ in from_set)
         return f"{source}{' (--set)' if by_set else ''}: [{section}]" + (f" {key}" if key is not None else "")
 
+    groups = ()
+    if "groups" in data:
+        raw = data.pop("groups")
+        if any(s == "groups" for s, _ in from_set):
+            errors.append(f"{source} (--set): groups: [[groups]] tables are set in the job file, not with --set")
+        else:
+            groups = _groups(raw, source, errors)
     for section in data:
         if section not in SCHEMA:
             if isinstance(data[section], dict):
@@ -293,7 +420,7 @@ def build_job(data: dict, source: str = "<dict>", base_dir: str = ".", overrides
     if errors:
         raise InputError(errors)
     built = {name: SECTION_CLASSES[name](**vals) for name, vals in sections.items()}
-    return Job(**built, source=source, base_dir=base_dir)
+    return Job(**built, source=source, base_dir=base_dir, groups=groups)
 
 
 def load_job(path: str, overrides=()) -> Job:
@@ -343,6 +470,12 @@ def dump_toml(d: dict) -> str:
     """Write a dict of flat sections as TOML (enough for job files)."""
     lines = []
     for section, values in d.items():
+        if isinstance(values, list):  # an array of tables
+            for table in values:
+                lines.append(f"[[{section}]]")
+                lines += [f"{k} = {_toml_value(v)}" for k, v in table.items()]
+                lines.append("")
+            continue
         lines.append(f"[{section}]")
         lines += [f"{k} = {_toml_value(v)}" for k, v in values.items()]
         lines.append("")
@@ -368,6 +501,13 @@ def schema_markdown() -> str:
                 doc += "; " + ", ".join(rng)
             out.append(f"| `{k.name}` | `{default}` | {k.unit} | {doc} |")
         out.append("")
+    out.append("### [[groups]] (any number of tables; `name`, one selection and one condition each)\n\n"
+               "| key | default | unit | meaning |\n|---|---|---|---|")
+    for k in GROUP_KEYS:
+        default = "(none)" if k.default in ([], "") else f"`{_toml_value(k.default)}`"
+        rng = f"; >= {k.lo:g}" if k.lo is not None else ""
+        out.append(f"| `{k.name}` | {default} | {k.unit} | {k.doc}{rng} |")
+    out.append("")
     return "\n".join(out)
 
 

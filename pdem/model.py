@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
+from .groups import apply_groups
 from .kernels.springs import stable_time_step_bound
 from .specimen import make_assembly
 from .state import BOTTOM, TOP, Blocks, Interfaces, Platens, build_blocks, build_interfaces
@@ -32,6 +33,7 @@ class Model:
     height: float
     width: float
     mean_size: float
+    groups: tuple = ()  # GroupInfo of the job's [[groups]] (pdem/groups.py)
 
 
 def interface_adjacency(ia, ib, gid_a, gid_b, n_owned, n_global):
@@ -72,6 +74,7 @@ def build_model(job, assembly=None) -> Model:
                                  f"{'bottom' if k == BOTTOM else 'top'} face y = {level:g}")
             platen_edges.append((k, cells, p, q, outward))
     blocks = build_blocks(asm, job)
+    groups = apply_groups(job, blocks)
     ifaces = build_interfaces(asm, job, platen_edges)
     friction = 0.0 if load.platens == "lubricated" else load.platen_friction
     platens = Platens(active=active, level0=np.array([y0, y1]), level=np.array([y0, y1]),
@@ -108,4 +111,4 @@ def build_model(job, assembly=None) -> Model:
             raise InputError(f"{job.source}: [solver] damping = {alpha:g}: must be >= 0 or 'auto'")
     speed = load.platen_velocity if load.platen_velocity > 0 else load.strain_rate * height
     sign = {"compression": 1.0, "tension": -1.0, "none": 0.0}[load.test]
-    return Model(asm, blocks, ifaces, platens, dt, dt_crit, alpha, speed, sign, height, width, mean_size)
+    return Model(asm, blocks, ifaces, platens, dt, dt_crit, alpha, speed, sign, height, width, mean_size, groups)

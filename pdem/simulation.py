@@ -23,6 +23,7 @@ from .kernels.contacts import (build_candidates, candidate_gaps, compute_contact
 from .kernels.geometry import MAXV
 from .kernels.motion import gather_forces, integrate_central_difference, kinetic_energy
 from .kernels.springs import collect_failures, compute_interface_forces
+from .groups import history_fields as group_history_fields
 from .model import build_model, interface_adjacency
 from .parallel.reduce import exact_sums, global_max_array
 from .parallel.strips import Strips, balanced_cuts, choose_axis
@@ -57,6 +58,9 @@ class Simulation:
         self.step_count = 0
         self.time = 0.0
         self.skin = job.contact.skin * m.mean_size
+        x0, y0, x1, y1 = m.asm.bounds
+        pad = job.solver.domain_margin * max(x1 - x0, y1 - y0)
+        self.domain = np.array([x0 - pad, y0 - pad, x1 + pad, y1 + pad])
         self.work = np.zeros((4, MAXV, 2))
         self.rebuilds = 0
         self.rebalances = 0
@@ -70,7 +74,8 @@ class Simulation:
         self.peak_stress = 0.0
         self.strain_at_peak = 0.0
         self.step_at_peak = 0
-        self.history = {key: [] for key in HISTORY_FIELDS}
+        self.history_fields = HISTORY_FIELDS + group_history_fields(job.groups)
+        self.history = {key: [] for key in self.history_fields}
         self.events = {key: [] for key in EVENT_KEYS}
         self.restored_contacts = None
         if checkpoint is not None:
@@ -87,6 +92,11 @@ class Simulation:
         """Replace the fresh model's state by a checkpoint's (before decomposition)."""
         m = self.model
         recs = dict(ck["blocks"])
+        n = len(recs["gid"])
+        for key, fill in (("group", -np.ones(n, np.int64)), ("prescribed", np.zeros(n, np.int8)),
+                          ("prescribed_velocity", np.zeros((n, 2))), ("external_force", np.zeros((n, 2))),
+                          ("origin", recs["position"]), ("w_external", np.zeros(n))):
+            recs.setdefault(key, fill)  # a checkpoint from before [[groups]] existed
         m.blocks = blocks_from_records([recs], [])
         m.ifaces = ifaces_from_records([dict(ck["interfaces"])], m.blocks.gid)
         m.platens.level[:] = ck["platens"]["level"]
@@ -98,7 +108,7 @@ class Simulation:
         for key in ("time", "peak_stress", "strain_at_peak", "next_frame_strain"):
             setattr(self, key, float(a[key]))
         self.e0 = float(a["e0"]) if a.get("e0_set") else None
-        self.history = {key: list(ck["history"].get(key, [])) for key in HISTORY_FIELDS}
+        self.history = {key: list(ck["history"].get(key, [])) for key in self.history_fields}
         if self.rank == 0:
             self.events = {key: list(ck["events"].get(key, [])) for key in EVENT_KEYS}
         c = ck["contacts"]
@@ -181,6 +191,7 @@ class Simulation:
     def rebuild(self):
         """Verlet rebuild: move blocks to their owners (several ranks), then new candidates."""
         t0 = time.perf_counter()
+        self.check_domain()
         if self.size > 1:
             b, f = self.model.blocks, self.model.ifaces
             touch = self.cand_amax > 0
@@ -368,8 +379,11 @@ class Simulation:
                       self.c_force, self.c_ta, self.c_tb, self.plat_force, self.plat_torque, self.force, self.torque,
                       self.force_c, self.torque_c)
         g = job.solver.gravity
+        ramp = job.loading.ramp_time
+        pscale = min(1.0, (t_now + 0.5 * dt) / ramp) if ramp > 0 else 1.0  # group velocities, as the platens
         dmax = integrate_central_difference(
-            b.n_owned, b.fixed, b.mass, b.inertia, b.radius, self.force, self.torque, self.force_c, self.torque_c,
+            b.n_owned, b.fixed, b.prescribed, b.prescribed_velocity, pscale, b.external_force, b.w_external,
+            b.mass, b.inertia, b.radius, self.force, self.torque, self.force_c, self.torque_c,
             g[0], g[1], m.alpha, dt, b.position, b.angle, b.rot, b.velocity, b.angular_velocity,
             self.ref_position, self.ref_angle, self.moved, b.e_damping, b.w_gravity, b.w_contact,
             self.step_count == 0)
@@ -414,6 +428,21 @@ class Simulation:
         par = self.job.parallel
         if self.size > 1 and par.rebalance_threshold > 0 and self.step_count % par.rebalance_interval == 0:
             self.maybe_rebalance()
+
+    def check_domain(self):
+        """Stop (on every rank) when an owned block has left the domain (collective)."""
+        b = self.model.blocks
+        p = b.position[:b.n_owned]
+        lo, hi = self.domain[:2], self.domain[2:]
+        out = np.nonzero(~((p >= lo) & (p <= hi)).all(axis=1))[0]
+        if global_max_array(self.comm, np.array([float(len(out))]))[0] == 0:
+            return
+        msg = ", ".join(f"{int(b.gid[i])} at ({p[i, 0]:.3g}, {p[i, 1]:.3g}) m" for i in out[:5])
+        msgs = [msg] if self.comm is None else self.comm.allgather(msg)
+        raise SimulationError(
+            f"step {self.step_count}: block(s) {'; '.join(x for x in msgs if x)} left the domain "
+            f"[{lo[0]:.3g}, {hi[0]:.3g}] x [{lo[1]:.3g}, {hi[1]:.3g}] m ([solver] domain_margin = "
+            f"{self.job.solver.domain_margin}): the run is blowing up or a fragment was thrown off")
 
     # ----------------------------------------------------------------- events
     def record_failures(self, n_new):
@@ -471,15 +500,29 @@ class Simulation:
             _popcount(f.failed[canon]).astype(float), (f.failed[canon] == all_mask).astype(float),
             np.array([touching]),
         ]
+        groups = m.groups
+        nb = len(cols)
+        if groups:
+            cols += self.group_columns()
+        sums = exact_sums(self.comm, cols)
         (ke, e_el, e_damp, e_frac, w_c, w_pc, w_pb, w_g, fyb_c, fyb_b, fyt_c, fyt_b, fxb_c, fxb_b, fxt_c, fxt_b,
-         nfail, ncrack, ntouch) = exact_sums(self.comm, cols)
+         nfail, ncrack, ntouch) = sums[:nb]
         platen_work = w_pc + w_pb
         contact_energy = w_pc - w_c
         dissipated = e_damp + e_frac + contact_energy
         w_in = platen_work + w_g
+        extra = {}
+        if groups:
+            w_ext = sums[nb]
+            w_in = w_in + w_ext
+            extra["group_work"] = w_ext
+            for j, g in enumerate(groups):
+                fx, fy, ux, uy = sums[nb + 1 + 4 * j:nb + 5 + 4 * j]
+                extra.update({f"group_{g.name}_fx": fx, f"group_{g.name}_fy": fy,
+                              f"group_{g.name}_ux": ux / g.count, f"group_{g.name}_uy": uy / g.count})
         if self.e0 is None:  # energy present at the start (initial velocities)
             self.e0 = ke if self.step_count == 0 else 0.0
-        scale = abs(platen_work) + abs(w_g) + self.e0
+        scale = abs(platen_work) + abs(w_g) + self.e0 + (abs(extra["group_work"]) if groups else 0.0)
         err = (w_in + self.e0 - ke - e_el - dissipated) / scale if scale > 0 else 0.0
         force_bottom = (fyb_c + fyb_b)
         force_top = -(fyt_c + fyt_b)
@@ -492,7 +535,30 @@ class Simulation:
                     dissipated_energy=dissipated, damping_energy=e_damp, fracture_energy=e_frac,
                     contact_energy=contact_energy, platen_work=platen_work, gravity_work=w_g,
                     energy_error=err, failed_springs=nfail, cracked_interfaces=ncrack,
-                    contacts=ntouch)
+                    contacts=ntouch, **extra)
+
+    def group_columns(self) -> list:
+        """Per-block columns of the group sums, for `exact_sums`: the work of the conditions, then per
+        group the reaction (fx, fy) and the displacement (ux, uy) summed over its owned blocks.
+
+        The reaction of a fixed or velocity group is the force its support exerts on the specimen,
+        -(bond + contact + gravity forces on its blocks) (quasi-static: the blocks' own inertia is
+        left out); that of a force group is the applied force."""
+        b, job = self.model.blocks, self.job
+        no = b.n_owned
+        grp = b.group[:no]
+        g = job.solver.gravity
+        cols = [b.w_external[:no]]
+        for j, info in enumerate(self.model.groups):
+            idx = np.nonzero(grp == j)[0]
+            if info.kind == "force":
+                fx, fy = b.external_force[idx, 0], b.external_force[idx, 1]
+            else:  # a free component has no reaction
+                comp = job.groups[j].components
+                fx = -(self.force[idx, 0] + b.mass[idx] * g[0]) if "x" in comp else np.zeros(len(idx))
+                fy = -(self.force[idx, 1] + b.mass[idx] * g[1]) if "y" in comp else np.zeros(len(idx))
+            cols += [fx, fy, b.position[idx, 0] - b.origin[idx, 0], b.position[idx, 1] - b.origin[idx, 1]]
+        return cols
 
     # ----------------------------------------------------------------- the run
     def run(self):
@@ -506,7 +572,7 @@ class Simulation:
             if self.writer:
                 self.writer.frame(self, self.last_sample)
         else:
-            self.last_sample = {key: history[key][-1] for key in HISTORY_FIELDS}
+            self.last_sample = {key: history[key][-1] for key in self.history_fields}
             if self.writer:
                 self.writer.resume(self)
         last_ckpt_step, last_ckpt_wall = self.step_count, t_start
@@ -555,15 +621,24 @@ class Simulation:
         return history
 
     def sampled(self, history, s):
-        for key in HISTORY_FIELDS:
+        for key in self.history_fields:
             history[key].append(s[key])
         self.last_sample = s
         if s["stress"] > self.peak_stress:
             self.peak_stress, self.strain_at_peak, self.step_at_peak = s["stress"], s["strain"], s["step"]
-        ref = max(s["platen_work"] + s["gravity_work"], 0.0) + s["elastic_energy"]
+        ref = max(s["platen_work"] + s["gravity_work"] + s.get("group_work", 0.0), 0.0) + s["elastic_energy"]
         if s["kinetic_energy"] > 10.0 * ref and s["kinetic_energy"] > 1e-12 and s["step"] > 100:
             raise SimulationError(f"step {s['step']}: kinetic energy {s['kinetic_energy']:.3g} J runs away "
-                                  f"(ten times the work put in, {ref:.3g} J): the run is unstable")
+                                  f"(ten times the work put in, {ref:.3g} J; fastest {self.fastest_block()}): "
+                                  f"the run is unstable")
+
+    def fastest_block(self) -> str:
+        """'block <gid> (<KE> J)' of the block with the largest kinetic energy (collective)."""
+        no = self.model.blocks.n_owned
+        i = int(np.argmax(self.ke[:no])) if no else -1
+        mine = (float(self.ke[i]), int(self.model.blocks.gid[i])) if no else (-1.0, -1)
+        ke, gid = max([mine] if self.comm is None else self.comm.allgather(mine))
+        return f"block {gid} ({ke:.3g} J)"
 
     def stop_check(self, s) -> str:
         load, sol = self.job.loading, self.job.solver

@@ -25,6 +25,9 @@ from .specimen.tessellation import contact_shape
 INTACT, DAMAGED, CRACKED_TENSION, CRACKED_SHEAR = 0, 1, 2, 3
 # platen indices
 BOTTOM, TOP = 0, 1
+# block conditions (field `prescribed`); fixed blocks have `fixed` = 1
+# (bits: 1 x velocity held, 2 y velocity held, both also hold the rotation; 4 external force)
+FREE, PRESCRIBED_X, PRESCRIBED_Y, PRESCRIBED_VELOCITY, EXTERNAL_FORCE = 0, 1, 2, 3, 4
 
 
 @dataclass
@@ -48,6 +51,12 @@ class Blocks:
     platen_work: np.ndarray  # (n,) [J] work of platen contacts on the block so far
     amax_p: np.ndarray  # (n, 2) [m^2] A_max of the contact with the bottom / top platen
     fnmax_p: np.ndarray  # (n, 2) [N] Fn_max of that contact
+    group: np.ndarray  # (n,) int64 index of the block's [[groups]] table, -1 for none
+    prescribed: np.ndarray  # (n,) int8 bits: PRESCRIBED_X, PRESCRIBED_Y (moved kinematically), EXTERNAL_FORCE
+    prescribed_velocity: np.ndarray  # (n, 2) [m/s] full prescribed velocity (times the ramp factor)
+    external_force: np.ndarray  # (n, 2) [N] constant external force of a force group
+    origin: np.ndarray  # (n, 2) [m] initial centroid (group displacements)
+    w_external: np.ndarray  # (n,) [J] work of the group condition on the block so far
     n_owned: int
     n_ghost: int = 0
 
@@ -122,7 +131,9 @@ def build_blocks(asm, job) -> Blocks:
         mass=rho * t * asm.area, inertia=rho * t * asm.polar_moment, radius=radius, area=asm.area.copy(),
         fixed=asm.fixed.astype(np.int8).copy(), shape_ptr=shape_ptr, shape_xy=shape_xy,
         e_damping=np.zeros(n), w_gravity=np.zeros(n), w_contact=np.zeros(n), platen_work=np.zeros(n),
-        amax_p=np.zeros((n, 2)), fnmax_p=np.zeros((n, 2)), n_owned=n)
+        amax_p=np.zeros((n, 2)), fnmax_p=np.zeros((n, 2)), group=-np.ones(n, dtype=np.int64),
+        prescribed=np.zeros(n, dtype=np.int8), prescribed_velocity=np.zeros((n, 2)), external_force=np.zeros((n, 2)),
+        origin=asm.centroid.copy(), w_external=np.zeros(n), n_owned=n)
 
 
 def build_interfaces(asm, job, platen_edges=None) -> Interfaces:
@@ -172,7 +183,8 @@ def build_interfaces(asm, job, platen_edges=None) -> Interfaces:
 # Persistent per-block and per-interface arrays: what migrates with a block, what a
 # checkpoint holds. Everything else is derived or scratch and rebuilt locally.
 BLOCK_ARRAYS = ("gid", "position", "angle", "rot", "velocity", "angular_velocity", "mass", "inertia", "radius", "area",
-                "fixed", "e_damping", "w_gravity", "w_contact", "platen_work", "amax_p", "fnmax_p")
+                "fixed", "e_damping", "w_gravity", "w_contact", "platen_work", "amax_p", "fnmax_p", "group",
+                "prescribed", "prescribed_velocity", "external_force", "origin", "w_external")
 IFACE_ARRAYS = ("gid", "gid_a", "gid_b", "rho_a", "rho_b", "tangent", "length", "width", "kn", "ks", "breakable",
                 "failed", "mode", "fres", "fres_pending", "contact_amax", "contact_fnmax", "fracture_energy",
                 "platen_work")
@@ -211,8 +223,10 @@ def blocks_from_records(owned: list, ghosts: list) -> Blocks:
         counts.append(0 if cat is None else len(cat["gid"]))
     live = [p for p in parts if p is not None]
     if not live:
-        arrs = {k: np.zeros((0, 2) if k in ("position", "rot", "velocity", "amax_p", "fnmax_p") else 0,
-                            dtype=np.int64 if k == "gid" else np.int8 if k == "fixed" else float)
+        arrs = {k: np.zeros((0, 2) if k in ("position", "rot", "velocity", "amax_p", "fnmax_p", "prescribed_velocity",
+                                            "external_force", "origin") else 0,
+                            dtype=np.int64 if k in ("gid", "group") else np.int8 if k in ("fixed", "prescribed")
+                            else float)
                 for k in BLOCK_ARRAYS}
         ptr = np.zeros(1, dtype=np.int64)
         xy = np.zeros((0, 2))

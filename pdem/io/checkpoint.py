@@ -1,15 +1,27 @@
 """checkpoint.h5: the whole state of a run, keyed by global id, to restart on any rank count.
 
-Written collectively (rank 0 writes what the others send) to ``checkpoint.h5.part`` and
-renamed, so a kill at any moment leaves the previous checkpoint readable. It holds every
-persistent block and interface array (`state.BLOCK_ARRAYS`, `state.IFACE_ARRAYS`), the
-history of touching contacts, the platens, step, time, the run's peak so far, the history
-and the crack events, and the effective configuration.
+Written collectively: rank 0 builds the file in memory from what the others send, writes
+it to ``checkpoint.h5.part`` in one plain write (fsync'ed) and renames it, so a kill at any
+moment leaves the previous checkpoint readable, and a write that fails (disk full) is an
+OSError that removes the ``.part`` file and leaves the previous checkpoint as it was. It
+holds every persistent block and interface array (`state.BLOCK_ARRAYS`,
+`state.IFACE_ARRAYS`), the history of touching contacts, the platens, step, time, the
+run's peak so far, the history and the crack events, and the effective configuration.
+The attribute ``sha256`` is a digest of all of that, made when it is written and checked
+when it is read: a checkpoint whose content does not match it (a corrupted file) is
+refused, as is one of another ``format`` or pdem version.
+
+Test hook: with ``PDEM_TEST_PAUSE_IN_CHECKPOINT=<seconds>`` in the environment, rank 0
+sleeps that long after ``checkpoint.h5.part`` is complete and before the rename, so a test
+can kill the run inside a checkpoint write (tests/cli/test_faults.py). Unset, it costs
+nothing.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
+import time
 
 import numpy as np
 
@@ -17,10 +29,11 @@ from .. import __version__
 from ..errors import InputError
 from ..state import BLOCK_ARRAYS, IFACE_ARRAYS, take_blocks, take_ifaces
 
-FORMAT = 1
+FORMAT = 2  # 2: with the sha256 digest of the content
 SCALARS = ("step_count", "time", "peak_stress", "strain_at_peak", "step_at_peak", "e0", "next_frame_strain",
            "framed_first_crack", "framed_peak_step")
 SAME_SECTIONS = ("specimen", "material", "contact")
+GROUPS = ("blocks", "interfaces", "contacts", "platens", "history", "events")
 
 
 def write_checkpoint(sim, path: str):
@@ -37,40 +50,91 @@ def write_checkpoint(sim, path: str):
     if sim.rank == 0:
         import h5py
         tmp = path + ".part"
-        with h5py.File(tmp, "w") as h5:
-            h5.attrs["format"] = FORMAT
-            h5.attrs["pdem_version"] = __version__
-            h5.attrs["config"] = sim.job.to_toml()
-            h5.attrs["n_ranks"] = sim.size
-            for key in SCALARS:
-                val = getattr(sim, key)
-                h5.attrs[key] = 0.0 if val is None else val
-            h5.attrs["e0_set"] = sim.e0 is not None
-            g = h5.create_group("blocks")
-            for key in BLOCK_ARRAYS + ("shape_count", "shape_xy"):
-                g[key] = np.concatenate([p[0][key] for p in allp])
-            g = h5.create_group("interfaces")
-            for key in IFACE_ARRAYS:
-                g[key] = np.concatenate([p[1][key] for p in allp])
-            g = h5.create_group("contacts")
-            for j, key in enumerate(("key", "amax", "fnmax")):
-                g[key] = np.concatenate([p[2][j] for p in allp])
-            g = h5.create_group("platens")
-            g["level"] = sim.model.platens.level
-            g["velocity"] = sim.model.platens.velocity
-            g = h5.create_group("history")
-            for key, vals in sim.history.items():
-                g[key] = np.asarray(vals, dtype=float)
-            g = h5.create_group("events")
-            for key, vals in events.items():
-                g[key] = vals
+        # built in memory, then written with one plain write: a full disk is an OSError here,
+        # and never leaves HDF5 holding a half-written file
+        ck = _content(sim, allp, events)
+        ck["attrs"]["sha256"] = _digest(ck)
+        with h5py.File(f"checkpoint-{id(sim)}", "w", driver="core", backing_store=False) as h5:
+            for key, val in ck["attrs"].items():
+                h5.attrs[key] = val
+            for group in GROUPS:
+                g = h5.create_group(group)
+                for key, val in ck[group].items():
+                    g[key] = val
+            h5.flush()
+            image = h5.id.get_file_image()
+        try:
+            with open(tmp, "wb") as fh:
+                fh.write(image)
+                fh.flush()
+                os.fsync(fh.fileno())
+        except OSError as exc:
+            _remove(tmp)
+            raise OSError(exc.errno, exc.strerror, tmp) from None
+        except BaseException:
+            _remove(tmp)
+            raise
+        pause = float(os.environ.get("PDEM_TEST_PAUSE_IN_CHECKPOINT") or 0)
+        if pause > 0:
+            time.sleep(pause)
         os.replace(tmp, path)
     if sim.comm is not None:
         sim.comm.Barrier()
 
 
+def _remove(path):
+    try:
+        os.remove(path)
+    except OSError:
+        pass
+
+
+def _content(sim, allp, events) -> dict:
+    """What a checkpoint holds, from the parts ``allp`` gathered on rank 0, in the form
+    `read_checkpoint` gives back (attrs, then one dict of arrays per group)."""
+    attrs = {"format": FORMAT, "pdem_version": __version__, "config": sim.job.to_toml(), "n_ranks": sim.size}
+    for key in SCALARS:
+        val = getattr(sim, key)
+        attrs[key] = 0.0 if val is None else val
+    attrs["e0_set"] = sim.e0 is not None
+    return {
+        "attrs": attrs,
+        "blocks": {key: np.concatenate([p[0][key] for p in allp])
+                   for key in BLOCK_ARRAYS + ("shape_count", "shape_xy")},
+        "interfaces": {key: np.concatenate([p[1][key] for p in allp]) for key in IFACE_ARRAYS},
+        "contacts": {key: np.concatenate([p[2][j] for p in allp]) for j, key in enumerate(("key", "amax", "fnmax"))},
+        "platens": {"level": np.asarray(sim.model.platens.level), "velocity": np.asarray(sim.model.platens.velocity)},
+        "history": {key: np.asarray(vals, dtype=float) for key, vals in sim.history.items()},
+        "events": {key: np.asarray(vals) for key, vals in events.items()},
+    }
+
+
+def _load(h5) -> dict:
+    ck = {"attrs": dict(h5.attrs)}
+    for group in GROUPS:
+        ck[group] = {k: v[()] for k, v in h5[group].items()}
+    return ck
+
+
+def _digest(ck: dict) -> str:
+    """SHA-256 of a checkpoint's content (every array, the scalars and the configuration)."""
+    h = hashlib.sha256()
+    attrs = ck["attrs"]
+    for key in ("format", "pdem_version", "config", "n_ranks", "e0_set") + SCALARS:
+        val = attrs.get(key)  # as written (Python values) or as read back (NumPy scalars)
+        val = val if val is None or isinstance(val, str) else np.asarray(val).item()
+        h.update(f"{key}={val!r};".encode())
+    for group in GROUPS:
+        for key in sorted(ck[group]):
+            a = np.ascontiguousarray(ck[group][key])
+            h.update(f"{group}/{key}:{a.dtype.str}{a.shape};".encode())
+            h.update(a.tobytes())
+    return h.hexdigest()
+
+
 def read_checkpoint(path: str) -> dict:
-    """The content of a checkpoint as plain arrays; refuses unreadable or foreign files."""
+    """The content of a checkpoint as plain arrays; refuses (`InputError`) a missing,
+    unreadable, truncated or corrupted file and one of another format or pdem version."""
     import h5py
     try:
         h5 = h5py.File(path, "r")
@@ -78,15 +142,26 @@ def read_checkpoint(path: str) -> dict:
         raise InputError(f"{path}: no such checkpoint") from None
     except OSError as exc:
         raise InputError(f"{path}: not a readable checkpoint ({exc})") from None
-    with h5:
-        if h5.attrs.get("format") != FORMAT:
-            raise InputError(f"{path}: not a pdem checkpoint of format {FORMAT}")
-        if h5.attrs.get("pdem_version") != __version__:
-            raise InputError(f"{path}: written by pdem {h5.attrs.get('pdem_version')}, this is pdem {__version__}")
-        ck = {"attrs": dict(h5.attrs)}
-        for group in ("blocks", "interfaces", "contacts", "platens", "history", "events"):
-            ck[group] = {k: v[()] for k, v in h5[group].items()}
+    try:
+        with h5:
+            fmt = h5.attrs.get("format")
+            if fmt != FORMAT:
+                raise InputError(f"{path}: not a pdem checkpoint of format {FORMAT}"
+                                 + (f" (format {fmt})" if fmt is not None else ""))
+            if h5.attrs.get("pdem_version") != __version__:
+                raise InputError(f"{path}: written by pdem {h5.attrs.get('pdem_version')}, "
+                                 f"this is pdem {__version__}")
+            ck = _load(h5)
+    except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
+        raise InputError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from None
+    if ck["attrs"].get("sha256") != _digest(ck):
+        raise InputError(f"{path}: corrupted checkpoint (its content does not match the sha256 written with it)")
     return ck
+
+
+def _as_lists(v):
+    """Tuples (nested, as in outline_points) as the lists TOML reads back."""
+    return [_as_lists(x) for x in v] if isinstance(v, (tuple, list)) else v
 
 
 def check_compatible(ck: dict, job, path: str):
@@ -95,7 +170,7 @@ def check_compatible(ck: dict, job, path: str):
     saved = tomllib.loads(ck["attrs"]["config"])
     now = job.as_dict()
     for section in SAME_SECTIONS:
-        a = {k: list(v) if isinstance(v, tuple) else v for k, v in now[section].items()}
+        a = {k: _as_lists(v) for k, v in now[section].items()}
         if saved.get(section) != a:
             diff = [k for k in a if saved.get(section, {}).get(k) != a[k]]
             raise InputError(f"{path}: the job's [{section}] differs from the checkpoint's "

@@ -26,10 +26,14 @@ import numpy as np
 from .. import __version__
 from ..errors import InputError
 from ..parallel.rows import even_bounds, exclusive_prefix, root_bounds, route_rows, total
-from ..simulation import EVENT_KEYS, EVENT_TYPES, HISTORY_FIELDS
-from .xdmf import block_cell_fields, interface_cell_fields, topology_slabs, write_xdmf, CELL_FIELDS
+from ..simulation import EVENT_KEYS, EVENT_TYPES
+from .xdmf import CELL_FIELDS, VECTOR_FIELDS, block_cell_fields, interface_cell_fields, topology_slabs, write_xdmf
 
 WRITERS = ("auto", "mpio", "serial")
+# Raw data goes as independent MPI-IO transfers (each rank its own slab) inside the
+# collective file: on 2 ranks at 100,000 blocks a frame took 0.66-0.87 s that way against
+# 1.0-1.2 s with collective transfers (python -m scaling.output). Set True to compare.
+COLLECTIVE_TRANSFERS = False
 
 
 def h5py_has_mpi() -> bool:
@@ -103,7 +107,7 @@ class ResultsWriter:
             mspace.select_none()
         dxpl = h5p.create(h5p.DATASET_XFER)
         if self.collective:
-            dxpl.set_dxpl_mpio(h5fd.MPIO_COLLECTIVE)
+            dxpl.set_dxpl_mpio(h5fd.MPIO_COLLECTIVE if COLLECTIVE_TRANSFERS else h5fd.MPIO_INDEPENDENT)
         ds.id.write(mspace, fspace, data, dxpl=dxpl)
 
     def _put(self, group, name, start, data, n_total, dtype=None):
@@ -169,7 +173,7 @@ class ResultsWriter:
                           ("width", width), ("kn", kn), ("ks", ks), ("rho_a", rho_a), ("tangent", tangent)):
             self._put(g, name, ilo, val, self.k)
         hist = h5.create_group("history") if self.io else None
-        for key in HISTORY_FIELDS:
+        for key in sim.history_fields:
             self._dataset(hist, key, (0,), np.float64, resizable=True)
         ev = h5.create_group("events") if self.io else None
         for key in EVENT_KEYS:
@@ -217,13 +221,13 @@ class ResultsWriter:
         self._write(ds, self.m + 2 * ilo, line.reshape(-1, 2))
         bf = block_cell_fields(gid, rank, ang, om, vel, dmg)
         jf = interface_cell_fields(iid, mode)
-        for field in CELL_FIELDS:
-            ds = self._dataset(x, field, (self.n + self.k,), np.float64)
+        for field in CELL_FIELDS + VECTOR_FIELDS:
+            ds = self._dataset(x, field, (self.n + self.k,) + bf[field].shape[1:], np.float64)
             self._write(ds, lo, bf[field])
             self._write(ds, self.n + ilo, jf[field])
         self.frame_names.append((name, float(sample["time"])))
         nbytes = sum(a.nbytes for a in (gid, pos, ang, vel, om, mode, failed, verts, line))
-        nbytes += 8 * len(CELL_FIELDS) * (len(gid) + len(iid))
+        nbytes += 8 * (len(CELL_FIELDS) + 3 * len(VECTOR_FIELDS)) * (len(gid) + len(iid))
         self.bytes_frames += total(self.comm, nbytes)
         self.n_frames += 1
         self.flush(sim)
@@ -280,7 +284,7 @@ class ResultsWriter:
         hist = sim.history
         n = len(hist["step"])
         if self.io and n > self.hist_written:
-            for key in HISTORY_FIELDS:
+            for key in sim.history_fields:
                 ds = self.h5["history"][key]
                 ds.resize((n,))
                 rows = np.asarray(hist[key][self.hist_written:n], dtype=np.float64)

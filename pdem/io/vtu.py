@@ -1,7 +1,8 @@
 """VTU export of results.h5 frames through meshio, with a .pvd time series for ParaView.
 
-Each frame becomes one .vtu file: the blocks as polygon cells in world coordinates (cell
-data: block_id, angle, angular_velocity, speed, damage = failed fraction of the springs
+Each frame becomes one .vtu file (or, with ``pieces``, a .pvtu with one .vtu piece per
+rank that owned blocks when the frame was written): the blocks as polygon cells in world
+coordinates (cell data: block_id, rank, angle, angular_velocity, speed, damage = failed fraction of the springs
 of the block's interfaces) and the interfaces as line cells along their spring line
 (cell data: interface_id, interface_mode 0 intact, 1 partly failed, 2 cracked in tension,
 3 cracked in shear). ``frames.pvd`` lists the files with their times.
@@ -22,8 +23,11 @@ def _rotate(xy, angle):
     return np.stack([c * xy[..., 0] - s * xy[..., 1], s * xy[..., 0] + c * xy[..., 1]], axis=-1)
 
 
-def frame_mesh(h5, name: str):
-    """meshio.Mesh of one frame of an open results.h5."""
+def frame_mesh(h5, name: str, piece=None):
+    """meshio.Mesh of one frame of an open results.h5, and the frame's time.
+
+    ``piece``: an owner rank; only the blocks that rank owned when the frame was written
+    (and the interfaces of those blocks as side A) are included."""
     import meshio
     blocks, ifaces, fr = h5["blocks"], h5["interfaces"], h5["frames"][name]
     ptr = blocks["shape_ptr"][()]
@@ -41,11 +45,7 @@ def frame_mesh(h5, name: str):
     tan = ifaces["tangent"][()]
     half = 0.5 * ifaces["width"][()][:, None] * tan
     ends = np.concatenate([rho - half, rho + half], axis=1).reshape(-1, 2, 2)
-    line_pts = pos[ga][:, None, :] + _rotate(ends, ang[ga][:, None])
-    points = np.vstack([verts, line_pts.reshape(-1, 2)])
-    points = np.column_stack([points, np.zeros(len(points))])
-    cells, data = [], {"block_id": [], "angle": [], "angular_velocity": [], "speed": [], "damage": [],
-                       "interface_id": [], "interface_mode": []}
+    line_pts = (pos[ga][:, None, :] + _rotate(ends, ang[ga][:, None])).reshape(-1, 2)
     mode = fr["interface_mode"][()].astype(np.int64)
     failed = fr["interface_failed"][()]
     nsp = int(h5.attrs.get("springs_per_interface", 4))
@@ -58,28 +58,61 @@ def frame_mesh(h5, name: str):
     dmg_den = nsp * (np.bincount(ga, minlength=n) + np.bincount(gb[gb >= 0], minlength=n))
     damage = np.divide(dmg_num, dmg_den, out=np.zeros(n), where=dmg_den > 0)
     speed = np.hypot(vel[:, 0], vel[:, 1])
-    for k in np.unique(counts):
-        idx = np.nonzero(counts == k)[0]
-        conn = ptr[idx][:, None] + np.arange(k)[None, :]
+    rank = fr["xdmf"]["rank"][:n].astype(np.int64) if "xdmf" in fr else np.zeros(n, dtype=np.int64)
+    keep_b = np.ones(n, dtype=bool) if piece is None else rank == piece
+    keep_i = keep_b[ga]
+    # renumber the kept vertices and line ends
+    vkeep = keep_b[owner]
+    new_ptr = np.concatenate([[0], np.cumsum(counts[keep_b])])
+    bidx = np.nonzero(keep_b)[0]
+    iidx = np.nonzero(keep_i)[0]
+    pts = np.vstack([verts[vkeep], line_pts.reshape(-1, 2, 2)[iidx].reshape(-1, 2)])
+    points = np.column_stack([pts, np.zeros(len(pts))])
+    kc = counts[bidx]
+    cells, data = [], {"block_id": [], "rank": [], "angle": [], "angular_velocity": [], "speed": [],
+                       "damage": [], "interface_id": [], "interface_mode": []}
+    for k in np.unique(kc):
+        sel = np.nonzero(kc == k)[0]
+        idx = bidx[sel]
+        conn = new_ptr[sel][:, None] + np.arange(k)[None, :]
         cells.append(("triangle" if k == 3 else "quad" if k == 4 else "polygon", conn))
-        for key, val in (("block_id", blocks["block_id"][()][idx]), ("angle", ang[idx]),
+        for key, val in (("block_id", blocks["block_id"][()][idx]), ("rank", rank[idx]), ("angle", ang[idx]),
                          ("angular_velocity", fr["angular_velocity"][()][idx]), ("speed", speed[idx]),
                          ("damage", damage[idx])):
             data[key].append(np.asarray(val, dtype=float))
         data["interface_id"].append(np.full(len(idx), -1.0))
         data["interface_mode"].append(np.full(len(idx), -1.0))
-    m = len(verts)
-    kf = len(ga)
-    cells.append(("line", m + np.arange(2 * kf).reshape(kf, 2)))
-    for key in ("block_id", "angle", "angular_velocity", "speed", "damage"):
-        data[key].append(np.full(kf, np.nan))
-    data["interface_id"].append(ifaces["interface_id"][()].astype(float))
-    data["interface_mode"].append(mode.astype(float))
+    m = int(new_ptr[-1])
+    kf = len(iidx)
+    if kf:
+        cells.append(("line", m + np.arange(2 * kf).reshape(kf, 2)))
+        for key in ("block_id", "rank", "angle", "angular_velocity", "speed", "damage"):
+            data[key].append(np.full(kf, np.nan))
+        data["interface_id"].append(ifaces["interface_id"][()][iidx].astype(float))
+        data["interface_mode"].append(mode[iidx].astype(float))
     return meshio.Mesh(points, cells, cell_data=data), float(fr.attrs["time"])
 
 
-def export_vtu(out_dir: str, frames=None) -> list[str]:
-    """Write DIR/vtu/frame_<k>.vtu for the chosen frames (default: all) and DIR/vtu/frames.pvd."""
+def _write_pvtu(path: str, pieces: list[str], fields: list[str]):
+    """A .pvtu naming the piece files (relative to its folder) and the cell arrays."""
+    out = ['<?xml version="1.0"?>',
+           '<VTKFile type="PUnstructuredGrid" version="0.1" byte_order="LittleEndian">',
+           '  <PUnstructuredGrid GhostLevel="0">',
+           '    <PPoints>', '      <PDataArray type="Float64" NumberOfComponents="3"/>', '    </PPoints>',
+           '    <PCellData>']
+    out += [f'      <PDataArray type="Float64" Name={quoteattr(f)} NumberOfComponents="1"/>' for f in fields]
+    out.append('    </PCellData>')
+    out += [f'    <Piece Source={quoteattr(p)}/>' for p in pieces]
+    out += ['  </PUnstructuredGrid>', '</VTKFile>', '']
+    with open(path, "w") as fh:
+        fh.write("\n".join(out))
+
+
+def export_vtu(out_dir: str, frames=None, pieces: bool = False) -> list[str]:
+    """Write DIR/vtu/frame_<k>.vtu for the chosen frames (default: all) and DIR/vtu/frames.pvd.
+
+    With ``pieces``, every frame is instead a ``frame_<k>.pvtu`` with one piece per rank
+    that owned blocks in it (``frame_<k>/piece_<r>.vtu``)."""
     import h5py
     path = os.path.join(out_dir, "results.h5")
     if not os.path.exists(path):
@@ -101,9 +134,27 @@ def export_vtu(out_dir: str, frames=None) -> list[str]:
                 chosen.append(f % len(names))
         entries = []
         for k in chosen:
-            mesh, t = frame_mesh(h5, names[k])
-            fn = os.path.join(target, f"frame_{k:05d}.vtu")
-            mesh.write(fn)
+            if not pieces:
+                mesh, t = frame_mesh(h5, names[k])
+                fn = os.path.join(target, f"frame_{k:05d}.vtu")
+                mesh.write(fn)
+                written.append(fn)
+                entries.append((t, os.path.basename(fn)))
+                continue
+            fr = h5["frames"][names[k]]
+            n = len(fr["position"])
+            ranks = np.unique(fr["xdmf"]["rank"][:n].astype(np.int64)) if "xdmf" in fr else [0]
+            sub = f"frame_{k:05d}"
+            os.makedirs(os.path.join(target, sub), exist_ok=True)
+            files = []
+            for r in ranks:
+                mesh, t = frame_mesh(h5, names[k], piece=int(r))
+                fn = os.path.join(target, sub, f"piece_{int(r):04d}.vtu")
+                mesh.write(fn)
+                written.append(fn)
+                files.append(f"{sub}/piece_{int(r):04d}.vtu")
+            fn = os.path.join(target, f"{sub}.pvtu")
+            _write_pvtu(fn, files, list(mesh.cell_data))
             written.append(fn)
             entries.append((t, os.path.basename(fn)))
     pvd = os.path.join(target, "frames.pvd")

@@ -17,6 +17,7 @@ import numpy as np
 
 CELL_FIELDS = ("block_id", "rank", "angle", "angular_velocity", "speed", "damage", "interface_id",
                "interface_mode")
+VECTOR_FIELDS = ("velocity",)  # (cells, 3): x, y, 0 for ParaView's vector glyphs
 
 
 def topology_slabs(ptr, lo, voff, ilo, nk, n, m):
@@ -44,6 +45,7 @@ def block_cell_fields(gid, rank, ang, om, vel, damage):
     minus = np.full(len(gid), -1.0)
     return {"block_id": gid.astype(float), "rank": rank.astype(float), "angle": ang, "angular_velocity": om,
             "speed": np.hypot(vel[:, 0], vel[:, 1]), "damage": damage, "interface_id": minus,
+            "velocity": np.column_stack([vel, np.zeros(len(gid))]),
             "interface_mode": minus}
 
 
@@ -52,6 +54,7 @@ def interface_cell_fields(iid, mode):
     k = len(iid)
     minus, nan = np.full(k, -1.0), np.full(k, np.nan)
     return {"block_id": minus, "rank": minus, "angle": nan, "angular_velocity": nan, "speed": nan,
+            "velocity": np.full((k, 3), np.nan),
             "damage": nan, "interface_id": iid.astype(float), "interface_mode": mode.astype(float)}
 
 
@@ -74,6 +77,10 @@ def write_xdmf(path_xdmf: str, h5_name: str, frames: list, n_cells: int, topo_le
         for field in CELL_FIELDS:
             out.append(f'    <Attribute Name="{field}" AttributeType="Scalar" Center="Cell">')
             out.append('     ' + item(n_cells, "Float", 8, f"/frames/{name}/xdmf/{field}"))
+            out.append('    </Attribute>')
+        for field in VECTOR_FIELDS:
+            out.append(f'    <Attribute Name="{field}" AttributeType="Vector" Center="Cell">')
+            out.append('     ' + item(f"{n_cells} 3", "Float", 8, f"/frames/{name}/xdmf/{field}"))
             out.append('    </Attribute>')
         out.append('   </Grid>')
     out += ['  </Grid>', ' </Domain>', '</Xdmf>', '']

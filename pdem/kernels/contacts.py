@@ -94,16 +94,20 @@ def pair_contact(a, b, amax, fnmax, fres, position, rot, velocity, omega, radius
         usy = sy / s_len
         nx = -usy
         ny = usx
-    else:
+        # the normal force on A points from the overlap towards A
+        if nx * (position[a, 0] - gx) + ny * (position[a, 1] - gy) < 0.0:
+            nx = -nx
+            ny = -ny
+    else:  # no crossings (one block inside the other): along the centroid line, B to A
         d = math.sqrt(dxc * dxc + dyc * dyc)
-        nx = -dxc / d
-        ny = -dyc / d
+        if d > 0.0:
+            nx = -dxc / d
+            ny = -dyc / d
+        else:
+            nx = -1.0
+            ny = 0.0
         usx = -ny
         usy = nx
-    # the normal force on A points from the overlap towards A
-    if nx * (position[a, 0] - gx) + ny * (position[a, 1] - gy) < 0.0:
-        nx = -nx
-        ny = -ny
     rax = gx - position[a, 0]
     ray = gy - position[a, 1]
     rbx = gx - position[b, 0]

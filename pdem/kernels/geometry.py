@@ -162,9 +162,10 @@ def boundary_crossings(p, np_, q, nq, out):
             den = rx * sy - ry * sx
             qpx = bx - ax
             qpy = by - ay
-            if den == 0.0:
-                if qpx * ry - qpy * rx == 0.0 and ns < segs.shape[0]:
-                    r2 = rx * rx + ry * ry
+            r2 = rx * rx + ry * ry
+            # parallel, and on one line, up to round-off (faces turned by any angle)
+            if abs(den) <= 1e-12 * math.sqrt(r2 * (sx * sx + sy * sy)):
+                if abs(qpx * ry - qpy * rx) <= 1e-12 * r2 and ns < segs.shape[0]:
                     t0 = (qpx * rx + qpy * ry) / r2
                     t1 = ((qpx + sx) * rx + (qpy + sy) * ry) / r2
                     lo = max(0.0, min(t0, t1))

@@ -77,14 +77,21 @@ def gather_forces(n_owned, adj_ptr, adj_pair, adj_side, mode, pair_force, pair_t
 
 
 @kernel
-def integrate_central_difference(n_owned, fixed, mass, inertia, radius, force, torque, force_c, torque_c,
+def integrate_central_difference(n_owned, fixed, prescribed, prescribed_velocity, pscale, external_force, w_external,
+                                 mass, inertia, radius, force, torque, force_c, torque_c,
                                  gx, gy, alpha, dt, position, angle, rot, velocity, omega, ref_position,
                                  ref_angle, moved, e_damping, w_gravity, w_contact, first_step):
     """One step for the owned blocks. ``moved[i]`` gets block i's displacement bound since the
     last candidate rebuild [m] (|dx| + r |dtheta|); returns its maximum, or NaN if a block's
     state is not finite. On the first step the stored velocity is v(0) and the update is a half
     step (h = dt/2) to v(dt/2), the usual start of the scheme; the energy accounts then start
-    from the kinetic energy at t = 0."""
+    from the kinetic energy at t = 0.
+
+    Group conditions (pdem/groups.py), bits of ``prescribed``: 1 (x) and 2 (y) give those
+    velocity components the value ``pscale * prescribed_velocity`` (not damped; with both, the
+    rotation is held too), and ``w_external`` books the work the support does (the change of
+    kinetic energy in the held components minus the work of the other forces in them); 4 adds
+    ``external_force`` and books its work."""
     h = 0.5 * dt if first_step else dt
     c1 = 1.0 - 0.5 * alpha * h
     c2 = 1.0 / (1.0 + 0.5 * alpha * h)
@@ -98,16 +105,44 @@ def integrate_central_difference(n_owned, fixed, mass, inertia, radius, force, t
         m = mass[i]
         fx = force[i, 0] + m * gx
         fy = force[i, 1] + m * gy
+        p = prescribed[i]
+        if p & 4:
+            fx += external_force[i, 0]
+            fy += external_force[i, 1]
         vx0 = velocity[i, 0]
         vy0 = velocity[i, 1]
         w0 = omega[i]
         vx = (c1 * vx0 + h * fx / m) * c2
         vy = (c1 * vy0 + h * fy / m) * c2
         w = (c1 * w0 + h * torque[i] / inertia[i]) * c2
+        if p & 3:
+            kx, ky, kw = p & 1, p & 2, (p & 3) == 3  # held components
+            if kx:
+                vx = pscale * prescribed_velocity[i, 0]
+            if ky:
+                vy = pscale * prescribed_velocity[i, 1]
+            if kw:
+                w = 0.0
         bx = 0.5 * (vx0 + vx)
         by = 0.5 * (vy0 + vy)
         bw = 0.5 * (w0 + w)
-        e_damping[i] += alpha * h * (m * (bx * bx + by * by) + inertia[i] * bw * bw)
+        if p & 3:
+            dx = 0.0 if kx else bx
+            dy = 0.0 if ky else by
+            dw = 0.0 if kw else bw
+            e_damping[i] += alpha * h * (m * (dx * dx + dy * dy) + inertia[i] * dw * dw)
+            held = 0.0
+            if kx:
+                held += 0.5 * m * (vx * vx - vx0 * vx0) - fx * bx * h
+            if ky:
+                held += 0.5 * m * (vy * vy - vy0 * vy0) - fy * by * h
+            if kw:
+                held += 0.5 * inertia[i] * (w * w - w0 * w0) - torque[i] * bw * h
+            w_external[i] += held
+        else:
+            e_damping[i] += alpha * h * (m * (bx * bx + by * by) + inertia[i] * bw * bw)
+        if p & 4:
+            w_external[i] += (external_force[i, 0] * bx + external_force[i, 1] * by) * h
         w_gravity[i] += m * (gx * bx + gy * by) * h
         w_contact[i] += (force_c[i, 0] * bx + force_c[i, 1] * by + torque_c[i] * bw) * h
         velocity[i, 0] = vx

@@ -19,6 +19,9 @@ from .tessellation import _boundary_points, delaunay_dual, voronoi
 
 def block_count(spec) -> int:
     if spec.mean_block_size > 0:
+        if getattr(spec, "outline", "rectangle") != "rectangle":
+            from .outlines import outline_area
+            return max(2, int(round(outline_area(spec) / spec.mean_block_size ** 2)))
         return max(2, int(round(spec.width * spec.height / spec.mean_block_size ** 2)))
     return spec.n_blocks
 
@@ -31,6 +34,9 @@ def make_assembly(job) -> Assembly:
     n = block_count(spec)
     rng = np.random.default_rng(spec.seed)
     sampler = SEEDINGS[spec.seeding]
+    if getattr(spec, "outline", "rectangle") != "rectangle":
+        from .outlines import outline_voronoi
+        return outline_voronoi(spec, rng, sampler, voronoi)
     if spec.tessellation == "voronoi":
         seeds = sampler(n, spec.width, spec.height, rng)
         seeds = seeds[spatial_order(seeds, spec.width, spec.height)]

@@ -1,93 +1,129 @@
 """Polygon assemblies from meshio-readable files (and back).
 
-Every triangle, quad or polygon cell becomes a block; two cells that share an edge (the
-same two vertices, after merging coincident points) get an interface. An optional integer
-cell-data field ``fixed`` marks blocks that do not move. Cells are made counter-clockwise;
-a non-convex or degenerate cell is refused with its id.
+Every triangle, quad or polygon cell becomes a block (higher-order triangles and quads by
+their corner nodes); two cells that share an edge get an interface. An optional integer
+cell-data field ``fixed`` marks blocks that do not move. The cells go through
+`check.check_and_repair` first: what is safe to repair is repaired with a `MeshWarning`,
+the rest is refused with the cell id and the reason (docs/meshes.md). A cell's id in the
+messages is its position among all the cells of the file, from 0 (ParaView's cell id).
 """
 
 from __future__ import annotations
+
+import contextlib
+import io
+import os
+import warnings
 
 import numpy as np
 
 from ..errors import InputError
 from .assembly import Assembly
-from .polygons import clean, is_convex, signed_area
+from .check import MeshWarning, check_and_repair, unique_rows
 
 CELL_TYPES = ("triangle", "quad", "polygon")
+CORNERS = {"triangle": 3, "quad": 4}  # triangle6, quad9, ...: the corner nodes come first
 
 
 def read_assembly(path: str) -> Assembly:
     import meshio
+    if not os.path.exists(path):
+        raise InputError(f"{path}: no such mesh file")
+    if os.path.isdir(path):
+        raise InputError(f"{path}: is a directory, expected a mesh file")
+    said = io.StringIO()  # meshio prints its reasons and may call sys.exit on a bad file
     try:
-        mesh = meshio.read(path)
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such mesh file") from None
-    except Exception as exc:  # meshio raises many types for unreadable files
-        raise InputError(f"{path}: cannot read the mesh: {exc}") from None
+        with contextlib.redirect_stdout(said), contextlib.redirect_stderr(said):
+            mesh = meshio.read(path)
+    except (Exception, SystemExit) as exc:
+        lines = [line.strip().removeprefix("Error:").strip() for line in said.getvalue().splitlines()]
+        text = "; ".join([line for line in lines if line] + ([] if isinstance(exc, SystemExit) else [str(exc)]))
+        raise InputError(f"{path}: cannot read the mesh: {' '.join(text.split()) or type(exc).__name__}") from None
+    for line in filter(None, map(str.strip, said.getvalue().splitlines())):
+        warnings.warn(f"{path}: meshio: {line}", MeshWarning, stacklevel=2)
     return assembly_from_mesh(mesh, path)
 
 
-def assembly_from_mesh(mesh, source: str = "<mesh>") -> Assembly:
-    pts = np.asarray(mesh.points, dtype=float)[:, :2]
-    if len(pts) == 0:
-        raise InputError(f"{source}: the mesh has no points")
-    scale = float(np.ptp(pts, axis=0).max()) or 1.0
-    # merge coincident points so that shared edges are found by vertex ids
-    key = np.round(pts / (1e-9 * scale)).astype(np.int64)
-    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    inverse = inverse.reshape(-1)
-    pts_m = pts[first]
-    cells = []
-    fixed = []
-    ids = []
+def _cells(mesh, source):
+    """Vertex rings (point ids), file cell ids and fixed flags of the polygon-type cells."""
     fixed_data = mesh.cell_data.get("fixed")
     id_data = mesh.cell_data.get("block_id")
+    rings, file_ids, fixed, ids, others = [], [], [], [], {}
+    offset = 0
     for bi, block in enumerate(mesh.cells):
-        if not any(block.type.startswith(t) for t in CELL_TYPES):
-            continue
-        data = block.data
-        fx = np.asarray(fixed_data[bi]).reshape(-1) if fixed_data is not None else np.zeros(len(data))
-        bid = np.asarray(id_data[bi]).reshape(-1) if id_data is not None else None
-        for ci in range(len(data)):
-            cells.append(inverse[np.asarray(data[ci], dtype=np.int64)])
-            fixed.append(int(fx[ci]) if ci < len(fx) else 0)
-            ids.append(int(bid[ci]) if bid is not None else len(ids))
+        data = np.asarray(block.data, dtype=np.int64)
+        k = len(data)
+        kind = next((t for t in CELL_TYPES if block.type.startswith(t)), None)
+        if kind is None:
+            others[block.type] = others.get(block.type, 0) + k
+        else:
+            rings += list(data[:, :CORNERS.get(kind)])
+            fx = np.zeros(k) if fixed_data is None else np.asarray(fixed_data[bi]).reshape(-1)
+            fixed.append(np.r_[fx, np.zeros(max(0, k - len(fx)))][:k])
+            if id_data is not None:
+                ids.append(np.asarray(id_data[bi]).reshape(-1).astype(np.int64))
+            file_ids.append(offset + np.arange(k))
+        offset += k
+    if not rings:
+        has = ", ".join(f"{k} {t}" for t, k in others.items()) or "no cells"
+        raise InputError(f"{source}: no triangle, quad or polygon cells in the mesh (it has {has})")
+    fixed, file_ids = np.concatenate(fixed), np.concatenate(file_ids)
+    ids = np.concatenate(ids) if ids else None
     # cells in the order of their block_id cell data when the file has it (pdem's own exports)
-    if id_data is not None and sorted(ids) == list(range(len(ids))):
+    if ids is not None and np.array_equal(np.sort(ids), np.arange(len(rings))):
         order = np.argsort(ids, kind="stable")
-        cells = [cells[i] for i in order]
-        fixed = [fixed[i] for i in order]
-    if not cells:
-        raise InputError(f"{source}: no triangle, quad or polygon cells in the mesh")
-    polys, vids = [], []
-    tol = 1e-9 * scale
-    for c, vid in enumerate(cells):
-        p = pts_m[vid]
-        if len(vid) < 3 or abs(signed_area(p)) <= tol * tol:
-            raise InputError(f"{source}: cell {c} is degenerate (fewer than 3 vertices or zero area)")
-        if signed_area(p) < 0:
-            vid = vid[::-1]
-        p = pts_m[vid]
-        if not is_convex(p, 1e-12 * scale * scale):
-            raise InputError(f"{source}: cell {c} is not convex (split it into convex cells)")
-        q = clean(p, tol)
-        polys.append(q)
-        vids.append(vid)
-    edge_cells: dict[tuple[int, int], list[int]] = {}
-    for c, vid in enumerate(vids):
-        for a, b in zip(vid, np.roll(vid, -1)):
-            edge_cells.setdefault((min(a, b), max(a, b)), []).append(c)
-    pairs, edges = [], []
-    for (a, b), cs in edge_cells.items():
-        if len(cs) > 2:
-            raise InputError(f"{source}: the edge between points {a} and {b} is shared by {len(cs)} cells")
-        if len(cs) == 2 and cs[0] != cs[1]:
-            i, j = sorted(cs)
-            pairs.append((i, j))
-            edges.append(pts_m[[a, b]])
-    return Assembly.from_polygons(polys, np.array(pairs, dtype=np.int64).reshape(-1, 2),
-                                  np.array(edges).reshape(-1, 2, 2), fixed=np.array(fixed, dtype=np.int8))
+        rings = [rings[i] for i in order]
+        fixed, file_ids = fixed[order], file_ids[order]
+    return rings, file_ids, fixed.astype(np.int8)
+
+
+def assembly_from_mesh(mesh, source: str = "<mesh>") -> Assembly:
+    pts = np.asarray(mesh.points, dtype=float)
+    if len(pts) == 0:
+        raise InputError(f"{source}: the mesh has no points")
+    if pts.shape[1] > 2:
+        z = pts[:, 2]
+        span = float(np.ptp(pts[:, :2], axis=0).max()) or 1.0
+        if np.isfinite(z).all() and np.ptp(z) > 1e-9 * span:
+            raise InputError(f"{source}: the mesh is not flat (z from {z.min():g} to {z.max():g}); pdem is 2D: "
+                             "give the cells in a plane z = const")
+    pts = pts[:, :2]
+    rings, file_ids, fixed = _cells(mesh, source)
+    allv = np.concatenate(rings)
+    wrong = (allv < 0) | (allv >= len(pts))
+    if wrong.any():
+        c = int(np.searchsorted(np.cumsum([len(r) for r in rings]), np.argmax(wrong), side="right"))
+        raise InputError(f"{source}: cell {file_ids[c]} refers to point {int(allv[np.argmax(wrong)])}, but the "
+                         f"mesh has {len(pts)} points")
+    polys, notes = check_and_repair([pts[v] for v in rings], source, ids=file_ids)
+    for note in notes:
+        warnings.warn(note, MeshWarning, stacklevel=3)
+    # shared points are bitwise equal after the check: number them, then match edges
+    counts = np.array([len(p) for p in polys], dtype=np.int64)
+    ptr = np.zeros(len(polys) + 1, dtype=np.int64)
+    np.cumsum(counts, out=ptr[1:])
+    xy = np.vstack(polys)
+    uniq, vid = unique_rows(xy)
+    cell = np.repeat(np.arange(len(polys)), counts)
+    nxt = np.arange(1, len(vid) + 1)
+    nxt[ptr[1:] - 1] = ptr[:-1]
+    a, b = np.minimum(vid, vid[nxt]), np.maximum(vid, vid[nxt])
+    key = a * len(uniq) + b
+    order = np.argsort(key, kind="stable")
+    key, cell, a, b = key[order], cell[order], a[order], b[order]
+    starts = np.r_[0, np.nonzero(np.diff(key))[0] + 1]
+    sizes = np.diff(np.r_[starts, len(key)])
+    pt = lambda p: f"({p[0]:.6g}, {p[1]:.6g})"  # noqa: E731
+    crowded = [f"{source}: the edge from {pt(uniq[a[s]])} to {pt(uniq[b[s]])} is shared by {k} cells "
+               f"({', '.join(str(file_ids[c]) for c in cell[s:s + k])})"
+               for s, k in zip(starts[sizes > 2], sizes[sizes > 2])]
+    if crowded:
+        raise InputError(crowded)
+    two = starts[sizes == 2]
+    i, j = np.minimum(cell[two], cell[two + 1]), np.maximum(cell[two], cell[two + 1])
+    pairs = np.stack([i, j], axis=1)
+    edges = np.stack([uniq[a[two]], uniq[b[two]]], axis=1)
+    return Assembly.from_polygons(polys, pairs.reshape(-1, 2), edges.reshape(-1, 2, 2), fixed=fixed)
 
 
 def write_assembly(asm: Assembly, path: str):

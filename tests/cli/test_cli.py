@@ -140,6 +140,9 @@ def test_blow_up_is_reported_and_results_kept(tmp_path):
     assert s["stop_reason"] == "error" and "overlap" in s["error"]
     with h5py.File(out / "results.h5") as h5:
         assert h5["history"]["time"].shape[0] >= 1 and len(h5["frames"]) >= 1
+    assert s["error_checkpoint"] == "checkpoint-error.h5"  # the failed state, for inspection
+    with h5py.File(out / "checkpoint-error.h5") as h5:
+        assert int(h5.attrs["step_count"]) >= 1
 
 
 def test_tension_weaker_than_compression(small_run, tmp_path):
@@ -181,6 +184,26 @@ def test_two_ranks_match_one_rank(small_run, tmp_path):
         assert f1 == f2
         for key in ("position", "interface_mode"):
             assert np.array_equal(h1["frames"][f1[-1]][key][()], h2["frames"][f2[-1]][key][()])
+        n_if = len(h2["interfaces"]["interface_id"])
+    # one .pvtu per frame with one piece per rank, read back with VTK's parallel reader
+    r = pdem("export", str(tmp_path / "p2"), "--vtu", "--pieces", "--frames", "-1")
+    assert r.returncode == 0, r.stderr
+    vtk = pytest.importorskip("vtk")
+    from vtk.util.numpy_support import vtk_to_numpy
+    pvtu = tmp_path / "p2" / "vtu" / f"frame_{len(f2) - 1:05d}.pvtu"
+    assert pvtu.read_text().count("<Piece ") == 2
+    reader = vtk.vtkXMLPUnstructuredGridReader()
+    reader.SetFileName(str(pvtu))
+    reader.Update()
+    grid = reader.GetOutput()
+    assert grid.GetNumberOfCells() == 150 + n_if
+    cd = grid.GetCellData()
+    ids = vtk_to_numpy(cd.GetArray("block_id"))
+    rank = vtk_to_numpy(cd.GetArray("rank"))
+    blocks = ids >= 0
+    assert sorted(ids[blocks].astype(int)) == list(range(150))
+    assert set(rank[blocks].astype(int)) == {0, 1}
+    assert np.count_nonzero(vtk_to_numpy(cd.GetArray("interface_id")) >= 0) == n_if
 
 
 def test_error_on_one_rank_ends_all_ranks(tmp_path):
@@ -337,6 +360,7 @@ def test_xdmf_time_series_reads_in_vtk(small_run):
         times = [float(h5["frames"][k].attrs["time"]) for k in names]
         last = h5["frames"][names[-1]]
         pos, ang, modes = last["position"][()], last["angle"][()], last["interface_mode"][()]
+        vel = last["velocity"][()]
         shape = h5["blocks"]["shape_xy"][()]  # block 0 starts the CSR list
         n_if = len(h5["interfaces"]["interface_id"])
     reader = vtkXdmfReader()
@@ -354,6 +378,10 @@ def test_xdmf_time_series_reads_in_vtk(small_run):
     mode = np.array([cd.GetArray("interface_mode").GetValue(i) for i in range(150, 150 + n_if)])
     assert np.array_equal(mode.astype(int), modes)
     assert [cd.GetArray("block_id").GetValue(i) for i in range(3)] == [0.0, 1.0, 2.0]
+    v = cd.GetArray("velocity")
+    assert v.GetNumberOfComponents() == 3
+    assert np.array_equal(np.array([v.GetTuple3(i)[:2] for i in range(150)]), vel)
+    assert np.isnan(v.GetTuple3(150)[0])  # interface cells carry no velocity
     c, s = np.cos(ang[0]), np.sin(ang[0])
     x0 = pos[0] + np.array([c * shape[0, 0] - s * shape[0, 1], s * shape[0, 0] + c * shape[0, 1]])
     assert np.allclose(grid.GetPoint(0)[:2], x0, rtol=0, atol=1e-12)

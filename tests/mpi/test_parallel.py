@@ -95,7 +95,7 @@ def test_migration_across_several_strips():
         speed["v"] = 2.0 * width / (steps * sim.model.dt)  # two specimen widths over the run
         sim.model.blocks.velocity[:, 0] = speed["v"]
     over = ["loading.test='none'", "solver.damping=0.0", "parallel.axis='x'", f"specimen.width={width}",
-            "specimen.height=0.06", "specimen.n_blocks=200"]
+            "specimen.height=0.06", "specimen.n_blocks=200", "solver.domain_margin=3"]
     ser, par = run_pair(over, steps=steps, setup=push)
     assert ser.state_sha256() == par.state_sha256()
     travelled = speed["v"] * par.time

@@ -1,0 +1,56 @@
+#!/bin/bash
+# Strong-scaling study of pdem on a SLURM cluster: fixed specimen sizes, rank counts
+# 1, 2, 4, ... up to the job's task count, repeated runs; results in scaling/results/.
+#
+#   cd pdem && sbatch -N 4 --ntasks-per-node=32 jobs/slurm/strong.sbatch
+#   PDEM_SIZES="100000 400000" PDEM_RANKS="1 8 64 128" sbatch -N 4 jobs/slurm/strong.sbatch
+#
+# Every rank builds the whole specimen at set-up (about 7 kB of memory per block, per
+# rank), so keep blocks x ranks-per-node x 7 kB below a node's memory.
+# Each point is its own `srun -n P python -m scaling.steps` step inside this allocation
+# (scaling/strong.py launches them through $MPIRUN). Submit from the pdem checkout.
+#
+#SBATCH --job-name=pdem-strong
+#SBATCH --nodes=2
+#SBATCH --ntasks-per-node=32
+#SBATCH --cpus-per-task=1
+#SBATCH --exclusive
+#SBATCH --time=02:00:00
+#SBATCH --output=pdem-%x-%j.out
+
+set -eu
+SIZES=${PDEM_SIZES:-100000 400000}           # specimen sizes [blocks], one study each
+REGIME=${PDEM_REGIME:-bonded}                # bonded (pre-peak) or contact (post-peak)
+REPEATS=${PDEM_REPEATS:-3}                   # processes per point; the median is reported
+NTASKS=${SLURM_NTASKS:-2}
+
+if command -v module >/dev/null 2>&1 && [ -z "${PDEM_NO_MODULES:-}" ]; then
+    # shellcheck disable=SC2086
+    module load ${PDEM_MODULES:-openmpi hdf5 python}
+fi
+if [ -n "${PDEM_VENV:-}" ]; then
+    # shellcheck disable=SC1091
+    source "$PDEM_VENV/bin/activate"
+fi
+cd "${SLURM_SUBMIT_DIR:-.}"
+export OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=1   # one core per rank
+
+# rank counts: powers of two up to the task count, and the task count itself
+if [ -z "${PDEM_RANKS:-}" ]; then
+    PDEM_RANKS=""
+    p=1
+    while [ "$p" -lt "$NTASKS" ]; do PDEM_RANKS="$PDEM_RANKS $p"; p=$((p * 2)); done
+    PDEM_RANKS="$PDEM_RANKS $NTASKS"
+fi
+
+# the launcher scaling/strong.py puts in front of "-n P python -m scaling.steps ..."
+if [ "${PDEM_LAUNCHER:-srun}" = srun ] && command -v srun >/dev/null 2>&1 && [ -n "${SLURM_JOB_ID:-}" ]; then
+    export MPIRUN="srun ${PDEM_SRUN_ARGS:-} --cpu-bind=cores"
+else
+    export MPIRUN="mpirun"
+fi
+
+echo "strong scaling: sizes $SIZES, ranks$PDEM_RANKS, regime $REGIME, $REPEATS repeats, launcher $MPIRUN"
+# shellcheck disable=SC2086
+${PDEM_DRY_RUN:+echo} python3 -m scaling.strong --sizes $SIZES --ranks $PDEM_RANKS --regime "$REGIME" \
+    --repeats "$REPEATS"

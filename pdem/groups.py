@@ -1,0 +1,88 @@
+"""Block groups with a prescribed condition: the job's [[groups]] tables applied to the blocks.
+
+A group selects blocks by their initial centroids (``region`` box, or the ``count`` nearest
+to ``near``) and gives them one condition:
+
+- ``fixed``: the blocks do not move (the state's ``fixed`` flag);
+- ``velocity``: the blocks move rigidly at the prescribed velocity, ramped up over
+  ``loading.ramp_time`` like the platens, with their rotation held (``prescribed`` =
+  PRESCRIBED_X | PRESCRIBED_Y; the integrator moves them kinematically);
+- ``components = "x"`` or ``"y"`` (fixed or velocity): only that component is held, the
+  other and the rotation stay free (``fixed = true, components = "y"`` is a roller);
+- ``force``: a constant external force, split over the blocks in proportion to their mass
+  (``prescribed`` = EXTERNAL_FORCE, ``external_force``).
+
+The per-block arrays are part of `state.BLOCK_ARRAYS`, so they migrate with the blocks and
+are checkpointed. The reaction of a group (the force its support exerts on the specimen,
+``-(sum of bond, contact and gravity forces on its blocks)``; for a force group the applied
+force) is summed exactly in `Simulation.sample` into ``group_<name>_fx`` / ``_fy``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+from .state import EXTERNAL_FORCE, PRESCRIBED_X, PRESCRIBED_Y
+
+
+@dataclass(frozen=True)
+class GroupInfo:
+    name: str
+    kind: str
+    count: int  # blocks in the group
+    mass: float  # [kg]
+
+
+def history_fields(groups) -> tuple:
+    """The per-job history columns of the groups (after the fixed HISTORY_FIELDS)."""
+    if not groups:
+        return ()
+    cols = ["group_work"]
+    for g in groups:
+        cols += [f"group_{g.name}_{c}" for c in ("fx", "fy", "ux", "uy")]
+    return tuple(cols)
+
+
+def select(group, centroid: np.ndarray) -> np.ndarray:
+    """Indices (sorted) of the blocks a group selects."""
+    if group.region:
+        x0, y0, x1, y1 = group.region
+        c = centroid
+        return np.nonzero((c[:, 0] >= x0) & (c[:, 0] <= x1) & (c[:, 1] >= y0) & (c[:, 1] <= y1))[0]
+    d = np.hypot(centroid[:, 0] - group.near[0], centroid[:, 1] - group.near[1])
+    return np.sort(np.argsort(d, kind="stable")[:group.count])
+
+
+def apply_groups(job, blocks) -> tuple:
+    """Set the group arrays of freshly built blocks (gid = index); returns the GroupInfo tuple."""
+    info = []
+    for i, g in enumerate(job.groups):
+        sel = select(g, blocks.position)
+        what = (f"region = {list(g.region)}" if g.region else f"near = {list(g.near)}")
+        if len(sel) == 0:
+            x0, y0 = blocks.position.min(axis=0)
+            x1, y1 = blocks.position.max(axis=0)
+            raise InputError(f"{job.source}: groups[{i}].{what}: selects no block (block centroids lie in "
+                             f"[{x0:.4g}, {x1:.4g}] x [{y0:.4g}, {y1:.4g}] m)")
+        taken = blocks.group[sel] >= 0
+        if np.any(taken):
+            j = int(blocks.group[sel[taken][0]])
+            raise InputError(f"{job.source}: groups[{i}].{what}: block {int(sel[taken][0])} is already in "
+                             f"groups[{j}] ({job.groups[j].name!r}); a block belongs to one group at most")
+        blocks.group[sel] = i
+        mass = blocks.mass[sel]
+        total = float(mass.sum())
+        bits = (PRESCRIBED_X if "x" in g.components else 0) | (PRESCRIBED_Y if "y" in g.components else 0)
+        if g.kind == "fixed" and g.components == "xy":
+            blocks.fixed[sel] = 1
+        elif g.kind in ("fixed", "velocity"):
+            blocks.prescribed[sel] = bits
+            blocks.prescribed_velocity[sel] = np.array(g.velocity) if g.kind == "velocity" else 0.0
+        else:
+            blocks.prescribed[sel] = EXTERNAL_FORCE
+            blocks.external_force[sel] = np.outer(mass / total, np.array(g.force))
+        info.append(GroupInfo(g.name, g.kind, len(sel), total))
+    return tuple(info)

@@ -1,0 +1,675 @@
+"""Checks and repairs of imported polygon assemblies (meshes made by other tools).
+
+`check_and_repair` takes the cells of a mesh as vertex rings and returns them fit to be
+blocks: counter-clockwise, convex, with neighbours sharing their common points exactly.
+What can be repaired without moving the geometry by more than a tolerance is repaired
+with a warning; everything else is refused at once, one line per problem naming the file,
+the cell and what is wrong (see docs/meshes.md for the full list). All lengths are
+relative to the block size h = sqrt(median cell area); everything is vectorised over the
+flat (CSR) vertex arrays, so a mesh of 10^5 cells is checked in about a second.
+
+Repaired (warning): clockwise cells (reversed); repeated consecutive vertices (dropped);
+points of different cells closer than ``tol`` h (merged); a cell's corner lying within
+``tol`` h of another cell's edge (the edge is split there: a hanging node); vertices on a
+straight line between their neighbours that no other cell uses (dropped); small cells
+(warned with the factor by which they shorten the stable time step).
+
+Refused: non-finite coordinates; fewer than 3 distinct vertices or zero area; a cell that
+crosses, touches or folds back on itself; a non-convex cell; more than MAX_VERTICES
+vertices; overlapping cells; facing edges of two cells with a gap wider than ``tol`` h
+but narrower than ``gap`` h; a cell so small that the time step would shrink more than
+MAX_DT_SHRINK times.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+
+from ..errors import InputError
+
+SNAP_TOL = 1e-4  # points / edges closer than this (x h) are made to coincide
+GAP_TOL = 1e-2  # facing edges closer than this (x h) but not touching are a mesh error
+SMALL_AREA = 1e-3  # cells below this fraction of the median area are warned about
+MAX_DT_SHRINK = 1e3  # refuse a cell that would shrink the time step more than this
+MAX_VERTICES = 32  # an overlap polygon of two blocks must fit kernels.geometry.MAXV = 64
+MAX_LINES = 20  # lines printed per kind of problem; the rest are counted
+
+
+class MeshWarning(UserWarning):
+    """An imported mesh was repaired, or has cells that make the run slow."""
+
+
+# ----------------------------------------------------------------------------- flat rings
+
+def _unique(a):
+    """Sorted unique values (by sorting: numpy's hash-based np.unique is slow on 10^6 ints)."""
+    s = np.sort(a)
+    return s[np.r_[True, s[1:] != s[:-1]]] if len(s) else s
+
+
+def unique_rows(xy):
+    """Unique rows of a (m, 2) array and, for every row, the index of its unique row."""
+    order = np.lexsort((xy[:, 1], xy[:, 0]))
+    s = xy[order]
+    new = np.r_[True, np.any(s[1:] != s[:-1], axis=1)] if len(s) else np.zeros(0, dtype=bool)
+    inv = np.empty(len(xy), dtype=np.int64)
+    inv[order] = np.cumsum(new) - 1
+    return s[new], inv
+
+
+def _cell_of(ptr):
+    return np.repeat(np.arange(len(ptr) - 1), np.diff(ptr))
+
+
+def _next(ptr):
+    nxt = np.arange(1, ptr[-1] + 1)
+    nz = np.diff(ptr) > 0
+    nxt[ptr[1:][nz] - 1] = ptr[:-1][nz]
+    return nxt
+
+
+def _prev(ptr):
+    prv = np.arange(-1, ptr[-1] - 1)
+    nz = np.diff(ptr) > 0
+    prv[ptr[:-1][nz]] = ptr[1:][nz] - 1
+    return prv
+
+
+def _keep_slots(ptr, vid, keep):
+    """The rings without the slots where ``keep`` is False."""
+    counts = np.bincount(_cell_of(ptr)[keep], minlength=len(ptr) - 1)
+    new = np.zeros_like(ptr)
+    np.cumsum(counts, out=new[1:])
+    return new, vid[keep]
+
+
+def _keep_cells(ptr, vid, keep):
+    """The rings where ``keep`` (per ring) is True."""
+    new = np.zeros(int(keep.sum()) + 1, dtype=ptr.dtype)
+    np.cumsum(np.diff(ptr)[keep], out=new[1:])
+    return new, vid[keep[_cell_of(ptr)]]
+
+
+def _areas(ptr, vid, pts):
+    """Signed areas of the rings (shoelace about each ring's first vertex)."""
+    cell = _cell_of(ptr)
+    if len(cell) == 0:
+        return np.zeros(len(ptr) - 1)
+    first = np.minimum(ptr[:-1], len(vid) - 1)
+    q = pts[vid] - pts[vid[first]][cell]
+    qn = q[_next(ptr)]
+    cross = q[:, 0] * qn[:, 1] - qn[:, 0] * q[:, 1]
+    return 0.5 * np.bincount(cell, cross, minlength=len(ptr) - 1)
+
+
+def _edge_keys(ptr, vid, n_points):
+    a, b = vid, vid[_next(ptr)]
+    return np.minimum(a, b) * n_points + np.maximum(a, b)
+
+
+def _unshared(ptr, vid, n_points):
+    """Slots whose edge (slot -> next slot) belongs to one ring only."""
+    key = _edge_keys(ptr, vid, n_points)
+    _, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
+    return cnt[inv.reshape(-1)] == 1
+
+
+def _members(ptr, vid, n_points):
+    """Sorted unique keys cell * n_points + point of every (ring, vertex)."""
+    return _unique(_cell_of(ptr) * n_points + vid)
+
+
+def _components(n, pairs):
+    """Label of every node: the smallest node of its connected component."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    _, lab = connected_components(g, directed=False)
+    _, first = np.unique(lab, return_index=True)
+    return first[lab]
+
+
+def _box_pairs(lo, hi):
+    """Pairs (i < j) of boxes that overlap (open intervals), found on a uniform grid."""
+    n = len(lo)
+    empty = np.zeros((0, 2), dtype=np.int64)
+    if n < 2:
+        return empty
+    size = float(np.median((hi - lo).max(axis=1)))
+    span = float((hi.max(axis=0) - lo.min(axis=0)).max())
+    cs = size if size > 0 else (span or 1.0)
+    g0 = np.floor((lo - lo.min(axis=0)) / cs).astype(np.int64)
+    g1 = np.maximum(np.floor((hi - lo.min(axis=0)) / cs).astype(np.int64), g0)
+    nx, ny = g1[:, 0] - g0[:, 0] + 1, g1[:, 1] - g0[:, 1] + 1
+    cnt = nx * ny
+    box = np.repeat(np.arange(n), cnt)
+    local = np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+    gx = g0[box, 0] + local // ny[box]
+    gy = g0[box, 1] + local % ny[box]
+    key = gx * (int(gy.max()) + 1) + gy
+    order = np.lexsort((box, key))
+    key, box = key[order], box[order]
+    found = []
+    for s in range(1, len(key)):
+        same = key[s:] == key[:-s]
+        if not same.any():
+            break
+        found.append(np.stack([box[:-s][same], box[s:][same]], axis=1))
+    if not found:
+        return empty
+    p = np.concatenate(found)
+    key = _unique(np.minimum(p[:, 0], p[:, 1]) * n + np.maximum(p[:, 0], p[:, 1]))
+    p = np.stack([key // n, key % n], axis=1)
+    p = p[p[:, 0] != p[:, 1]]
+    i, j = p[:, 0], p[:, 1]
+    hit = np.all((lo[i] < hi[j]) & (lo[j] < hi[i]), axis=1)
+    return p[hit]
+
+
+def _chunks(items, size, cost, budget=2_000_000):
+    """``items`` in groups of similar ``size``, each costing at most about ``budget``."""
+    order = np.argsort(size, kind="stable")
+    ranked = size[order]
+    start = 0
+    while start < len(order):
+        m = int(ranked[start])
+        top = np.searchsorted(ranked, 2 * m, side="right")  # padding at most doubles a ring
+        end = max(start + 1, min(top, start + budget // max(1, cost(2 * m))))
+        yield items[order[start:end]]
+        start = end
+
+
+def _padded(ptr, cells, m):
+    """Slot indices (k, m) of the rings ``cells``, the last slot repeated as padding."""
+    cnt = np.diff(ptr)[cells]
+    return ptr[cells][:, None] + np.minimum(np.arange(m), cnt[:, None] - 1)
+
+
+# ----------------------------------------------------------------------------- report
+
+class _Report:
+    def __init__(self, source, ids):
+        self.source, self.ids = source, ids
+        self.origin = np.zeros(2)  # world coordinates of the local origin, for printing
+        self.errors: dict[str, list] = {}
+        self.warnings: list[str] = []
+
+    def cell(self, c):
+        return f"cell {self.ids[c]}"
+
+    def refuse(self, kind, c, text):
+        """One problem of ``kind``; ``c`` orders the lines (the cell, or the first cell)."""
+        self.errors.setdefault(kind, []).append((int(self.ids[c]), f"{self.source}: {text}"))
+
+    def warn(self, text):
+        self.warnings.append(f"{self.source}: {text}")
+
+    def lines(self):
+        """The problems in cell order, at most MAX_LINES of each kind (the rest counted)."""
+        kept, more = [], []
+        for kind, items in self.errors.items():
+            items.sort(key=lambda t: t[0])
+            kept += items[:MAX_LINES]
+            if len(items) > MAX_LINES:
+                more.append(f"{self.source}: ... and {len(items) - MAX_LINES} more {kind}")
+        return [t[1] for t in sorted(kept, key=lambda t: t[0])] + more
+
+
+def _xy(p):
+    return f"({p[0]:.6g}, {p[1]:.6g})"
+
+
+# ----------------------------------------------------------------------------- the checks
+
+def check_and_repair(polygons, source="<mesh>", tol=SNAP_TOL, gap=GAP_TOL, small=SMALL_AREA, ids=None):
+    """Check the cells of an imported assembly; repair what is safe, refuse the rest.
+
+    Parameters
+    ----------
+    polygons : sequence of (m_i, 2) arrays, the vertex rings of the cells [m], any orientation
+    source : name of the file, for the messages
+    tol : snap tolerance, relative to the block size h = sqrt(median cell area)
+    gap : facing edges closer than gap * h (and farther than tol * h) are refused
+    small : cells below this fraction of the median area are warned about
+    ids : (n,) the cell ids to print (default 0 .. n-1)
+
+    Returns
+    -------
+    rings : list of (m_i, 2) arrays, counter-clockwise and convex; points shared by
+        neighbours are bitwise equal. A vertex where a neighbour's corner meets the middle of
+        an edge is kept (a straight angle): it is where the shared edge ends.
+    warnings : list of one-line messages, one per kind of repair
+
+    Raises
+    ------
+    InputError with one line per problem when any cell is refused.
+    """
+    n = len(polygons)
+    rep = _Report(source, np.arange(n) if ids is None else np.asarray(ids))
+    counts = np.array([len(p) for p in polygons], dtype=np.int64)
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(counts, out=ptr[1:])
+    xy = np.concatenate(polygons).astype(float).reshape(-1, 2) if ptr[-1] else np.zeros((0, 2))
+    cid = np.arange(n)  # original index of each ring still in play
+
+    # coordinates: finite, and at least three vertices
+    bad = np.bincount(_cell_of(ptr), ~np.all(np.isfinite(xy), axis=1), minlength=n) > 0
+    for c in np.nonzero(bad)[0]:
+        rep.refuse("cells with non-finite coordinates", c, f"{rep.cell(c)} has a non-finite vertex coordinate")
+    few = (counts < 3) & ~bad
+    for c in np.nonzero(few)[0]:
+        rep.refuse("degenerate cells", c, f"{rep.cell(c)} is degenerate (fewer than 3 vertices)")
+    ptr, vid = _keep_cells(ptr, np.arange(len(xy)), ~(bad | few))
+    cid = cid[~(bad | few)]
+    xy = xy[vid]
+    vid = np.arange(len(xy))
+    if len(cid) == 0:
+        raise InputError(rep.lines() or [f"{source}: the mesh has no cells"])
+
+    # scales: the block size h, the snap tolerance, the level of round-off
+    lo_all = xy.min(axis=0)
+    rep.origin = lo_all
+    extent = float((xy.max(axis=0) - lo_all).max())
+    med = float(np.median(np.abs(_areas(ptr, vid, xy - lo_all))))
+    h = math.sqrt(med) if med > 0 else (extent / math.sqrt(len(cid)) or 1.0)
+    snap = tol * h
+    noise = min(1e-9 * (extent or h), 0.1 * snap)
+
+    # points: exact duplicates and round-off twins become one point (silently, as a
+    # polygon soup written cell by cell has every shared point once per cell)
+    pts, vid = unique_rows(xy)
+    from scipy.spatial import cKDTree
+    twins = cKDTree(pts - lo_all).query_pairs(noise, output_type="ndarray")
+    if len(twins):
+        vid = _components(len(pts), twins)[vid]
+    npt = len(pts)
+    local = pts - lo_all  # the geometric tests work near the origin
+
+    # repeated consecutive vertices
+    dup = vid == vid[_next(ptr)]
+    if dup.any():
+        ncell = len(_unique(_cell_of(ptr)[dup]))
+        rep.warn(f"removed {int(dup.sum())} repeated consecutive vertices in {ncell} cells")
+        ptr, vid = _keep_slots(ptr, vid, ~dup)
+
+    # snap: points of different cells (on edges that no other cell shares) closer than tol h
+    free = _unshared(ptr, vid, npt)
+    cand = _unique(np.concatenate([vid[free], vid[_next(ptr)][free]]))
+    if len(cand) > 1:
+        near = cKDTree(local[cand]).query_pairs(snap, output_type="ndarray")
+        if len(near):
+            near = cand[near]
+            near = near[~_share_a_ring(ptr, vid, near, npt)]
+        if len(near):
+            lab = _components(npt, near)
+            moved = np.nonzero(lab != np.arange(npt))[0]
+            groups = _unique(lab[moved])
+            members = np.concatenate([groups, moved])
+            keys = lab[members]
+            mean = np.stack([np.bincount(keys, local[members, k], minlength=npt) for k in (0, 1)], axis=1)
+            num = np.bincount(keys, minlength=npt)
+            shift = float(np.max(np.hypot(*(local[members] - mean[keys] / num[keys][:, None]).T)))
+            local[groups] = mean[groups] / num[groups][:, None]
+            pts[groups] = local[groups] + lo_all
+            vid = lab[vid]
+            rep.warn(f"snapped {len(members)} points of neighbouring cells, up to {shift:.3g} apart (snap "
+                     f"tolerance {tol:g} of the block size {h:.3g}), into {len(groups)} shared points")
+            dup = vid == vid[_next(ptr)]
+            ptr, vid = _keep_slots(ptr, vid, ~dup)
+
+    few = np.diff(ptr) < 3
+    for c in np.nonzero(few)[0]:
+        rep.refuse("degenerate cells", cid[c], f"{rep.cell(cid[c])} is degenerate (fewer than 3 distinct vertices)")
+    ptr, vid = _keep_cells(ptr, vid, ~few)
+    cid = cid[~few]
+
+    # orientation
+    area = _areas(ptr, vid, local)
+    cw = area < 0
+    if cw.any():
+        cell = _cell_of(ptr)
+        slot = np.arange(len(vid))
+        flip = cw[cell]
+        slot[flip] = (ptr[:-1] + ptr[1:] - 1)[cell[flip]] - slot[flip]
+        vid = vid[slot]
+        rep.warn(f"{int(cw.sum())} of {n} cells were clockwise; their vertices were reordered "
+                 "counter-clockwise")
+
+    ptr, vid = _split_at_hanging_nodes(ptr, vid, pts, local, npt, snap, tol, rep)
+    ptr, vid = _drop_collinear(ptr, vid, local, npt, snap, rep)
+
+    keep = _classify(ptr, vid, local, cid, snap, h, rep)
+    ptr, vid = _keep_cells(ptr, vid, keep)
+    cid = cid[keep]
+
+    _overlaps(ptr, vid, local, cid, npt, snap, h, rep)
+    _gaps(ptr, vid, local, cid, npt, snap, tol, gap, rep)
+    _small_cells(ptr, vid, local, cid, small, rep)
+
+    if rep.errors:
+        raise InputError(rep.lines())
+    xy = pts[vid]
+    return [xy[a:b] for a, b in itertools.pairwise(ptr)], rep.warnings
+
+
+def _share_a_ring(ptr, vid, pairs, npt):
+    """For point pairs (k, 2): True where both points are vertices of one ring."""
+    cell = _cell_of(ptr)
+    order = np.argsort(vid, kind="stable")
+    sv, sc = vid[order], cell[order]
+    start = np.searchsorted(sv, np.arange(npt))
+    deg = np.bincount(vid, minlength=npt)
+    keys = []
+    for side in (0, 1):
+        p = pairs[:, side]
+        k = np.repeat(np.arange(len(pairs)), deg[p])
+        at = np.repeat(start[p], deg[p]) + np.arange(deg[p].sum()) - np.repeat(np.cumsum(deg[p]) - deg[p], deg[p])
+        keys.append(_unique(k * (len(ptr) - 1) + sc[at]))
+    both = np.concatenate(keys)
+    u, cnt = np.unique(both, return_counts=True)
+    shared = np.zeros(len(pairs), dtype=bool)
+    shared[u[cnt > 1] // (len(ptr) - 1)] = True
+    return shared
+
+
+def _split_at_hanging_nodes(ptr, vid, pts, local, npt, snap, tol, rep):
+    """Insert a neighbour's corner into an edge it lies on (within snap), moving it onto it."""
+    free = np.nonzero(_unshared(ptr, vid, npt))[0]
+    if len(free) == 0:
+        return ptr, vid
+    nxt = _next(ptr)
+    a, b = vid[free], vid[nxt[free]]
+    cand = _unique(np.concatenate([a, b]))
+    pa, pb = local[a], local[b]
+    length = np.hypot(*(pb - pa).T)
+    from scipy.spatial import cKDTree
+    hits = cKDTree(local[cand]).query_ball_point(0.5 * (pa + pb), 0.5 * length + snap)
+    nhit = np.array([len(x) for x in hits], dtype=np.int64)
+    if nhit.sum() == 0:
+        return ptr, vid
+    e = np.repeat(np.arange(len(free)), nhit)
+    v = cand[np.concatenate([np.asarray(x, dtype=np.int64) for x in hits if len(x)])]
+    u = (pb - pa)[e] / length[e, None]
+    w = local[v] - pa[e]
+    t = np.einsum("ij,ij->i", w, u)
+    d = np.abs(u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0])
+    cell = _cell_of(ptr)[free[e]]
+    members = _members(ptr, vid, npt)
+    key = cell * npt + v
+    own = members[np.minimum(np.searchsorted(members, key), len(members) - 1)] == key
+    ok = (v != a[e]) & (v != b[e]) & ~own & (d <= snap) & (t > snap) & (t < length[e] - snap)
+    if not ok.any():
+        return ptr, vid
+    e, v, t, d = e[ok], v[ok], t[ok], d[ok]
+    # move each such corner onto the (nearest) edge it lies on
+    order = np.lexsort((d, v))
+    first = order[np.r_[True, v[order][1:] != v[order][:-1]]]
+    local[v[first]] = pa[e[first]] + t[first, None] * (pb - pa)[e[first]] / length[e[first], None]
+    pts[v[first]] = local[v[first]] + rep.origin
+    order = np.lexsort((t, free[e]))
+    counts = np.diff(ptr) + np.bincount(_cell_of(ptr)[free[e]], minlength=len(ptr) - 1)
+    vid = np.insert(vid, free[e][order] + 1, v[order])
+    ptr = np.zeros_like(ptr)
+    np.cumsum(counts, out=ptr[1:])
+    rep.warn(f"inserted {len(e)} hanging nodes (a neighbour's corner on the middle of a cell's edge, up to "
+             f"{float(d.max()):.3g} off it; snap tolerance {tol:g} of the block size) so that the cells share those "
+             "edges")
+    return ptr, vid
+
+
+def _drop_collinear(ptr, vid, local, npt, snap, rep):
+    """Drop vertices within snap of the straight line between their neighbours that no other
+    cell uses (a vertex that another cell uses is where a shared edge ends: kept)."""
+    cells_per_point = np.bincount(_members(ptr, vid, npt) % npt, minlength=npt)
+    removed, touched = 0, set()
+    for _ in range(64):
+        prv, nxt = _prev(ptr), _next(ptr)
+        a, b, c = local[vid[prv]], local[vid], local[vid[nxt]]
+        chord = c - a
+        l2 = np.einsum("ij,ij->i", chord, chord)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            t = np.einsum("ij,ij->i", b - a, chord) / l2
+            dist = np.abs(chord[:, 0] * (b - a)[:, 1] - chord[:, 1] * (b - a)[:, 0]) / np.sqrt(l2)
+        cell = _cell_of(ptr)
+        flag = ((cells_per_point[vid] == 1) & (l2 > 0) & (t > 0) & (t < 1) & (dist <= snap)
+                & (np.diff(ptr)[cell] > 3))
+        flag &= ~flag[prv]  # never two neighbours at once
+        if not flag.any():
+            break
+        removed += int(flag.sum())
+        touched.update(cell[flag].tolist())
+        ptr, vid = _keep_slots(ptr, vid, ~flag)
+    if removed:
+        rep.warn(f"removed {removed} collinear vertices (on the straight line between their neighbours) in "
+                 f"{len(touched)} cells")
+    return ptr, vid
+
+
+def _crossings(ptr, vid, local, cells, snap):
+    """For rings ``cells``: {cell: (edge k, edge l, point, strict)} of the first pair of
+    non-adjacent edges that cross (strict: each passes the other by more than snap) or touch."""
+    out = {}
+    m = int(np.diff(ptr)[cells].max())
+    idx = _padded(ptr, cells, m)
+    nxt = _next(ptr)
+    p, q = local[vid[idx]], local[vid[nxt[idx]]]  # (k, m, 2) edge ends
+    cnt = np.diff(ptr)[cells]
+    k, l = np.triu_indices(m, 2)
+    valid = (l[None, :] < cnt[:, None]) & ~((k[None, :] == 0) & (l[None, :] == cnt[:, None] - 1))
+
+    def orient(a, b, c):
+        return (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0])
+
+    a, b, c, d = p[:, k], q[:, k], p[:, l], q[:, l]
+    o1, o2, o3, o4 = orient(a, b, c), orient(a, b, d), orient(c, d, a), orient(c, d, b)
+    lab, lcd = np.hypot(*np.moveaxis(b - a, -1, 0)), np.hypot(*np.moveaxis(d - c, -1, 0))
+    touch = valid & (o1 * o2 <= 0) & (o3 * o4 <= 0)
+    boxes_meet = (np.minimum(np.maximum(a, b), np.maximum(c, d))
+                  >= np.maximum(np.minimum(a, b), np.minimum(c, d))).all(axis=-1)
+    touch &= boxes_meet | ~((o1 == 0) & (o2 == 0))  # collinear edges touch only where they overlap
+    strict = (touch & (np.minimum(np.abs(o1), np.abs(o2)) > snap * lab)
+              & (np.minimum(np.abs(o3), np.abs(o4)) > snap * lcd))
+    for r in np.nonzero(touch.any(axis=1))[0]:
+        j = int(np.argmax(strict[r])) if strict[r].any() else int(np.argmax(touch[r]))
+        den = o1[r, j] - o2[r, j]
+        s = o1[r, j] / den if den != 0 else 0.0
+        out[int(cells[r])] = (int(k[j]), int(l[j]), c[r, j] + s * (d[r, j] - c[r, j]), bool(strict[r, j]))
+    return out
+
+
+def _classify(ptr, vid, local, cid, snap, h, rep):
+    """Refuse degenerate, self-intersecting, non-convex and too-many-vertex cells."""
+    prv, nxt = _prev(ptr), _next(ptr)
+    a, b, c = local[vid[prv]], local[vid], local[vid[nxt]]
+    e1, e2 = b - a, c - b
+    cross = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    dot = np.einsum("ij,ij->i", e1, e2)
+    l1, l2 = np.hypot(*e1.T), np.hypot(*e2.T)
+    chord = np.hypot(*(c - a).T)
+    # a spike thinner than snap (a merely short edge, below snap, is no spike)
+    fold = (dot < 0) & (np.abs(cross) <= snap * np.maximum(l1, l2)) & (np.minimum(l1, l2) > snap)
+    depth = np.where(fold, 0.0, -cross / np.maximum(chord, 1e-300))
+    reflex = ~fold & (depth > snap)
+    cell = _cell_of(ptr)
+    n = len(ptr) - 1
+    turning = np.bincount(cell, np.arctan2(cross, dot), minlength=n)
+    area = _areas(ptr, vid, local)
+    counts = np.diff(ptr)
+    repeated = np.bincount(_members(ptr, vid, len(local)) // len(local), minlength=n) < counts
+    has_fold = np.bincount(cell, fold, minlength=n) > 0
+    has_reflex = np.bincount(cell, reflex, minlength=n) > 0
+    winding = np.abs(turning - 2 * np.pi) > 1e-6
+    perim = np.bincount(cell, l2, minlength=n)
+    tiny = 2.0 * area <= snap * perim  # no area, or thinner than snap
+    suspect = np.nonzero(tiny | has_fold | has_reflex | winding | repeated)[0]
+    crossing = {}
+    for chunk in _chunks(suspect, counts[suspect], lambda m: m * m):
+        crossing.update(_crossings(ptr, vid, local, chunk, snap))
+    keep = np.ones(n, dtype=bool)
+    keep[suspect] = False
+    for i in suspect:
+        name, ring = rep.cell(cid[i]), slice(ptr[i], ptr[i + 1])
+        k, l, x, strict = crossing.get(i, (0, 0, None, False))
+        if strict:
+            rep.refuse("self-intersecting cells", cid[i],
+                       f"{name} intersects itself (its edges {k} and {l} cross at {_xy(x + rep.origin)})")
+        elif tiny[i]:
+            rep.refuse("degenerate cells", cid[i], f"{name} is degenerate (area {area[i]:.3g}: its vertices lie "
+                       "on one line, within the snap tolerance)")
+        elif repeated[i]:
+            u, cnt = np.unique(vid[ring], return_counts=True)
+            rep.refuse("self-intersecting cells", cid[i],
+                       f"{name} touches itself at {_xy(local[u[cnt > 1][0]] + rep.origin)} (a vertex used twice)")
+        elif has_fold[i]:
+            j = ptr[i] + int(np.argmax(fold[ring]))
+            rep.refuse("self-intersecting cells", cid[i],
+                       f"{name} folds back on itself at {_xy(local[vid[j]] + rep.origin)}")
+        elif x is not None:
+            rep.refuse("self-intersecting cells", cid[i],
+                       f"{name} touches itself (its edges {k} and {l} meet at {_xy(x + rep.origin)})")
+        elif has_reflex[i]:
+            j = ptr[i] + int(np.argmax(np.where(reflex[ring], depth[ring], -np.inf)))
+            rep.refuse("non-convex cells", cid[i],
+                       f"{name} is not convex (reflex vertex at {_xy(local[vid[j]] + rep.origin)}, "
+                       f"{depth[j] / h:.2g} of the block size inside the line of its neighbours): pdem's blocks "
+                       "are convex; split it into convex cells in the mesh")
+        else:  # only the winding is wrong
+            rep.refuse("self-intersecting cells", cid[i], f"{name} is not a simple polygon (its boundary "
+                       f"winds {turning[i] / (2 * np.pi):.3g} times around it)")
+    many = keep & (counts > MAX_VERTICES)
+    for i in np.nonzero(many)[0]:
+        rep.refuse("cells with too many vertices", cid[i], f"{rep.cell(cid[i])} has {counts[i]} vertices; a block "
+                   f"may have at most {MAX_VERTICES} (simplify its outline or split it)")
+    return keep & ~many
+
+
+def _opposite_neighbours(ptr, vid, npt):
+    """Keys i * n + j (i < j, sorted) of the rings that share an edge run in opposite
+    directions: two convex cells on the two sides of their common edge cannot overlap."""
+    n = len(ptr) - 1
+    nxt = vid[_next(ptr)]
+    fwd = vid * npt + nxt
+    order = np.argsort(fwd, kind="stable")
+    sf = fwd[order]
+    rev = nxt * npt + vid
+    at = np.minimum(np.searchsorted(sf, rev), len(sf) - 1)
+    hit = sf[at] == rev
+    cell = _cell_of(ptr)
+    i, j = cell[hit], cell[order[at[hit]]]
+    return _unique(np.minimum(i, j) * n + np.maximum(i, j))
+
+
+def _overlaps(ptr, vid, local, cid, npt, snap, h, rep):
+    """Refuse pairs of (convex) cells that overlap by more than snap: separating-axis depth,
+    over the pairs whose bounding boxes overlap and that are not plain neighbours."""
+    n = len(ptr) - 1
+    if n < 2:
+        return
+    p = local[vid]
+    lo = np.stack([np.minimum.reduceat(p[:, k], ptr[:-1]) for k in (0, 1)], axis=1) + snap
+    hi = np.stack([np.maximum.reduceat(p[:, k], ptr[:-1]) for k in (0, 1)], axis=1) - snap
+    pairs = _box_pairs(lo, hi)
+    if len(pairs):
+        plain = _opposite_neighbours(ptr, vid, npt)
+        key = pairs[:, 0] * n + pairs[:, 1]
+        at = np.minimum(np.searchsorted(plain, key), max(len(plain) - 1, 0))
+        pairs = pairs[~((plain[at] == key) if len(plain) else np.zeros(len(key), dtype=bool))]
+    if len(pairs) == 0:
+        return
+    e = p[_next(ptr)] - p
+    nrm = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.hypot(*e.T)[:, None]  # outward (CCW)
+    off = np.einsum("ij,ij->i", nrm, p)
+    counts = np.diff(ptr)
+    size = np.maximum(counts[pairs[:, 0]], counts[pairs[:, 1]])
+    depth = np.empty(len(pairs))
+    for chunk in _chunks(np.arange(len(pairs)), size, lambda m: 2 * m * m):
+        m = int(size[chunk].max())
+        seps = []
+        for a, b in ((0, 1), (1, 0)):
+            ia, ib = _padded(ptr, pairs[chunk, a], m), _padded(ptr, pairs[chunk, b], m)
+            s = np.einsum("pkd,pld->pkl", nrm[ia], p[ib]) - off[ia][:, :, None]
+            seps.append(s.min(axis=2).max(axis=1))
+        depth[chunk] = -np.maximum(seps[0], seps[1])
+    for k in np.nonzero(depth > snap)[0]:
+        i, j = sorted((int(cid[pairs[k, 0]]), int(cid[pairs[k, 1]])), key=lambda c: rep.ids[c])
+        rep.refuse("overlapping pairs", i, f"cells {rep.ids[i]} and {rep.ids[j]} overlap (by {depth[k]:.3g}, "
+                   f"{depth[k] / h:.2g} of the block size)")
+
+
+def _gaps(ptr, vid, local, cid, npt, snap, tol, gap, rep):
+    """Refuse facing edges of two cells that nearly coincide (gap between snap and gap * h)
+    but share no points: a mesh whose neighbours were meant to touch."""
+    free = np.nonzero(_unshared(ptr, vid, npt))[0]
+    if len(free) < 2:
+        return
+    cell = _cell_of(ptr)[free]
+    size = np.sqrt(np.maximum(_areas(ptr, vid, local), 0.0))[cell]
+    pa, pb = local[vid[free]], local[vid[_next(ptr)[free]]]
+    reach = (gap * size)[:, None]
+    pairs = _box_pairs(np.minimum(pa, pb) - reach, np.maximum(pa, pb) + reach)
+    pairs = pairs[cell[pairs[:, 0]] != cell[pairs[:, 1]]]
+    if len(pairs) == 0:
+        return
+    e, f = pairs[:, 0], pairs[:, 1]
+    le, lf = np.hypot(*(pb - pa)[e].T), np.hypot(*(pb - pa)[f].T)
+    u = (pb - pa)[e] / le[:, None]
+    uf = (pb - pa)[f] / lf[:, None]
+    facing = np.einsum("ij,ij->i", u, uf) < -0.98  # anti-parallel: both rings are CCW
+    nrm = np.stack([u[:, 1], -u[:, 0]], axis=1)  # outward normal of edge e
+    t0, t1 = [np.einsum("ij,ij->i", q - pa[e], u) for q in (pa[f], pb[f])]
+    s0, s1 = [np.einsum("ij,ij->i", q - pa[e], nrm) for q in (pa[f], pb[f])]
+    lo_t, hi_t = np.maximum(np.minimum(t0, t1), 0.0), np.minimum(np.maximum(t0, t1), le)
+    overlap = hi_t - lo_t
+    with np.errstate(invalid="ignore", divide="ignore"):
+        slope = (s1 - s0) / (t1 - t0)
+        d_lo, d_hi = s0 + slope * (lo_t - t0), s0 + slope * (hi_t - t0)
+    far, near = np.maximum(d_lo, d_hi), np.minimum(d_lo, d_hi)
+    limit = gap * np.minimum(size[e], size[f])
+    bad = (facing & (overlap > np.maximum(snap, 0.1 * np.minimum(le, lf))) & (near > -snap) & (far > snap)
+           & (far <= limit))
+    if not bad.any():
+        return
+    ci, cj = cid[cell[e[bad]]], cid[cell[f[bad]]]
+    width, block = far[bad], np.minimum(size[e], size[f])[bad]
+    a = np.minimum(rep.ids[ci], rep.ids[cj])
+    b = np.maximum(rep.ids[ci], rep.ids[cj])
+    order = np.lexsort((-width, b, a))
+    first = order[np.r_[True, (a[order][1:] != a[order][:-1]) | (b[order][1:] != b[order][:-1])]]
+    for k in first:
+        c = ci[k] if rep.ids[ci[k]] == a[k] else cj[k]
+        rep.refuse("gaps", c, f"cells {a[k]} and {b[k]} nearly share an edge but leave a gap of {width[k]:.3g} "
+                   f"({width[k] / block[k]:.2g} of the block size; snapped only below {tol:g}, and a free surface from "
+                   f"{gap:g}): close it in the mesh, or open it wider if the cells are meant to be apart")
+
+
+def _small_cells(ptr, vid, local, cid, small, rep):
+    """Warn about (or refuse) cells small or thin enough to shorten the stable time step.
+
+    The step of a block scales with its mass over its spring stiffness, m / k ~ A / (P / r)
+    ~ r^2 with r = 2 A / P (the in-radius of a regular cell), so a cell shortens it by about
+    median(r) / r.
+    """
+    if len(cid) == 0:
+        return
+    area = _areas(ptr, vid, local)
+    e = local[vid[_next(ptr)]] - local[vid]
+    perim = np.bincount(_cell_of(ptr), np.hypot(*e.T), minlength=len(area))
+    r = 2.0 * area / perim
+    shrink = np.median(r) / r
+    ratio = area / np.median(area)
+    refused = shrink > MAX_DT_SHRINK
+    for i in np.nonzero(refused)[0]:
+        rep.refuse("cells too small for the time step", cid[i],
+                   f"{rep.cell(cid[i])} is too small for the time step (area {ratio[i]:.2g} of the median; the "
+                   f"stable time step would shrink about {shrink[i]:.3g}x): merge it into a neighbour")
+    warn = np.nonzero(~refused & ((ratio < small) | (shrink > 1.0 / math.sqrt(small))))[0]
+    if len(warn):
+        worst = warn[np.argsort(-shrink[warn], kind="stable")][:5]
+        listed = ", ".join(f"{rep.cell(cid[i])} (area {ratio[i]:.2g} of the median, about {shrink[i]:.3g}x)"
+                           for i in worst)
+        more = f" and {len(warn) - len(worst)} more" if len(warn) > len(worst) else ""
+        rep.warn(f"{len(warn)} cells are small or thin and shorten the stable time step by the factor shown: "
+                 f"{listed}{more}")

@@ -1,0 +1,63 @@
+"""Weak scaling study: a fixed number of blocks per rank, several rank counts, repeated runs.
+
+    python -m scaling.weak --per-rank 50000 --ranks 1 2 --repeats 3 [--regime bonded]
+    python -m scaling.weak --sizes 25000 50000 --ranks 1 2
+
+The point at P ranks is a specimen of P x --per-rank blocks, run as a separate
+`mpirun -n P python -m scaling.steps` process (median time per step over its timed
+chunks); the study takes the median over --repeats processes, the rank counts
+interleaved (repeat 1 at every P, then repeat 2, ...). The specimen keeps the paper
+prism's block size and proportions (height = 2 x width) at every size, so a strip grows
+wider with P (its halo grows as sqrt(P)): the figure includes that growth, as for a user
+who runs a bigger prism on more ranks.
+
+Writes scaling/results/weak-<regime>-<per-rank>.csv, .json and .png: time per step (and its
+range), block-steps per second per rank, the weak-scaling efficiency t1 / tP (1 is
+perfect), the ghost-exchange share of the step and the halo bytes per step. ``--sizes``
+runs one study per per-rank load. Set MPIRUN to choose the launcher.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+from .study import RESULTS, report, run_point, summarise, write_results
+
+
+def study(per_rank: int, ranks: list[int], regime: str, repeats: int, steps: int, chunks: int) -> list[dict]:
+    """Run and write one weak-scaling study; returns its rows (one per rank count)."""
+    raw = {n: [] for n in ranks}
+    for _ in range(repeats):  # rank counts interleaved: a shared machine's load drifts alike for all
+        for n in ranks:
+            raw[n].append(run_point(per_rank * n, n, regime, steps, chunks))
+    rows = [summarise(raw[n]) for n in ranks]
+    t1 = next((r["time_per_step_s"] for r in rows if r["ranks"] == 1), None)
+    for r in rows:
+        r["efficiency"] = t1 / r["time_per_step_s"] if t1 else None
+        print(report(r), flush=True)
+    meta = {"kind": "weak", "regime": regime, "blocks_per_rank": per_rank, "ranks": ranks, "repeats": repeats,
+            "steps": steps, "chunks": chunks, "efficiency": "t1 / tP at fixed blocks per rank",
+            "specimen": "paper prism block size, height = 2 x width, P x blocks_per_rank blocks"}
+    write_results(os.path.join(RESULTS, f"weak-{regime}-{per_rank}"), rows, raw, meta,
+                  f"weak scaling, {regime}, {per_rank:,} blocks per rank")
+    return rows
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    size = p.add_mutually_exclusive_group()
+    size.add_argument("--per-rank", type=int, default=50000, help="blocks per rank")
+    size.add_argument("--sizes", type=int, nargs="+", help="several per-rank loads, one study each [blocks]")
+    p.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--regime", choices=("bonded", "contact"), default="bonded")
+    p.add_argument("--steps", type=int, default=100, help="steps per timed chunk")
+    p.add_argument("--chunks", type=int, default=5, help="timed chunks per process (their median is the point)")
+    a = p.parse_args(argv)
+    for per_rank in a.sizes or [a.per_rank]:
+        study(per_rank, a.ranks, a.regime, a.repeats, a.steps, a.chunks)
+
+
+if __name__ == "__main__":
+    main()

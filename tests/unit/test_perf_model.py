@@ -1,0 +1,36 @@
+"""The performance model of scaling/model.py: exact at its calibration point, halo bytes as
+pdem counts them, efficiency falling with the rank count, the halo limit on strips."""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import pytest
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
+from scaling import model  # noqa: E402
+
+# a one-rank point as scaling.steps prints it (50,000 blocks, bonded)
+POINT = {"blocks": 50000, "ranks": 1, "regime": "bonded", "time_per_step_s": 0.0125,
+         "phases_per_rank_s": [{"ghosts": 5e-6, "interfaces": 0.0085, "contacts": 0.0009, "integration": 0.003}]}
+
+
+def test_reproduces_its_calibration_point():
+    cal = model.calibrate(POINT)
+    assert model.predict(50000, 1, cal)["time_per_step_s"] == pytest.approx(0.0125, rel=1e-12)
+
+
+def test_halo_bytes_match_the_measured_two_rank_run():
+    # scaling/results/strong-bonded-100000.json: 81,360 B per step at P = 2
+    r = model.predict(100000, 2, model.calibrate(POINT))
+    assert r["halo_bytes_per_step"] == pytest.approx(81360, rel=0.1)
+
+
+def test_efficiency_falls_with_ranks_and_strips_stop_at_the_halo():
+    cal = model.calibrate(POINT)
+    curve = model.efficiency_curve(1e6, cal, {"alpha": 2e-6, "beta": 10e9, "call": 3e-6})
+    eff = [e for p, e, _ in curve if p > 1]
+    assert all(a > b for a, b in zip(eff, eff[1:]))
+    pmax = model.max_ranks(1e6)
+    assert model.predict(1e6, pmax, cal)["feasible"] and not model.predict(1e6, pmax + 1, cal)["feasible"]
