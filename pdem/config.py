@@ -88,6 +88,13 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
         Key("ramp_time", "float", 2e-4, "s", "the platen speed ramps up linearly over this time", lo=0.0),
         Key("max_strain", "float", 0.01, "-", "stop when the nominal strain reaches this value", lo=0.0, lo_open=True),
         Key("stop_fraction", "float", 0.2, "-", "after the peak, stop when the stress falls below this fraction of the peak (0 disables)", lo=0.0, hi=1.0, hi_open=True),
+        Key("control", "str", "constant", "-", "platen speed: constant (strain_rate or platen_velocity, after the ramp), or adaptive: after the ramp, every control_every steps the speed is multiplied by sqrt(target_ratio / R), R = kinetic / elastic energy, bounded by speed_growth and speed_cut and kept in [min_speed, max_speed] (docs/model.md, 'Speed control')", choices=("constant", "adaptive")),
+        Key("target_ratio", "float", 1e-3, "-", "adaptive control: the kinetic-to-elastic energy ratio R the controller holds", lo=0.0, lo_open=True, hi=1.0),
+        Key("control_every", "int", 50, "steps", "adaptive control: steps between speed updates", lo=1),
+        Key("speed_growth", "float", 1.1, "-", "adaptive control: largest speed factor per update", lo=1.0, lo_open=True),
+        Key("speed_cut", "float", 0.5, "-", "adaptive control: smallest speed factor per update", lo=0.0, hi=1.0, lo_open=True, hi_open=True),
+        Key("min_speed", "float", 0.0, "m/s", "adaptive control: lowest relative platen speed (0: the constant protocol's speed, strain_rate*height or platen_velocity)", lo=0.0),
+        Key("max_speed", "float", 0.0, "m/s", "adaptive control: highest relative platen speed (0: 20 times the constant protocol's speed)", lo=0.0),
     ),
     "solver": (
         Key("damping", "float-or-auto", "auto", "1/s", "mass-proportional damping alpha (C = alpha M, D = alpha I); 'auto' = 2 damping_ratio omega_1 with omega_1 = pi c / (2 height)", lo=0.0),

@@ -33,7 +33,7 @@ HISTORY_FIELDS = (
     "step", "time", "platen_displacement", "strain", "stress", "force_top", "force_bottom", "shear_top",
     "shear_bottom", "kinetic_energy", "elastic_energy", "dissipated_energy", "damping_energy",
     "fracture_energy", "contact_energy", "platen_work", "gravity_work", "energy_error", "failed_springs",
-    "cracked_interfaces", "contacts",
+    "cracked_interfaces", "contacts", "platen_speed", "kinetic_ratio",
 )
 EVENT_KEYS = ("step", "time", "interface", "spring", "x", "y", "mode", "kind")
 EVENT_TYPES = {"step": np.int64, "time": np.float64, "interface": np.int64, "spring": np.int64,
@@ -74,6 +74,7 @@ class Simulation:
         self.peak_stress = 0.0
         self.strain_at_peak = 0.0
         self.step_at_peak = 0
+        self.control_speed = self.initial_control_speed()  # the controller's state (docs/model.md, Platens)
         self.history_fields = HISTORY_FIELDS + group_history_fields(job.groups)
         self.history = {key: [] for key in self.history_fields}
         self.events = {key: [] for key in EVENT_KEYS}
@@ -108,7 +109,16 @@ class Simulation:
         for key in ("time", "peak_stress", "strain_at_peak", "next_frame_strain"):
             setattr(self, key, float(a[key]))
         self.e0 = float(a["e0"]) if a.get("e0_set") else None
-        self.history = {key: list(ck["history"].get(key, [])) for key in self.history_fields}
+        # a checkpoint from before adaptive control ran at the constant speed
+        self.control_speed = float(a.get("control_speed", self.model.platen_speed))
+        hist = dict(ck["history"])
+        if "kinetic_ratio" not in hist and "kinetic_energy" in hist:
+            ke, el = np.asarray(hist["kinetic_energy"]), np.asarray(hist["elastic_energy"])
+            hist["kinetic_ratio"] = np.where(el > 0, ke / np.where(el > 0, el, 1.0), 0.0)
+        if "platen_speed" not in hist and "time" in hist:
+            hist["platen_speed"] = [self.platen_speed_at(float(t)) if m.platens.active else 0.0
+                                    for t in hist["time"]]
+        self.history = {key: list(hist.get(key, [])) for key in self.history_fields}
         if self.rank == 0:
             self.events = {key: list(ck["events"].get(key, [])) for key in EVENT_KEYS}
         c = ck["contacts"]
@@ -300,11 +310,49 @@ class Simulation:
 
 
     # ----------------------------------------------------------------- loading
+    def initial_control_speed(self) -> float:
+        """The speed the ramp leads to: the constant protocol's, within [min_speed, max_speed] (adaptive)."""
+        base = self.model.platen_speed
+        if self.job.loading.control != "adaptive":
+            return base
+        lo, hi = self.speed_bounds()
+        return min(max(base, lo), hi)
+
+    def speed_bounds(self) -> tuple:
+        """(min_speed, max_speed) of adaptive control [m/s]; 0 in the job: the constant speed, 20 times it."""
+        load, base = self.job.loading, self.model.platen_speed
+        return (load.min_speed if load.min_speed > 0 else base, load.max_speed if load.max_speed > 0 else 20.0 * base)
+
     def platen_speed_at(self, t: float) -> float:
-        m = self.model
+        """Relative platen speed at time t [m/s]: the controller's speed, ramped up over ramp_time."""
         ramp = self.job.loading.ramp_time
-        s = m.platen_speed * (min(1.0, t / ramp) if ramp > 0 else 1.0)
+        s = self.control_speed * (min(1.0, t / ramp) if ramp > 0 else 1.0)
         return s
+
+    def control(self, ke: float, e_el: float):
+        """Adaptive control, at every control_every steps after the ramp: multiply the platen speed by
+        sqrt(target_ratio / R), R = ke / e_el, bounded to [speed_cut, speed_growth] and the speed to
+        [min_speed, max_speed]. Only the velocity changes (the platens' levels are integrated from it),
+        and it depends only on globally reduced (exact) sums, so every rank takes the same value."""
+        load = self.job.loading
+        if load.control != "adaptive" or not self.model.platens.active or self.time < load.ramp_time:
+            return
+        if e_el <= 0.0:
+            return
+        ratio = ke / e_el
+        factor = math.sqrt(load.target_ratio / ratio) if ratio > 0 else load.speed_growth
+        factor = min(load.speed_growth, max(load.speed_cut, factor))
+        lo, hi = self.speed_bounds()
+        self.control_speed = min(hi, max(lo, self.control_speed * factor))
+
+    def control_energies(self) -> tuple:
+        """(kinetic, elastic) energy for the controller between history samples (collective; the
+        same exact sums as `sample` takes)."""
+        b = self.model.blocks
+        no = b.n_owned
+        kinetic_energy(no, b.mass, b.inertia, b.velocity, b.angular_velocity, self.ke)
+        ke, e_el = exact_sums(self.comm, [self.ke[:no], self.pair_energy[self.canonical]])
+        return ke, e_el
 
     def platen_velocities(self, t: float) -> np.ndarray:
         """Vertical velocities of (bottom, top) at time t [m/s]."""
@@ -319,7 +367,10 @@ class Simulation:
         timers = self.timers
         mat, con = job.material, job.contact
         t_now = self.time
-        v_prev = self.platen_velocities(t_now - 0.5 * dt) if t_now > 0 else np.zeros(2)
+        if job.loading.control == "adaptive":  # the speed may have changed since the last half step
+            v_prev = pl.velocity.copy() if t_now > 0 else np.zeros(2)
+        else:
+            v_prev = self.platen_velocities(t_now - 0.5 * dt) if t_now > 0 else np.zeros(2)
         v_next = self.platen_velocities(t_now + 0.5 * dt)
         vmid = 0.5 * (v_prev + v_next)
         th, lu = job.specimen.thickness, (con.a1, con.a2, con.reference_length, con.unloading_factor)
@@ -535,7 +586,8 @@ class Simulation:
                     dissipated_energy=dissipated, damping_energy=e_damp, fracture_energy=e_frac,
                     contact_energy=contact_energy, platen_work=platen_work, gravity_work=w_g,
                     energy_error=err, failed_springs=nfail, cracked_interfaces=ncrack,
-                    contacts=ntouch, **extra)
+                    contacts=ntouch, platen_speed=self.platen_speed_at(self.time) if pl.active else 0.0,
+                    kinetic_ratio=ke / e_el if e_el > 0 else 0.0, **extra)
 
     def group_columns(self) -> list:
         """Per-block columns of the group sums, for `exact_sums`: the work of the conditions, then per
@@ -576,10 +628,21 @@ class Simulation:
             if self.writer:
                 self.writer.resume(self)
         last_ckpt_step, last_ckpt_wall = self.step_count, t_start
+        adaptive = job.loading.control == "adaptive"
+        every = job.loading.control_every
         while True:
             self.step()
-            if self.step_count % out.history_every == 0 or self.step_count >= sol.max_steps:
-                s = self.sample()
+            sampled = self.step_count % out.history_every == 0 or self.step_count >= sol.max_steps
+            if adaptive and self.step_count % every == 0:
+                # the history row keeps the speed that led to it; the new speed acts from the next step
+                if sampled:
+                    s = self.sample()
+                    self.control(s["kinetic_energy"], s["elastic_energy"])
+                else:
+                    self.control(*self.control_energies())
+            if sampled:
+                if not (adaptive and self.step_count % every == 0):
+                    s = self.sample()
                 self.sampled(history, s)
                 t0 = time.perf_counter()
                 if self.writer and out.frames:

@@ -19,7 +19,7 @@ import numpy as np
 
 from .errors import InputError
 from .specimen.interfaces import block_pair_geometry, platen_geometry
-from .specimen.tessellation import contact_shape
+from .specimen.tessellation import contact_shapes
 
 # interface states (field `mode`, also written to frames)
 INTACT, DAMAGED, CRACKED_TENSION, CRACKED_SHEAR = 0, 1, 2, 3
@@ -116,12 +116,8 @@ def build_blocks(asm, job) -> Blocks:
     rho = job.material.density
     n = asm.n_cells
     # the contact shape is the cell, or its convex hull where the cell is not convex
-    shapes = [contact_shape(asm.polygon(i)) - asm.centroid[i] for i in range(n)]
-    counts = np.array([len(p) for p in shapes], dtype=np.int64)
-    owner = np.repeat(np.arange(n), counts)
-    shape_xy = np.vstack(shapes) if n else np.zeros((0, 2))
-    shape_ptr = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(counts, out=shape_ptr[1:])
+    shape_ptr, shape_xy = contact_shapes(asm.vert_ptr, asm.verts, asm.centroid)
+    owner = np.repeat(np.arange(n), np.diff(shape_ptr))
     radius = np.zeros(n)
     np.maximum.at(radius, owner, np.hypot(shape_xy[:, 0], shape_xy[:, 1]))
     return Blocks(

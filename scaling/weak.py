@@ -25,19 +25,22 @@ import os
 from .study import RESULTS, report, run_point, summarise, write_results
 
 
-def study(per_rank: int, ranks: list[int], regime: str, repeats: int, steps: int, chunks: int) -> list[dict]:
+def study(per_rank: int, ranks: list[int], regime: str, repeats: int, steps: int, chunks: int,
+          max_load: float | None = None) -> list[dict]:
     """Run and write one weak-scaling study; returns its rows (one per rank count)."""
     raw = {n: [] for n in ranks}
     for _ in range(repeats):  # rank counts interleaved: a shared machine's load drifts alike for all
         for n in ranks:
-            raw[n].append(run_point(per_rank * n, n, regime, steps, chunks))
+            raw[n].append(run_point(per_rank * n, n, regime, steps, chunks, max_load))
     rows = [summarise(raw[n]) for n in ranks]
-    t1 = next((r["time_per_step_s"] for r in rows if r["ranks"] == 1), None)
+    one = next((r for r in rows if r["ranks"] == 1), None)
     for r in rows:
-        r["efficiency"] = t1 / r["time_per_step_s"] if t1 else None
+        r["efficiency"] = one["time_per_step_s"] / r["time_per_step_s"] if one else None
+        q1, q = (one or {}).get("time_per_step_quiet_s"), r["time_per_step_quiet_s"]
+        r["efficiency_quiet"] = q1 / q if q1 and q else None
         print(report(r), flush=True)
     meta = {"kind": "weak", "regime": regime, "blocks_per_rank": per_rank, "ranks": ranks, "repeats": repeats,
-            "steps": steps, "chunks": chunks, "efficiency": "t1 / tP at fixed blocks per rank",
+            "steps": steps, "chunks": chunks, "max_load": max_load, "efficiency": "t1 / tP at fixed blocks per rank",
             "specimen": "paper prism block size, height = 2 x width, P x blocks_per_rank blocks"}
     write_results(os.path.join(RESULTS, f"weak-{regime}-{per_rank}"), rows, raw, meta,
                   f"weak scaling, {regime}, {per_rank:,} blocks per rank")
@@ -53,10 +56,12 @@ def main(argv=None):
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--regime", choices=("bonded", "contact"), default="bonded")
     p.add_argument("--steps", type=int, default=100, help="steps per timed chunk")
+    p.add_argument("--max-load", type=float, default=None,
+                   help="before each point, wait until the 1-minute load average is below this (shared machines)")
     p.add_argument("--chunks", type=int, default=5, help="timed chunks per process (their median is the point)")
     a = p.parse_args(argv)
     for per_rank in a.sizes or [a.per_rank]:
-        study(per_rank, a.ranks, a.regime, a.repeats, a.steps, a.chunks)
+        study(per_rank, a.ranks, a.regime, a.repeats, a.steps, a.chunks, a.max_load)
 
 
 if __name__ == "__main__":

@@ -6,7 +6,8 @@ moment leaves the previous checkpoint readable, and a write that fails (disk ful
 OSError that removes the ``.part`` file and leaves the previous checkpoint as it was. It
 holds every persistent block and interface array (`state.BLOCK_ARRAYS`,
 `state.IFACE_ARRAYS`), the history of touching contacts, the platens, step, time, the
-run's peak so far, the history and the crack events, and the effective configuration.
+run's peak so far, the platen speed of adaptive control, the history and the crack events, and
+the effective configuration.
 The attribute ``sha256`` is a digest of all of that, made when it is written and checked
 when it is read: a checkpoint whose content does not match it (a corrupted file) is
 refused, as is one of another ``format`` or pdem version.
@@ -31,7 +32,10 @@ from ..state import BLOCK_ARRAYS, IFACE_ARRAYS, take_blocks, take_ifaces
 
 FORMAT = 2  # 2: with the sha256 digest of the content
 SCALARS = ("step_count", "time", "peak_stress", "strain_at_peak", "step_at_peak", "e0", "next_frame_strain",
-           "framed_first_crack", "framed_peak_step")
+           "framed_first_crack", "framed_peak_step", "control_speed")
+# scalars a checkpoint of the same format may lack (written before they existed): left out of
+# its digest, and restored with a default (`Simulation.restore`)
+OPTIONAL_SCALARS = ("control_speed",)
 SAME_SECTIONS = ("specimen", "material", "contact")
 GROUPS = ("blocks", "interfaces", "contacts", "platens", "history", "events")
 
@@ -121,6 +125,8 @@ def _digest(ck: dict) -> str:
     h = hashlib.sha256()
     attrs = ck["attrs"]
     for key in ("format", "pdem_version", "config", "n_ranks", "e0_set") + SCALARS:
+        if key in OPTIONAL_SCALARS and key not in attrs:
+            continue
         val = attrs.get(key)  # as written (Python values) or as read back (NumPy scalars)
         val = val if val is None or isinstance(val, str) else np.asarray(val).item()
         h.update(f"{key}={val!r};".encode())

@@ -81,12 +81,14 @@ class ResultsWriter:
     def _bounds(self, n):
         return even_bounds(n, self.size) if self.collective else root_bounds(n, self.size)
 
-    def _dataset(self, group, name, shape, dtype, resizable=False):
+    def _dataset(self, group, name, shape, dtype, chunk=0):
+        """Create ``group/name`` (on ranks with the file open); ``chunk`` > 0: resizable,
+        in chunks of that many rows."""
         if not self.io:
             return None
-        if resizable:
+        if chunk:
             return group.create_dataset(name, shape=shape, maxshape=(None,) + tuple(shape[1:]), dtype=dtype,
-                                        chunks=(4096,) + tuple(shape[1:]))
+                                        chunks=(chunk,) + tuple(shape[1:]))
         return group.create_dataset(name, shape=shape, dtype=dtype)
 
     def _write(self, ds, start, data):
@@ -174,10 +176,10 @@ class ResultsWriter:
             self._put(g, name, ilo, val, self.k)
         hist = h5.create_group("history") if self.io else None
         for key in sim.history_fields:
-            self._dataset(hist, key, (0,), np.float64, resizable=True)
+            self._dataset(hist, key, (0,), np.float64, chunk=1024)
         ev = h5.create_group("events") if self.io else None
         for key in EVENT_KEYS:
-            self._dataset(ev, key, (0,), EVENT_TYPES[key], resizable=True)
+            self._dataset(ev, key, (0,), EVENT_TYPES[key], chunk=4096)
         if self.io:
             h5.create_group("frames")
         x = h5.create_group("xdmf") if self.io else None

@@ -20,7 +20,8 @@ OPTIONS = dict(cache=True, nogil=True, fastmath=False, error_model="numpy", boun
 
 _PKG = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 _SOURCES = sorted(glob.glob(os.path.join(_PKG, "kernels", "*.py"))
-                  + [os.path.join(_PKG, "specimen", "seeds.py"), os.path.join(_PKG, "parallel", "reduce.py")])
+                  + [os.path.join(_PKG, "specimen", name) for name in ("seeds.py", "cells.py")]
+                  + [os.path.join(_PKG, "parallel", "reduce.py")])
 
 
 def _cache_dir() -> str:

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
+from .cells import PAIRWISE_MAX, cell_properties
 from .polygons import properties
 
 
@@ -32,10 +33,11 @@ class Assembly:
         n = self.n_cells
         if self.fixed is None:
             self.fixed = np.zeros(n, dtype=np.int8)
-        self.area = np.empty(n)
-        self.centroid = np.empty((n, 2))
-        self.polar_moment = np.empty(n)
-        for i in range(n):
+        self.area = np.zeros(n)
+        self.centroid = np.zeros((n, 2))
+        self.polar_moment = np.zeros(n)
+        cell_properties(self.vert_ptr, self.verts, self.area, self.centroid, self.polar_moment)
+        for i in np.nonzero((self.vertex_counts < 1) | (self.vertex_counts > PAIRWISE_MAX))[0]:
             a, c, j = properties(self.polygon(i))
             self.area[i], self.centroid[i], self.polar_moment[i] = a, c, j
         bad = np.nonzero(self.area <= 0)[0]
@@ -47,11 +49,17 @@ class Assembly:
         counts = np.array([len(p) for p in polys], dtype=np.int64)
         ptr = np.zeros(len(polys) + 1, dtype=np.int64)
         np.cumsum(counts, out=ptr[1:])
-        verts = np.vstack(polys).astype(np.float64)
+        return cls.from_csr(ptr, np.vstack(polys), pairs, edges, seeds, bounds, fixed)
+
+    @classmethod
+    def from_csr(cls, vert_ptr, verts, pairs, edges, seeds=None, bounds=None, fixed=None):
+        """The assembly of cells already in CSR form; pairs are sorted (i, then j)."""
+        verts = np.ascontiguousarray(verts, dtype=np.float64)
         if bounds is None:
             bounds = (*verts.min(axis=0), *verts.max(axis=0))
         order = np.lexsort((pairs[:, 1], pairs[:, 0])) if len(pairs) else np.zeros(0, dtype=np.int64)
-        return cls(ptr, verts, pairs[order], edges[order], tuple(float(b) for b in bounds), fixed, seeds)
+        return cls(np.ascontiguousarray(vert_ptr, dtype=np.int64), verts, pairs[order], edges[order],
+                   tuple(float(b) for b in bounds), fixed, seeds)
 
     @property
     def n_cells(self) -> int:
@@ -66,13 +74,10 @@ class Assembly:
 
     def boundary_edges(self, y: float, tol: float):
         """Cell edges lying on the line y = const: arrays (cell, P, Q)."""
-        cells, ps, qs = [], [], []
-        for i in range(self.n_cells):
-            p = self.polygon(i)
-            q = np.roll(p, -1, axis=0)
-            on = (np.abs(p[:, 1] - y) < tol) & (np.abs(q[:, 1] - y) < tol)
-            for k in np.nonzero(on)[0]:
-                cells.append(i)
-                ps.append(p[k])
-                qs.append(q[k])
-        return np.array(cells, dtype=np.int64), np.array(ps).reshape(-1, 2), np.array(qs).reshape(-1, 2)
+        counts = self.vertex_counts
+        owner = np.repeat(np.arange(self.n_cells, dtype=np.int64), counts)
+        nxt = np.arange(len(self.verts)) + 1
+        nxt[self.vert_ptr[1:][counts > 0] - 1] = self.vert_ptr[:-1][counts > 0]
+        p, q = self.verts, self.verts[nxt]
+        on = np.nonzero((np.abs(p[:, 1] - y) < tol) & (np.abs(q[:, 1] - y) < tol))[0]
+        return owner[on], p[on].reshape(-1, 2), q[on].reshape(-1, 2)

@@ -9,6 +9,7 @@ return an `Assembly` (cells in CSR form and the shared edge of every neighbourin
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -16,6 +17,7 @@ from scipy.spatial import Delaunay, Voronoi
 
 from ..errors import InputError
 from .assembly import Assembly
+from .cells import cells_convex, clip_clean_regions
 from .polygons import clean, convex_hull, is_convex, signed_area
 
 
@@ -42,32 +44,43 @@ def _mirrors(seeds: np.ndarray, width: float, height: float, band: float):
     return np.vstack(out)
 
 
-def voronoi(seeds: np.ndarray, width: float, height: float) -> Assembly:
+def voronoi_cells(seeds: np.ndarray, width: float, height: float):
+    """The Voronoi cells of the seeds clipped to [0, width] x [0, height], in CSR form.
+
+    Returns (vert_ptr (n+1,), verts (m, 2), pairs (k, 2) i < j, edges (k, 2, 2)), pairs in
+    Qhull's ridge order.
+    """
     n = len(seeds)
     spacing = math.sqrt(width * height / n)
     band = min(6.0 * spacing, max(width, height))
     pts = np.vstack([seeds, _mirrors(seeds, width, height, band)])
     vor = Voronoi(pts)
     tol = 1e-9 * spacing
-    polys = []
-    for i in range(n):
-        region = vor.regions[vor.point_region[i]]
-        if -1 in region or not region:
-            raise InputError(f"specimen: Voronoi cell of seed {i} is unbounded (seed outside the outline?)")
-        p = vor.vertices[region]
-        p = np.clip(p, [0.0, 0.0], [width, height])
-        polys.append(clean(p, tol))
-    pairs, edges = [], []
-    for (a, b), rv in zip(vor.ridge_points, vor.ridge_vertices):
-        if a < n and b < n and -1 not in rv:
-            pq = np.clip(vor.vertices[rv], [0.0, 0.0], [width, height])
-            if np.hypot(*(pq[1] - pq[0])) > 1e-6 * spacing:
-                i, j = (a, b) if a < b else (b, a)
-                pairs.append((i, j))
-                edges.append(pq)
-    return Assembly.from_polygons(polys, np.array(pairs, dtype=np.int64).reshape(-1, 2),
-                                  np.array(edges).reshape(-1, 2, 2), seeds=seeds,
-                                  bounds=(0.0, 0.0, width, height))
+    regions = vor.regions
+    region_ptr = np.zeros(len(regions) + 1, dtype=np.int64)
+    np.cumsum(np.fromiter(map(len, regions), dtype=np.int64, count=len(regions)), out=region_ptr[1:])
+    region_idx = np.fromiter(itertools.chain.from_iterable(regions), dtype=np.int64, count=int(region_ptr[-1]))
+    cell_region = np.ascontiguousarray(vor.point_region[:n], dtype=np.int64)
+    ptr = np.empty(n + 1, dtype=np.int64)
+    verts = np.empty((int(np.diff(region_ptr)[cell_region].sum()), 2))
+    bad = clip_clean_regions(vor.vertices, region_ptr, region_idx, cell_region, float(width), float(height), tol,
+                             ptr, verts)
+    if bad >= 0:
+        raise InputError(f"specimen: Voronoi cell of seed {bad} is unbounded (seed outside the outline?)")
+    verts = verts[:ptr[-1]].copy()
+    # shared edges: ridges between two seeds with both ends finite, clipped, not vanishing
+    ab = vor.ridge_points.astype(np.int64)
+    rv = np.array(vor.ridge_vertices, dtype=np.int64).reshape(-1, 2)
+    ok = (ab[:, 0] < n) & (ab[:, 1] < n) & (rv[:, 0] != -1) & (rv[:, 1] != -1)
+    pq = np.clip(vor.vertices[rv[ok]], [0.0, 0.0], [width, height])
+    keep = np.hypot(pq[:, 1, 0] - pq[:, 0, 0], pq[:, 1, 1] - pq[:, 0, 1]) > 1e-6 * spacing
+    pairs = np.sort(ab[ok][keep], axis=1)
+    return ptr, verts, pairs, pq[keep].reshape(-1, 2, 2)
+
+
+def voronoi(seeds: np.ndarray, width: float, height: float) -> Assembly:
+    ptr, verts, pairs, edges = voronoi_cells(seeds, width, height)
+    return Assembly.from_csr(ptr, verts, pairs, edges, seeds=seeds, bounds=(0.0, 0.0, width, height))
 
 
 def _boundary_points(width: float, height: float, spacing: float) -> np.ndarray:
@@ -152,5 +165,26 @@ def contact_shape(poly: np.ndarray) -> np.ndarray:
     """The convex polygon used for contact: the cell itself, or its hull when not convex."""
     return poly if is_convex(poly, 1e-12) else convex_hull(poly)
 
+
+
+def contact_shapes(vert_ptr: np.ndarray, verts: np.ndarray, centroid: np.ndarray):
+    """`contact_shape` of every cell less its centroid, in CSR form: (shape_ptr (n+1,), shape_xy (m, 2)) [m]."""
+    counts = np.diff(vert_ptr)
+    rel = verts - np.repeat(centroid, counts, axis=0)
+    convex = cells_convex(vert_ptr, verts, 1e-12)
+    if convex.all():
+        return vert_ptr.copy(), rel
+    pieces, start = [], 0
+    counts = counts.copy()
+    for i in np.nonzero(~convex)[0]:  # rare: a cell made non-convex by round-off
+        pieces.append(rel[vert_ptr[start]:vert_ptr[i]])
+        hull = (convex_hull(verts[vert_ptr[i]:vert_ptr[i + 1]]) - centroid[i]).reshape(-1, 2)
+        pieces.append(hull)
+        counts[i] = len(hull)
+        start = i + 1
+    pieces.append(rel[vert_ptr[start]:])
+    ptr = np.zeros(len(counts) + 1, dtype=np.int64)
+    np.cumsum(counts, out=ptr[1:])
+    return ptr, np.vstack(pieces)
 
 TESSELLATIONS = {"voronoi": voronoi, "delaunay-dual": delaunay_dual}
