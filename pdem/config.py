@@ -130,6 +130,8 @@ GROUP_KEYS: tuple[Key, ...] = (
     Key("region", "vec4", [], "m", "select the blocks whose centroid lies in [xmin, ymin, xmax, ymax]"),
     Key("near", "vec2", [], "m", "select the `count` blocks whose centroids are nearest to [x, y]"),
     Key("count", "int", 1, "-", "number of blocks selected by `near`", lo=1),
+    Key("cell_data", "str", "", "-", "select the blocks whose cell-data field of this name (in an imported specimen.file mesh) equals `value`"),
+    Key("value", "float", 1.0, "-", "the cell-data value that `cell_data` selects"),
     Key("fixed", "bool", False, "-", "condition: the blocks do not move"),
     Key("velocity", "vec2", [], "m/s", "condition: the blocks move rigidly at [vx, vy] (ramped up over loading.ramp_time), rotation held"),
     Key("force", "vec2", [], "N", "condition: a constant external force [fx, fy] on the group, spread over its blocks by mass"),
@@ -146,6 +148,8 @@ class Group:
     region: tuple = ()
     near: tuple = ()
     count: int = 1
+    cell_data: str = ""
+    value: float = 1.0
     fixed: bool = False
     velocity: tuple = ()
     force: tuple = ()
@@ -153,7 +157,9 @@ class Group:
 
     def as_dict(self) -> dict:
         d = {"name": self.name}
-        d.update({"region": self.region} if self.region else {"near": self.near, "count": self.count})
+        d.update({"region": self.region} if self.region else
+                 {"cell_data": self.cell_data, "value": self.value} if self.cell_data else
+                 {"near": self.near, "count": self.count})
         d.update({"fixed": True} if self.kind == "fixed" else {self.kind: getattr(self, self.kind)})
         if self.components != "xy":
             d["components"] = self.components
@@ -195,10 +201,17 @@ def _groups(raw, source: str, errors: list) -> tuple:
             errors.append(f"{at}.name = {name!r}: already the name of groups[{names[name]}]")
             ok = False
         names.setdefault(name, i)
-        selectors = [k for k in ("region", "near") if k in given]
+        selectors = [k for k in ("region", "near", "cell_data") if k in given]
         if len(selectors) != 1:
             errors.append(f"{at}: {'both ' + ' and '.join(selectors) if selectors else 'no selection'}; expected "
-                          "exactly one of region = [xmin, ymin, xmax, ymax] or near = [x, y] (with count = n)")
+                          "exactly one of region = [xmin, ymin, xmax, ymax], near = [x, y] (with count = n) or "
+                          "cell_data = \"field\" (with value = v)")
+            ok = False
+        if "value" in given and "cell_data" not in given:
+            errors.append(f"{at}.value = {_describe(given['value'])}: value goes with cell_data = \"field\"")
+            ok = False
+        if "cell_data" in vals and not vals["cell_data"]:
+            errors.append(f"{at}.cell_data = \"\": expected the name of a cell-data field of the mesh")
             ok = False
         if "count" in given and "near" not in given:
             errors.append(f"{at}.count = {_describe(given['count'])}: count goes with near = [x, y]")

@@ -46,8 +46,11 @@ def history_fields(groups) -> tuple:
     return tuple(cols)
 
 
-def select(group, centroid: np.ndarray) -> np.ndarray:
-    """Indices (sorted) of the blocks a group selects."""
+def select(group, centroid: np.ndarray, cell_data=None) -> np.ndarray:
+    """Indices (sorted) of the blocks a group selects (``cell_data``: the imported mesh's
+    per-cell fields, in block order)."""
+    if group.cell_data:
+        return np.nonzero(np.asarray(cell_data[group.cell_data]) == group.value)[0]
     if group.region:
         x0, y0, x1, y1 = group.region
         c = centroid
@@ -56,12 +59,21 @@ def select(group, centroid: np.ndarray) -> np.ndarray:
     return np.sort(np.argsort(d, kind="stable")[:group.count])
 
 
-def apply_groups(job, blocks) -> tuple:
-    """Set the group arrays of freshly built blocks (gid = index); returns the GroupInfo tuple."""
+def apply_groups(job, blocks, cell_data=None) -> tuple:
+    """Set the group arrays of freshly built blocks (gid = index); returns the GroupInfo tuple.
+
+    ``cell_data``: per-cell fields of an imported mesh (dict of (n,) arrays), for groups
+    that select by ``cell_data``."""
     info = []
     for i, g in enumerate(job.groups):
-        sel = select(g, blocks.position)
-        what = (f"region = {list(g.region)}" if g.region else f"near = {list(g.near)}")
+        if g.cell_data and g.cell_data not in (cell_data or {}):
+            have = ", ".join(sorted(cell_data or {})) or "none"
+            where = job.specimen.file or "the generated specimen (no specimen.file)"
+            raise InputError(f"{job.source}: groups[{i}].cell_data = {g.cell_data!r}: no such cell-data field in "
+                             f"{where} (fields: {have})")
+        sel = select(g, blocks.position, cell_data)
+        what = (f"region = {list(g.region)}" if g.region else
+                f"cell_data = {g.cell_data!r}, value = {g.value:g}" if g.cell_data else f"near = {list(g.near)}")
         if len(sel) == 0:
             x0, y0 = blocks.position.min(axis=0)
             x1, y1 = blocks.position.max(axis=0)

@@ -74,7 +74,7 @@ def build_model(job, assembly=None) -> Model:
                                  f"{'bottom' if k == BOTTOM else 'top'} face y = {level:g}")
             platen_edges.append((k, cells, p, q, outward))
     blocks = build_blocks(asm, job)
-    groups = apply_groups(job, blocks)
+    groups = apply_groups(job, blocks, getattr(asm, "cell_data", None))
     ifaces = build_interfaces(asm, job, platen_edges)
     friction = 0.0 if load.platens == "lubricated" else load.platen_friction
     platens = Platens(active=active, level0=np.array([y0, y1]), level=np.array([y0, y1]),

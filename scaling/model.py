@@ -34,17 +34,19 @@ import statistics
 RESULTS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scaling", "results")
 GHOST_BYTES = 9 * 8
 
-# Counts measured on generated paper-prism specimens of 2,000 to 100,000 blocks
-# (`python -m scaling.model --geometry 20000 100000`): pairs per block, pairs crossing a
-# cut per (W / s), ghost fill g, largest block radius and skin per s.
-GEOMETRY = {"ifaces_per_block": 2.98, "candidates_per_block": 0.45, "cross_ifaces": 2.1,
-            "cross_candidates": 0.42, "ghost_fill": 0.99, "rmax_over_s": 1.22, "skin_over_s": 0.1}
-# Per-ghost cost of pdem's numpy pack and unpack of the halo buffers, and of the
-# history allgather (bytes and unpickle + fsum time per rank's contribution), measured
-# on this machine (`python -m scaling.model --pack`).
-HOST = {"pack_s": 85e-9, "unpack_s": 70e-9, "sample_bytes": 1437, "sample_per_rank_s": 28e-6}
-# This machine's shared-memory MPI (`mpirun -n 2 python -m scaling.model --network`).
-LOCAL_NET = {"alpha": 1.0e-6, "beta": 5.0e9, "call": 3.0e-6}
+# Counts measured on generated paper-prism specimens of 5,000 to 1,000,000 blocks
+# (`python -m scaling.model --geometry 5000 20000 100000 1000000`): pairs per block, pairs
+# crossing a cut per (W / s), ghost fill g, and the largest block radius and the skin per
+# s. r_max / s was 1.00-1.22 without a trend in N; the model takes the largest seen.
+GEOMETRY = {"ifaces_per_block": 2.99, "candidates_per_block": 0.44, "cross_ifaces": 2.11,
+            "cross_candidates": 0.42, "ghost_fill": 1.0, "rmax_over_s": 1.22, "skin_over_s": 0.1}
+# pdem's numpy pack and unpack of the halo buffers per ghost, and the history allgather
+# (bytes, and unpickling + exact rounding per rank's contribution), measured on this
+# machine when quiet (`python -m scaling.model --pack`, medians of three runs).
+HOST = {"pack_s": 58e-9, "unpack_s": 46e-9, "sample_bytes": 1421, "sample_per_rank_s": 57e-6}
+# This machine's shared-memory Open MPI (`mpirun -n 2 python -m scaling.model --network`):
+# ping-pong latency, 4 MB bandwidth, and the rest of a 3-double MPI_Allreduce (3.5 us).
+LOCAL_NET = {"alpha": 0.7e-6, "beta": 3.0e9, "call": 2.8e-6}
 
 
 def calibrate(point: dict, regime: str = "bonded") -> dict:

@@ -49,6 +49,7 @@ def _cells(mesh, source):
     fixed_data = mesh.cell_data.get("fixed")
     id_data = mesh.cell_data.get("block_id")
     rings, file_ids, fixed, ids, others = [], [], [], [], {}
+    fields = {name: [] for name, d in mesh.cell_data.items() if name not in ("block_id", "fixed")}
     offset = 0
     for bi, block in enumerate(mesh.cells):
         data = np.asarray(block.data, dtype=np.int64)
@@ -62,6 +63,12 @@ def _cells(mesh, source):
             fixed.append(np.r_[fx, np.zeros(max(0, k - len(fx)))][:k])
             if id_data is not None:
                 ids.append(np.asarray(id_data[bi]).reshape(-1).astype(np.int64))
+            for name in list(fields):
+                col = np.asarray(mesh.cell_data[name][bi])
+                if col.ndim != 1 or col.dtype.kind not in "biuf":
+                    del fields[name]  # only scalar numeric fields can select a group
+                else:
+                    fields[name].append(col.astype(float))
             file_ids.append(offset + np.arange(k))
         offset += k
     if not rings:
@@ -69,12 +76,14 @@ def _cells(mesh, source):
         raise InputError(f"{source}: no triangle, quad or polygon cells in the mesh (it has {has})")
     fixed, file_ids = np.concatenate(fixed), np.concatenate(file_ids)
     ids = np.concatenate(ids) if ids else None
+    fields = {name: np.concatenate(cols) for name, cols in fields.items()}
     # cells in the order of their block_id cell data when the file has it (pdem's own exports)
     if ids is not None and np.array_equal(np.sort(ids), np.arange(len(rings))):
         order = np.argsort(ids, kind="stable")
         rings = [rings[i] for i in order]
         fixed, file_ids = fixed[order], file_ids[order]
-    return rings, file_ids, fixed.astype(np.int8)
+        fields = {name: col[order] for name, col in fields.items()}
+    return rings, file_ids, fixed.astype(np.int8), fields
 
 
 def assembly_from_mesh(mesh, source: str = "<mesh>") -> Assembly:
@@ -88,7 +97,7 @@ def assembly_from_mesh(mesh, source: str = "<mesh>") -> Assembly:
             raise InputError(f"{source}: the mesh is not flat (z from {z.min():g} to {z.max():g}); pdem is 2D: "
                              "give the cells in a plane z = const")
     pts = pts[:, :2]
-    rings, file_ids, fixed = _cells(mesh, source)
+    rings, file_ids, fixed, fields = _cells(mesh, source)
     allv = np.concatenate(rings)
     wrong = (allv < 0) | (allv >= len(pts))
     if wrong.any():
@@ -123,7 +132,10 @@ def assembly_from_mesh(mesh, source: str = "<mesh>") -> Assembly:
     i, j = np.minimum(cell[two], cell[two + 1]), np.maximum(cell[two], cell[two + 1])
     pairs = np.stack([i, j], axis=1)
     edges = np.stack([uniq[a[two]], uniq[b[two]]], axis=1)
-    return Assembly.from_polygons(polys, pairs.reshape(-1, 2), edges.reshape(-1, 2, 2), fixed=fixed)
+    asm = Assembly.from_polygons(polys, pairs.reshape(-1, 2), edges.reshape(-1, 2, 2), fixed=fixed)
+    # scalar numeric cell data, in block order ([[groups]] cell_data)
+    asm.cell_data = fields if all(len(c) == asm.n_cells for c in fields.values()) else {}
+    return asm
 
 
 def write_assembly(asm: Assembly, path: str):

@@ -131,3 +131,38 @@ def test_roller_holds_one_component_only():
     assert abs(s["energy_error"]) < 1e-9
     with pytest.raises(InputError, match=r"groups\[0\]\.components = 'y': goes with fixed or velocity"):
         job_with([A(force=[1.0, 0.0], components="y")])
+
+
+# ------------------------------------------------------------------ selection by imported cell data
+def test_cell_data_selects_blocks_of_an_imported_mesh(tmp_path):
+    """A 4 x 3 grid of quads with a `tag` cell field: the group tagged 2 is held fixed, and
+    an unknown field or a generated specimen is refused with the group's key."""
+    import meshio
+    nx, ny, d = 4, 3, 0.02
+    xs, ys = np.meshgrid(np.arange(nx + 1) * d, np.arange(ny + 1) * d, indexing="ij")
+    pts = np.column_stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)])
+    vid = lambda i, j: i * (ny + 1) + j  # noqa: E731
+    quads = np.array([[vid(i, j), vid(i + 1, j), vid(i + 1, j + 1), vid(i, j + 1)]
+                      for i in range(nx) for j in range(ny)])
+    tag = np.array([2 if i == 0 else 7 for i in range(nx) for j in range(ny)])  # the left column
+    mesh_path = tmp_path / "grid.vtu"
+    meshio.Mesh(pts, [("quad", quads)], cell_data={"tag": [tag]}).write(str(mesh_path))
+    group = {"name": "left", "cell_data": "tag", "value": 2, "fixed": True}
+    job = job_with([group], specimen={"file": str(mesh_path)},
+                   solver={"gravity": [0.0, -9.81], "damping": 0.0})
+    assert job.groups[0].cell_data == "tag" and job.groups[0].value == 2.0
+    sim = Simulation(job)
+    b = sim.model.blocks
+    held = np.nonzero(b.fixed[:b.n_owned])[0]
+    assert sorted(b.gid[held]) == sorted(np.nonzero(tag == 2)[0])
+    x0 = b.position.copy()
+    for _ in range(20):
+        sim.step()
+    assert np.array_equal(b.position[held], x0[held])  # held
+    assert not np.array_equal(b.position, x0)  # the rest falls
+    with pytest.raises(InputError, match=r"groups\[0\]\.cell_data = 'colour': no such cell-data field in .*tag"):
+        Simulation(job_with([dict(group, cell_data="colour")], specimen={"file": str(mesh_path)}))
+    with pytest.raises(InputError, match=r"groups\[0\]\.cell_data = 'tag': no such cell-data field in the generated"):
+        Simulation(job_with([group]), assembly=two_squares())
+    with pytest.raises(InputError, match=r"groups\[0\]\.value = 2: value goes with cell_data"):
+        job_with([A(fixed=True, value=2)])
