@@ -92,12 +92,14 @@ def max_ranks(blocks: float, aspect: float = 2.0, halo: float | None = None) -> 
 
 
 def predict(blocks: float, ranks: int, cal: dict, net: dict = LOCAL_NET, aspect: float = 2.0,
-            halo: float | None = None, history_every: int = 0, geom: dict = GEOMETRY, host: dict = HOST) -> dict:
+            halo: float | None = None, history_every: int = 0, geom: dict = GEOMETRY, host: dict = HOST,
+            imbalance: float = 0.0) -> dict:
     """Time per step [s] on ``ranks`` ranks, term by term, for the busiest rank.
 
     ``net``: alpha [s], beta [B/s], call [s] (the per-collective software overhead).
-    ``history_every`` > 0 adds the amortised history sampling. Strips narrower than the
-    halo give ``feasible = False`` (the times are still computed)."""
+    ``history_every`` > 0 adds the amortised history sampling; ``imbalance`` the busiest
+    rank's extra share of the compute (P > 1). Strips narrower than the halo give
+    ``feasible = False`` (the times are still computed)."""
     h = halo or halo_over_s(geom)
     along, across = shape(blocks, aspect)
     p = int(ranks)
@@ -105,7 +107,7 @@ def predict(blocks: float, ranks: int, cal: dict, net: dict = LOCAL_NET, aspect:
     nb = min(2, p - 1)
     q_if, q_c, x_if, x_c = pair_counts(cal["regime"], geom)
     ghosts = geom["ghost_fill"] * across * h if p > 1 else 0.0
-    t = {"compute": n * (cal["c_b"] + q_if * cal["c_if"] + q_c * cal["c_c"]),
+    t = {"compute": n * (cal["c_b"] + q_if * cal["c_if"] + q_c * cal["c_c"]) * (1.0 + (imbalance if p > 1 else 0.0)),
          "replicated": 0.5 * nb * across * (x_if * cal["c_if"] + x_c * cal["c_c"]),
          "pack": nb * ghosts * (host["pack_s"] + host["unpack_s"]),
          "messages": nb * net["alpha"] + nb * ghosts * GHOST_BYTES / net["beta"] if p > 1 else 0.0,
@@ -131,6 +133,17 @@ def efficiency_curve(blocks: float, cal: dict, net: dict, aspect: float = 2.0, r
     ranks = ranks or sorted({2 ** k for k in range(int(math.log2(pmax)) + 1)} | {pmax})
     t1 = predict(blocks, 1, cal, net, aspect, **kw)["time_per_step_s"]
     return [(p, t1 / (p * r["time_per_step_s"]), r) for p in ranks for r in [predict(blocks, p, cal, net, aspect, **kw)]]
+
+
+def usable_ranks(blocks: float, cal: dict, net: dict, aspect: float = 2.0, levels=(0.9, 0.8, 0.5), **kw) -> dict:
+    """{level: the largest P whose strong-scaling efficiency is at least level} (strips
+    wider than the halo), and "max": (largest usable P, its efficiency)."""
+    pmax = max_ranks(blocks, aspect, kw.get("halo"))
+    t1 = predict(blocks, 1, cal, net, aspect, **kw)["time_per_step_s"]
+    eff = {p: t1 / (p * predict(blocks, p, cal, net, aspect, **kw)["time_per_step_s"]) for p in range(1, pmax + 1)}
+    out = {lv: max((p for p, e in eff.items() if e >= lv), default=1) for lv in levels}
+    out["max"] = (pmax, eff[pmax])
+    return out
 
 
 def weak_curve(per_rank: float, cal: dict, net: dict, aspect: float = 2.0, max_p: int = 1 << 20, **kw):
@@ -171,8 +184,8 @@ def check(net: dict = LOCAL_NET, studies: dict | None = None) -> list[dict]:
     """Predicted vs measured median time per step for every measured point (printed).
 
     Each study's points are predicted from that study's own one-rank point (same machine
-    state; the rank counts were interleaved); each one-rank point is also predicted from
-    the nearest-sized one-rank point of another study, which tests c ~ N."""
+    state; the rank counts were interleaved), and from the one-rank point of another
+    study nearest in size to the per-rank load (at P = 1 that tests c ~ N)."""
     studies = load_studies() if studies is None else studies
     rows = []
     for name, study in studies.items():
@@ -182,7 +195,8 @@ def check(net: dict = LOCAL_NET, studies: dict | None = None) -> list[dict]:
         own = dict(calibrate(study[1], regime), source=name)
         for p, runs in sorted(study.items()):
             n = runs[0]["blocks"]
-            cals = [own] + ([c] if p == 1 and (c := nearest_calibration(studies, n, regime, name)) else [])
+            other = nearest_calibration(studies, n / p, regime, name)
+            cals = [own] + ([other] if other else [])
             for cal in cals:
                 pr = predict(n, p, cal, net)
                 times = [x["time_per_step_s"] for x in runs]
@@ -204,35 +218,40 @@ def check(net: dict = LOCAL_NET, studies: dict | None = None) -> list[dict]:
     return rows
 
 
-def report(blocks: float, ranks: int, cal: dict, net: dict, aspect: float, steps: float, history_every: int,
-           halo=None):
-    """Print the prediction for one run and the efficiency curve of its specimen."""
-    r = predict(blocks, ranks, cal, net, aspect, halo, history_every)
+def report(blocks: float, ranks: int, cal: dict, net: dict, aspect: float = 2.0, steps: float = 1e5,
+           history_every: int = 0, **kw):
+    """Print the prediction for one run, term by term, and the strong- and weak-scaling
+    curves around it. ``kw``: halo, imbalance (see `predict`)."""
+    r = predict(blocks, ranks, cal, net, aspect, history_every=history_every, **kw)
     t = r["times"]
     print(f"specimen: {blocks:.3g} blocks, aspect {aspect:g}; calibrated on the 1-rank {cal['regime']} run of "
-          f"{cal['blocks']} blocks in {cal.get('source', '?')} ({cal['t1'] * 1e3:.2f} ms/step: c_b {cal['c_b'] * 1e9:.0f} ns/block, "
-          f"c_if {cal['c_if'] * 1e9:.0f} ns/interface, c_c {cal['c_c'] * 1e9:.0f} ns/pair)")
+          f"{cal['blocks']} blocks in {cal.get('source', '?')} ({cal['t1'] * 1e3:.2f} ms/step: c_b "
+          f"{cal['c_b'] * 1e9:.0f} ns/block, c_if {cal['c_if'] * 1e9:.0f} ns/interface, c_c {cal['c_c'] * 1e9:.0f} ns/pair)")
     print(f"network: alpha {net['alpha'] * 1e6:g} us, beta {net['beta'] / 1e9:g} GB/s, collective call "
-          f"{net['call'] * 1e6:g} us")
+          f"{net['call'] * 1e6:g} us; imbalance {kw.get('imbalance', 0.0):g}")
     print(f"P = {ranks}: {r['blocks_per_rank']:.0f} blocks per rank, strips {r['strip_width_blocks']:.2f} blocks wide "
           f"(halo {r['halo_blocks']:.2f}; usable up to P = {r['max_ranks']}), {r['ghosts_per_neighbour']:.0f} ghosts "
           f"per neighbour, {r['halo_bytes_per_step'] / 1e6:.3g} MB of halo per step in all"
           + ("" if r["feasible"] else "  ** strips narrower than the halo: pdem refuses this **"))
     print("time per step: " + ", ".join(f"{k} {v * 1e3:.3f} ms" for k, v in t.items()
                                          if k not in ("step", "step_with_sampling", "sampling")))
-    ideal = predict(blocks, 1, cal, net, aspect, halo)["time_per_step_s"] / ranks
+    ideal = predict(blocks, 1, cal, net, aspect, **kw)["time_per_step_s"] / ranks
     total = t["step_with_sampling"] if history_every else t["step"]
     print(f"  = {t['step'] * 1e3:.3f} ms/step (ideal {ideal * 1e3:.3f}: efficiency {ideal / t['step'] * 100:.0f} %)"
-          + (f"; with history every {history_every} steps +{t['sampling'] * 1e3:.3f} ms" if history_every else ""))
+          + (f"; history every {history_every} steps adds {t['sampling'] * 1e3:.3f} ms: {total * 1e3:.3f} ms/step"
+             if history_every else ""))
     print(f"{steps:.3g} steps: {total * steps:.0f} s = {total * steps / 3600:.2f} h wall, "
           f"{total * steps * ranks / 3600:.0f} core-hours")
-    print("strong scaling of this specimen:")
-    for p, e, q in efficiency_curve(blocks, cal, net, aspect, halo=halo):
+    print("strong scaling of this specimen (no history sampling):")
+    for p, e, q in efficiency_curve(blocks, cal, net, aspect, **kw):
         print(f"  P = {p:>6}: {q['time_per_step_s'] * 1e3:9.3f} ms/step, efficiency {e * 100:5.1f} %, "
               f"strip {q['strip_width_blocks']:.1f} blocks")
+    u = usable_ranks(blocks, cal, net, aspect, **kw)
+    print("  efficiency >= " + ", ".join(f"{lv * 100:.0f} % up to P = {u[lv]}" for lv in u if lv != "max")
+          + f"; strips reach the halo at P = {u['max'][0]} ({u['max'][1] * 100:.0f} %)")
     n = blocks / ranks
     print(f"weak scaling at {n:.0f} blocks per rank (specimens of the same proportions):")
-    for p, e, q in weak_curve(n, cal, net, aspect, max_p=max(ranks, 2) * 16, halo=halo):
+    for p, e, q in weak_curve(n, cal, net, aspect, max_p=max(ranks, 2) * 16, **kw):
         print(f"  P = {p:>6}: {q['blocks']:.3g} blocks, {q['time_per_step_s'] * 1e3:9.3f} ms/step, "
               f"efficiency {e * 100:5.1f} %, strip {q['strip_width_blocks']:.1f} blocks")
 
@@ -337,6 +356,8 @@ def main(argv=None):
     p.add_argument("--beta", type=float, default=10e9, help="bandwidth per rank [B/s]")
     p.add_argument("--call", type=float, default=LOCAL_NET["call"], help="software cost of a collective [s]")
     p.add_argument("--halo", type=float, default=None, help="halo width H / s (default from GEOMETRY)")
+    p.add_argument("--imbalance", type=float, default=0.0,
+                   help="extra compute of the busiest rank, e.g. 0.03 for a load_imbalance of 1.03")
     p.add_argument("--steps", type=float, default=1e5)
     p.add_argument("--history-every", type=int, default=50, help="history sampling interval (0: none)")
     p.add_argument("--calibrate-on", metavar="STUDY", help="calibrate on this study's 1-rank point, e.g. "
@@ -366,7 +387,7 @@ def main(argv=None):
     if cal is None:
         raise SystemExit(f"no 1-rank {a.regime} run in {RESULTS}: run python -m scaling.weak first")
     report(a.blocks, a.ranks, cal, {"alpha": a.alpha, "beta": a.beta, "call": a.call}, a.aspect, a.steps,
-           a.history_every, a.halo)
+           a.history_every, halo=a.halo, imbalance=a.imbalance)
 
 
 if __name__ == "__main__":

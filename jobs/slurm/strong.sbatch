@@ -5,8 +5,8 @@
 #   cd pdem && sbatch -N 4 --ntasks-per-node=32 jobs/slurm/strong.sbatch
 #   PDEM_SIZES="100000 400000" PDEM_RANKS="1 8 64 128" sbatch -N 4 jobs/slurm/strong.sbatch
 #
-# Every rank builds the whole specimen at set-up (about 7 kB of memory per block, per
-# rank), so keep blocks x ranks-per-node x 7 kB below a node's memory.
+# Every rank builds the whole specimen at set-up (0.3 GB + about 1.6 kB per block, per
+# rank: 1.9 GB at 10^6 blocks), so keep that x ranks-per-node below a node's memory.
 # Each point is its own `srun -n P python -m scaling.steps` step inside this allocation
 # (scaling/strong.py launches them through $MPIRUN). Submit from the pdem checkout.
 #

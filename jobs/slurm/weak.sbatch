@@ -6,8 +6,8 @@
 #   PDEM_SIZES="10000 50000" PDEM_RANKS="1 8 64 128" sbatch -N 4 jobs/slurm/weak.sbatch
 #
 # The point at P ranks is a specimen of P x (blocks per rank) blocks. Every rank builds
-# the whole specimen at set-up (about 7 kB of memory per block of the WHOLE specimen, per
-# rank), so keep P x blocks-per-rank x ranks-per-node x 7 kB below a node's memory.
+# the whole specimen at set-up (0.3 GB + about 1.6 kB per block of the WHOLE specimen, per
+# rank: 1.9 GB at 10^6 blocks), so keep that x ranks-per-node below a node's memory.
 # Each point is its own `srun -n P python -m scaling.steps` step inside this allocation
 # (scaling/weak.py launches them through $MPIRUN). Submit from the pdem checkout.
 #
