@@ -233,14 +233,7 @@ def figure_stress_strain(runs, labels):
         i = run.peak
         (line,) = ax.plot(e, s, linewidth=1.6, label=f"{label} (peak {s[i]:.1f} MPa)")
         ax.plot(e[i], s[i], "o", color=line.get_color(), markersize=5)
-    ax.set_xlabel("strain [10$^{-3}$]")
-    ax.set_ylabel("stress [MPa]")
-    ax.set_xlim(left=0)
-    ax.set_ylim(bottom=0)
-    ax.set_title("stress–strain")
-    ax.legend(frameon=False)
-    _style(ax)
-    return fig
+    return _curves_done(fig, ax, "strain [10$^{-3}$]", "stress–strain")
 
 
 def figure_post_peak(runs, labels):
@@ -250,11 +243,16 @@ def figure_post_peak(runs, labels):
     for run, label in zip(runs, labels):
         d, s = post_peak(run.history["platen_displacement"], run.history["stress"])
         ax.plot(d, s / 1e6, linewidth=1.6, label=label)
-    ax.set_xlabel("displacement beyond the peak [mm]")
+    return _curves_done(fig, ax, "displacement beyond the peak [mm]", "post-peak response")
+
+
+def _curves_done(fig, ax, xlabel, title):
+    """Labels, limits from zero, legend and style of a stress-curve figure."""
+    ax.set_xlabel(xlabel)
     ax.set_ylabel("stress [MPa]")
     ax.set_xlim(left=0)
     ax.set_ylim(bottom=0)
-    ax.set_title("post-peak response")
+    ax.set_title(title)
     ax.legend(frameon=False)
     _style(ax)
     return fig

@@ -107,7 +107,8 @@ def predict(blocks: float, ranks: int, cal: dict, net: dict = LOCAL_NET, aspect:
     nb = min(2, p - 1)
     q_if, q_c, x_if, x_c = pair_counts(cal["regime"], geom)
     ghosts = geom["ghost_fill"] * across * h if p > 1 else 0.0
-    t = {"compute": n * (cal["c_b"] + q_if * cal["c_if"] + q_c * cal["c_c"]) * (1.0 + (imbalance if p > 1 else 0.0)),
+    busy = 1.0 + (imbalance if p > 1 else 0.0)
+    t = {"compute": n * (cal["c_b"] + q_if * cal["c_if"] + q_c * cal["c_c"]) * busy,
          "replicated": 0.5 * nb * across * (x_if * cal["c_if"] + x_c * cal["c_c"]),
          "pack": nb * ghosts * (host["pack_s"] + host["unpack_s"]),
          "messages": nb * net["alpha"] + nb * ghosts * GHOST_BYTES / net["beta"] if p > 1 else 0.0,
@@ -132,7 +133,8 @@ def efficiency_curve(blocks: float, cal: dict, net: dict, aspect: float = 2.0, r
     pmax = max_ranks(blocks, aspect, kw.get("halo"))
     ranks = ranks or sorted({2 ** k for k in range(int(math.log2(pmax)) + 1)} | {pmax})
     t1 = predict(blocks, 1, cal, net, aspect, **kw)["time_per_step_s"]
-    return [(p, t1 / (p * r["time_per_step_s"]), r) for p in ranks for r in [predict(blocks, p, cal, net, aspect, **kw)]]
+    preds = [(p, predict(blocks, p, cal, net, aspect, **kw)) for p in ranks]
+    return [(p, t1 / (p * r["time_per_step_s"]), r) for p, r in preds]
 
 
 def usable_ranks(blocks: float, cal: dict, net: dict, aspect: float = 2.0, levels=(0.9, 0.8, 0.5), **kw) -> dict:
@@ -204,7 +206,8 @@ def check(net: dict = LOCAL_NET, studies: dict | None = None) -> list[dict]:
                 rows.append({"study": name, "blocks": n, "ranks": p, "calibrated_on": cal["source"][:-5] + " P=1",
                              "measured_s": statistics.median(times), "measured_min_s": min(times),
                              "measured_max_s": max(times), "predicted_s": pr["time_per_step_s"],
-                             "measured_ghosts_s": ghost, "predicted_ghosts_s": pr["times"]["pack"] + pr["times"]["messages"],
+                             "measured_ghosts_s": ghost,
+                             "predicted_ghosts_s": pr["times"]["pack"] + pr["times"]["messages"],
                              "measured_halo_bytes": runs[0]["halo_bytes_per_step"],
                              "predicted_halo_bytes": pr["halo_bytes_per_step"]})
     print(f"{'study':<26} {'blocks':>7} {'P':>2} {'measured ms (range)':>22} {'predicted':>9} {'error':>7}  "
@@ -226,7 +229,8 @@ def report(blocks: float, ranks: int, cal: dict, net: dict, aspect: float = 2.0,
     t = r["times"]
     print(f"specimen: {blocks:.3g} blocks, aspect {aspect:g}; calibrated on the 1-rank {cal['regime']} run of "
           f"{cal['blocks']} blocks in {cal.get('source', '?')} ({cal['t1'] * 1e3:.2f} ms/step: c_b "
-          f"{cal['c_b'] * 1e9:.0f} ns/block, c_if {cal['c_if'] * 1e9:.0f} ns/interface, c_c {cal['c_c'] * 1e9:.0f} ns/pair)")
+          f"{cal['c_b'] * 1e9:.0f} ns/block, c_if {cal['c_if'] * 1e9:.0f} ns/interface, "
+          f"c_c {cal['c_c'] * 1e9:.0f} ns/pair)")
     print(f"network: alpha {net['alpha'] * 1e6:g} us, beta {net['beta'] / 1e9:g} GB/s, collective call "
           f"{net['call'] * 1e6:g} us; imbalance {kw.get('imbalance', 0.0):g}")
     print(f"P = {ranks}: {r['blocks_per_rank']:.0f} blocks per rank, strips {r['strip_width_blocks']:.2f} blocks wide "
