@@ -88,17 +88,19 @@ fi
 
 # pdem runs in the background so that this shell can take SIGUSR1 / SIGTERM and pass it on.
 signalled=0
+pid=""
 forward() {  # pdem treats SIGUSR1 and SIGTERM alike; srun and mpirun pass SIGUSR1 on to every
     signalled=1  # rank, while mpirun answers SIGTERM by tearing the job down: always send USR1
     interrupted=1
     log "got SIG$1: asking pdem to checkpoint and stop"
-    kill -s USR1 "$pid" 2>/dev/null
+    [ -z "$pid" ] || kill -s USR1 "$pid" 2>/dev/null
 }
 trap 'forward USR1' USR1
 trap 'forward TERM' TERM
 
 "${LAUNCH[@]}" "${CMD[@]}" &
 pid=$!
+[ "$signalled" = 0 ] || kill -s USR1 "$pid" 2>/dev/null  # a signal that came before the launch
 while :; do
     interrupted=0
     wait "$pid"
@@ -118,9 +120,9 @@ case $rc in
     2) log "bad input: not resubmitting"; exit 2 ;;
     3) log "the run blew up (see $OUT/summary.json): not resubmitting"; exit 3 ;;
 esac
-if [ "$reason" != signal ] && [ "$signalled" = 0 ] && [ "$rc" != 0 ]; then
-    log "pdem failed (status $rc) without being signalled: not resubmitting"
-    exit "$rc"
+if [ "$reason" != signal ] && [ "$signalled" = 0 ]; then
+    log "pdem stopped (status $rc) without finishing and without a signal: not resubmitting"
+    exit $((rc == 0 ? 1 : rc))
 fi
 if [ ! -f "$OUT/checkpoint.h5" ]; then
     log "no checkpoint in $OUT: cannot resume"
