@@ -18,6 +18,7 @@ import re
 import numpy as np
 
 from .errors import InputError
+from .specimen.polygons import rotate
 
 FIGURES = ("stress-strain", "post-peak", "cracks", "displacement", "events")
 FORMATS = ("png", "pdf", "svg")
@@ -110,16 +111,11 @@ def event_strains(event_step, history_step, history_strain) -> np.ndarray:
                      np.asarray(history_strain, dtype=float))
 
 
-def _rotate(xy, angle):
-    c, s = np.cos(angle), np.sin(angle)
-    return np.stack([c * xy[..., 0] - s * xy[..., 1], s * xy[..., 0] + c * xy[..., 1]], axis=-1)
-
-
 def block_polygons(shape_ptr, shape_xy, position, angle) -> list[np.ndarray]:
     """World polygons of the blocks: a list of n arrays (count_i, 2) [m]."""
     counts = np.diff(shape_ptr)
     owner = np.repeat(np.arange(len(counts)), counts)
-    verts = position[owner] + _rotate(shape_xy, angle[owner])
+    verts = position[owner] + rotate(shape_xy, angle[owner])
     return np.split(verts, shape_ptr[1:-1])
 
 
@@ -128,7 +124,7 @@ def interface_segments(ifaces: dict, position, angle) -> np.ndarray:
     ga = ifaces["block_a"]
     half = 0.5 * ifaces["width"][:, None] * ifaces["tangent"]
     ends = np.stack([ifaces["rho_a"] - half, ifaces["rho_a"] + half], axis=1)
-    return position[ga][:, None, :] + _rotate(ends, angle[ga][:, None])
+    return position[ga][:, None, :] + rotate(ends, angle[ga][:, None])
 
 
 def parse_list(text: str | None, kind, option: str) -> list:

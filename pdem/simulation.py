@@ -27,7 +27,8 @@ from .groups import history_fields as group_history_fields
 from .model import build_model, interface_adjacency
 from .parallel.reduce import exact_sums, global_max_array
 from .parallel.strips import Strips, balanced_cuts, choose_axis
-from .state import BOTTOM, IFACE_ARRAYS, TOP, blocks_from_records, ifaces_from_records, take_blocks, take_ifaces
+from .state import (BOTTOM, IFACE_ARRAYS, TOP, blocks_from_records, failed_count, ifaces_from_records, take_blocks,
+                    take_ifaces)
 
 HISTORY_FIELDS = (
     "step", "time", "platen_displacement", "strain", "stress", "force_top", "force_bottom", "shear_top",
@@ -548,7 +549,7 @@ class Simulation:
             b.w_contact[:no], b.platen_work[:no], f.platen_work[canon],
             b.w_gravity[:no], self.plat_force[:no, 1], bond_fy[0], self.plat_force[:no, 3], bond_fy[1],
             self.plat_force[:no, 0], bond_fx[0], self.plat_force[:no, 2], bond_fx[1],
-            _popcount(f.failed[canon]).astype(float), (f.failed[canon] == all_mask).astype(float),
+            failed_count(f.failed[canon]).astype(float), (f.failed[canon] == all_mask).astype(float),
             np.array([touching]),
         ]
         groups = m.groups
@@ -754,11 +755,3 @@ class Simulation:
         rows = np.column_stack([pos[:, 0], pos[:, 1], ang, vel[:, 0], vel[:, 1], om]).astype("<f8")
         return hashlib.sha256(np.ascontiguousarray(rows).tobytes()).hexdigest()
 
-
-def _popcount(a):
-    a = a.astype(np.uint32)
-    c = np.zeros(a.shape, dtype=np.int64)
-    while np.any(a):
-        c += (a & 1).astype(np.int64)
-        a >>= 1
-    return c

@@ -186,6 +186,16 @@ IFACE_ARRAYS = ("gid", "gid_a", "gid_b", "rho_a", "rho_b", "tangent", "length", 
                 "platen_work")
 
 
+def failed_count(failed: np.ndarray) -> np.ndarray:
+    """Number of failed springs of each interface, from its ``failed`` bit mask."""
+    a = np.asarray(failed).astype(np.uint32)
+    c = np.zeros(a.shape, dtype=np.int64)
+    while np.any(a):
+        c += (a & 1).astype(np.int64)
+        a = a >> 1
+    return c
+
+
 def take_blocks(b: Blocks, idx) -> dict:
     """The records of blocks ``idx`` (local indices) as a dict of arrays."""
     idx = np.asarray(idx, dtype=np.int64)

@@ -26,6 +26,8 @@ import numpy as np
 from .. import __version__
 from ..errors import InputError
 from ..parallel.rows import even_bounds, exclusive_prefix, root_bounds, route_rows, total
+from ..specimen.polygons import rotate
+from ..state import failed_count
 from ..simulation import EVENT_KEYS, EVENT_TYPES
 from .xdmf import CELL_FIELDS, VECTOR_FIELDS, block_cell_fields, interface_cell_fields, topology_slabs, write_xdmf
 
@@ -217,7 +219,7 @@ class ResultsWriter:
         x = g.create_group("xdmf") if self.io else None
         counts = np.diff(self.my_ptr)
         owner = np.repeat(np.arange(len(gid)), counts)
-        verts = pos[owner] + _rotate(self.my_shape, ang[owner])
+        verts = pos[owner] + rotate(self.my_shape, ang[owner])
         ds = self._dataset(x, "points", (self.m + 2 * self.k, 2), np.float64)
         self._write(ds, self.voff, verts)
         self._write(ds, self.m + 2 * ilo, line.reshape(-1, 2))
@@ -323,26 +325,19 @@ class ResultsWriter:
             os.remove(self.previous)
 
 
-def _rotate(xy, angle):
-    c, s = np.cos(angle), np.sin(angle)
-    return np.stack([c * xy[..., 0] - s * xy[..., 1], s * xy[..., 0] + c * xy[..., 1]], axis=-1)
-
-
 def _interface_line_ends(b, f, sel):
     """(k, 4) world coordinates of the two ends of the spring line of interfaces ``sel``."""
     ia = f.ia[sel]
     half = 0.5 * f.width[sel][:, None] * f.tangent[sel]
     ends = np.stack([f.rho_a[sel] - half, f.rho_a[sel] + half], axis=1)
-    pts = b.position[ia][:, None, :] + _rotate(ends, b.angle[ia][:, None])
+    pts = b.position[ia][:, None, :] + rotate(ends, b.angle[ia][:, None])
     return pts.reshape(-1, 4)
 
 
 def _block_damage(b, f, nsp):
     """Failed fraction of the springs of all interfaces around each owned block."""
     no = b.n_owned
-    nfail = np.zeros(f.n)
-    for bit in range(nsp):
-        nfail += (f.failed >> bit) & 1
+    nfail = failed_count(f.failed)
     num, den = np.zeros(no), np.zeros(no)
     for side in (f.ia, f.ib):
         own = (side >= 0) & (side < no)

@@ -16,11 +16,8 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from ..errors import InputError
-
-
-def _rotate(xy, angle):
-    c, s = np.cos(angle), np.sin(angle)
-    return np.stack([c * xy[..., 0] - s * xy[..., 1], s * xy[..., 0] + c * xy[..., 1]], axis=-1)
+from ..specimen.polygons import rotate
+from ..state import failed_count
 
 
 def frame_mesh(h5, name: str, piece=None):
@@ -38,26 +35,25 @@ def frame_mesh(h5, name: str, piece=None):
     n = len(pos)
     counts = np.diff(ptr)
     owner = np.repeat(np.arange(n), counts)
-    verts = pos[owner] + _rotate(shape, ang[owner])
+    verts = pos[owner] + rotate(shape, ang[owner])
     # interfaces: the spring line, carried by block A
     ga = ifaces["block_a"][()]
     rho = ifaces["rho_a"][()]
     tan = ifaces["tangent"][()]
     half = 0.5 * ifaces["width"][()][:, None] * tan
     ends = np.concatenate([rho - half, rho + half], axis=1).reshape(-1, 2, 2)
-    line_pts = (pos[ga][:, None, :] + _rotate(ends, ang[ga][:, None])).reshape(-1, 2)
+    line_pts = (pos[ga][:, None, :] + rotate(ends, ang[ga][:, None])).reshape(-1, 2)
     mode = fr["interface_mode"][()].astype(np.int64)
     failed = fr["interface_failed"][()]
     nsp = int(h5.attrs.get("springs_per_interface", 4))
-    nfail = np.zeros(len(failed))
-    for bit in range(nsp):
-        nfail += (failed >> bit) & 1
+    nfail = failed_count(failed)
     gb = ifaces["block_b"][()]
     dmg_num = np.bincount(ga, weights=nfail, minlength=n) + np.bincount(gb[gb >= 0], weights=nfail[gb >= 0],
                                                                         minlength=n)
     dmg_den = nsp * (np.bincount(ga, minlength=n) + np.bincount(gb[gb >= 0], minlength=n))
     damage = np.divide(dmg_num, dmg_den, out=np.zeros(n), where=dmg_den > 0)
     speed = np.hypot(vel[:, 0], vel[:, 1])
+    block_id, omega = blocks["block_id"][()], fr["angular_velocity"][()]
     rank = fr["xdmf"]["rank"][:n].astype(np.int64) if "xdmf" in fr else np.zeros(n, dtype=np.int64)
     keep_b = np.ones(n, dtype=bool) if piece is None else rank == piece
     keep_i = keep_b[ga]
@@ -76,8 +72,8 @@ def frame_mesh(h5, name: str, piece=None):
         idx = bidx[sel]
         conn = new_ptr[sel][:, None] + np.arange(k)[None, :]
         cells.append(("triangle" if k == 3 else "quad" if k == 4 else "polygon", conn))
-        for key, val in (("block_id", blocks["block_id"][()][idx]), ("rank", rank[idx]), ("angle", ang[idx]),
-                         ("angular_velocity", fr["angular_velocity"][()][idx]), ("speed", speed[idx]),
+        for key, val in (("block_id", block_id[idx]), ("rank", rank[idx]), ("angle", ang[idx]),
+                         ("angular_velocity", omega[idx]), ("speed", speed[idx]),
                          ("damage", damage[idx])):
             data[key].append(np.asarray(val, dtype=float))
         data["interface_id"].append(np.full(len(idx), -1.0))

@@ -95,3 +95,9 @@ def clip_halfplane(p: np.ndarray, a: np.ndarray, n: np.ndarray) -> np.ndarray:
             t = du / (du - dv)
             out.append(u + t * (v - u))
     return np.array(out).reshape(-1, 2)
+
+
+def rotate(xy: np.ndarray, angle) -> np.ndarray:
+    """Points ``xy`` (..., 2) turned by ``angle`` [rad] (broadcast) about the origin."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.stack([c * xy[..., 0] - s * xy[..., 1], s * xy[..., 0] + c * xy[..., 1]], axis=-1)
