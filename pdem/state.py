@@ -266,9 +266,10 @@ def ifaces_from_records(recs: list, local_gid: np.ndarray) -> Interfaces:
                            dtype=np.int64 if k in ("gid", "gid_a", "gid_b") else
                            np.int8 if k in ("breakable", "mode", "fres_pending") else
                            np.int32 if k == "failed" else float) for k in IFACE_ARRAYS}
-    return Interfaces(ia=local_index(local_gid, cat["gid_a"]),
-                      ib=np.where(cat["gid_b"] >= 0, local_index(local_gid, np.maximum(cat["gid_b"], 0)),
-                                  cat["gid_b"]), **cat)
+    ib = cat["gid_b"].copy()
+    to_block = ib >= 0  # platen bonds keep -1 - platen; only block partners are looked up
+    ib[to_block] = local_index(local_gid, ib[to_block])
+    return Interfaces(ia=local_index(local_gid, cat["gid_a"]), ib=ib, **cat)
 
 
 def local_index(local_gid: np.ndarray, gids: np.ndarray) -> np.ndarray:

@@ -61,6 +61,19 @@ def test_events_identical(cracked_pair):
         assert np.array_equal(e1[k], e2[k]), k
 
 
+def test_fixed_platens_bitwise():
+    """Laterally fixed ends (the blocks on the end faces bonded to the platens) on several strips:
+    every strip keeps its platen bonds, whether or not it holds block 0."""
+    ser, par = run_pair(["loading.platens='fixed'", "loading.stop_fraction=0", "loading.max_strain=0.0005"])
+    assert ser.state_sha256() == par.state_sha256()
+    for key, values in ser.history.items():
+        assert np.array_equal(np.asarray(values), np.asarray(par.history[key])), key
+    f = par.model.ifaces
+    bonds = COMM.allgather(int(np.count_nonzero((f.ib < 0) & (f.ia < par.model.blocks.n_owned))))
+    assert sum(bonds) == int(np.count_nonzero(ser.model.ifaces.ib < 0)) > 0
+    assert par.last_sample["stress"] > 1e6
+
+
 def test_every_block_owned_once(cracked_pair):
     _, par = cracked_pair
     gids = COMM.allgather(par.model.blocks.gid[:par.model.blocks.n_owned])
