@@ -10,10 +10,12 @@ to ``near``) and gives them one condition:
 - ``components = "x"`` or ``"y"`` (fixed or velocity): only that component is held, the
   other and the rotation stay free (``fixed = true, components = "y"`` is a roller);
 - ``force``: a constant external force, split over the blocks in proportion to their mass
-  (``prescribed`` = EXTERNAL_FORCE, ``external_force``).
+  (``prescribed`` = EXTERNAL_FORCE; block i carries ``mass_i / group mass * force``).
 
-The per-block arrays are part of `state.BLOCK_ARRAYS`, so they migrate with the blocks and
-are checkpointed. The reaction of a group (the force its support exerts on the specimen,
+The per-block arrays (``group``, ``prescribed``, ``fixed``, ``origin``, ``w_external``) are
+part of `state.BLOCK_ARRAYS`, so they migrate with the blocks and are checkpointed; the
+velocity and force of a group are kept once, in its `GroupInfo` (`tables` gives the
+integrator's per-group arrays). The reaction of a group (the force its support exerts on the specimen,
 ``-(sum of bond, contact and gravity forces on its blocks)``; for a force group the applied
 force) is summed exactly in `Simulation.sample` into ``group_<name>_fx`` / ``_fy``.
 """
@@ -34,6 +36,8 @@ class GroupInfo:
     kind: str
     count: int  # blocks in the group
     mass: float  # [kg]
+    velocity: tuple = (0.0, 0.0)  # [m/s] prescribed velocity (velocity groups; full value, before the ramp)
+    force: tuple = (0.0, 0.0)  # [N] external force (force groups)
 
 
 def history_fields(groups) -> tuple:
@@ -92,9 +96,31 @@ def apply_groups(job, blocks, cell_data=None) -> tuple:
             blocks.fixed[sel] = 1
         elif g.kind in ("fixed", "velocity"):
             blocks.prescribed[sel] = bits
-            blocks.prescribed_velocity[sel] = np.array(g.velocity) if g.kind == "velocity" else 0.0
         else:
             blocks.prescribed[sel] = EXTERNAL_FORCE
-            blocks.external_force[sel] = np.outer(mass / total, np.array(g.force))
-        info.append(GroupInfo(g.name, g.kind, len(sel), total))
+        velocity = tuple(float(v) for v in g.velocity) if g.kind == "velocity" else (0.0, 0.0)
+        force = tuple(float(v) for v in g.force) if g.kind == "force" else (0.0, 0.0)
+        info.append(GroupInfo(g.name, g.kind, len(sel), total, velocity, force))
     return tuple(info)
+
+
+def tables(groups) -> tuple:
+    """(velocity (G, 2), force (G, 2), mass (G,)) of the groups, for the integrator (one row of
+    zeros, unit mass, when there is no group)."""
+    if not groups:
+        return np.zeros((1, 2)), np.zeros((1, 2)), np.ones(1)
+    return (np.array([g.velocity for g in groups], dtype=float), np.array([g.force for g in groups], dtype=float),
+            np.array([g.mass for g in groups], dtype=float))
+
+
+def external_forces(groups, group, mass) -> np.ndarray:
+    """(n, 2) external force [N] of force-group blocks (group index ``group``, mass ``mass``), as
+    the integrator computes it: mass / group mass * group force (zero for other blocks)."""
+    out = np.zeros((len(group), 2))
+    for j, g in enumerate(groups):
+        if g.kind == "force":
+            sel = group == j
+            share = mass[sel] / g.mass
+            out[sel, 0] = share * g.force[0]
+            out[sel, 1] = share * g.force[1]
+    return out

@@ -37,7 +37,8 @@ class Model:
 
 
 def interface_adjacency(ia, ib, gid_a, gid_b, n_owned, n_global):
-    """CSR (ptr, pair, side) of every owned block's interfaces, sorted by partner gid.
+    """CSR (ptr, code) of every owned block's interfaces, sorted by partner gid; an entry's
+    code is 2 k + side for interface k (side 0: the block is its A, 1: its B), int32.
 
     Platen bonds come after the block partners (partner key n_global + platen).
     """
@@ -52,7 +53,7 @@ def interface_adjacency(ia, ib, gid_a, gid_b, n_owned, n_global):
     ptr = np.zeros(n_owned + 1, dtype=np.int64)
     np.add.at(ptr, blocks + 1, 1)
     np.cumsum(ptr, out=ptr)
-    return ptr, pairs[order].astype(np.int64), sides[order]
+    return ptr.astype(np.int32), (2 * pairs[order] + sides[order]).astype(np.int32)
 
 
 def build_model(job, assembly=None) -> Model:

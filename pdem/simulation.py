@@ -18,12 +18,11 @@ from collections import defaultdict
 import numpy as np
 
 from .errors import InputError, SimulationError
-from .kernels.contacts import (build_candidates, candidate_gaps, compute_contact_forces, compute_crack_contacts,
-                               compute_platen_contacts)
+from .kernels.contacts import build_candidates, candidate_gaps, compute_contact_forces, compute_crack_contacts
 from .kernels.geometry import MAXV
-from .kernels.motion import gather_forces, integrate_central_difference, kinetic_energy
+from .kernels.motion import advance_blocks, kinetic_energy
 from .kernels.springs import collect_failures, compute_interface_forces
-from .groups import history_fields as group_history_fields
+from .groups import external_forces, history_fields as group_history_fields, tables as group_tables
 from .model import build_model, interface_adjacency
 from .parallel.reduce import exact_sums, global_max_array
 from .parallel.strips import Strips, balanced_cuts, choose_axis
@@ -63,6 +62,7 @@ class Simulation:
         pad = job.solver.domain_margin * max(x1 - x0, y1 - y0)
         self.domain = np.array([x0 - pad, y0 - pad, x1 + pad, y1 + pad])
         self.work = np.zeros((4, MAXV, 2))
+        self._none, self._none2, self._none4 = np.empty(0), np.empty((0, 2)), np.empty((0, 4))  # no tally
         self.rebuilds = 0
         self.rebalances = 0
         self.n_touch = 0
@@ -76,6 +76,7 @@ class Simulation:
         self.strain_at_peak = 0.0
         self.step_at_peak = 0
         self.control_speed = self.initial_control_speed()  # the controller's state (docs/model.md, Platens)
+        self.group_tables = group_tables(m.groups)
         self.history_fields = HISTORY_FIELDS + group_history_fields(job.groups)
         self.history = {key: [] for key in self.history_fields}
         self.events = {key: [] for key in EVENT_KEYS}
@@ -95,12 +96,18 @@ class Simulation:
         m = self.model
         recs = dict(ck["blocks"])
         n = len(recs["gid"])
-        for key, fill in (("group", -np.ones(n, np.int64)), ("prescribed", np.zeros(n, np.int8)),
-                          ("prescribed_velocity", np.zeros((n, 2))), ("external_force", np.zeros((n, 2))),
+        for key, fill in (("group", -np.ones(n, np.int32)), ("prescribed", np.zeros(n, np.int8)),
                           ("origin", recs["position"]), ("w_external", np.zeros(n))):
             recs.setdefault(key, fill)  # a checkpoint from before [[groups]] existed
         m.blocks = blocks_from_records([recs], [])
-        m.ifaces = ifaces_from_records([dict(ck["interfaces"])], m.blocks.gid)
+        irecs = dict(ck["interfaces"])
+        bond_work = irecs.pop("platen_work", None)
+        m.ifaces = ifaces_from_records([irecs], m.blocks.gid)
+        if bond_work is not None:  # a checkpoint that kept the bonds' platen work per interface
+            f = m.ifaces
+            order = np.argsort(irecs["gid"], kind="stable")
+            bonds = f.ib < 0
+            np.add.at(m.blocks.platen_work, f.ia[bonds], np.asarray(bond_work)[order][bonds])
         m.platens.level[:] = ck["platens"]["level"]
         m.platens.velocity[:] = ck["platens"]["velocity"]
         a = ck["attrs"]
@@ -159,6 +166,7 @@ class Simulation:
             self.cand_amax = np.zeros(0)
             self.cand_fnmax = np.zeros(0)
         self.localize()
+        self.set_tallies(True, zero=True)  # the state before any step: no force yet
         self.rebuild_candidates()
 
     def localize(self):
@@ -179,17 +187,8 @@ class Simulation:
         self.pair_force = np.zeros((k, 2))
         self.pair_ta = np.zeros(k)
         self.pair_tb = np.zeros(k)
-        self.pair_energy = np.zeros(k)
-        self.new_failed = np.zeros(k, dtype=np.int32)
-        self.new_shear = np.zeros(k, dtype=np.int32)
-        self.force = np.zeros((n, 2))
-        self.torque = np.zeros(n)
-        self.force_c = np.zeros((n, 2))
-        self.torque_c = np.zeros(n)
-        self.plat_force = np.zeros((n, 4))
-        self.plat_torque = np.zeros(n)
-        self.plat_pwork = np.zeros(n)
-        self.ke = np.zeros(n)
+        self.new_failed = np.zeros(k, dtype=np.uint16)  # bit masks of this step's failures (N <= 16)
+        self.new_shear = np.zeros(k, dtype=np.uint16)
         self.moved = np.zeros(n)
         self.cracked = np.nonzero(f.mode >= 2)[0].astype(np.int64)
         self.bonded = np.zeros(n, dtype=np.int8)
@@ -197,7 +196,52 @@ class Simulation:
         self.adj = interface_adjacency(f.ia, f.ib, f.gid_a, f.gid_b, b.n_owned, self.n_global)
         canon = f.ia < b.n_owned
         self.platen_iface = [np.nonzero((f.ib == -1 - p) & canon)[0] for p in (BOTTOM, TOP)]
-        self.canonical = canon
+        self.set_tallies(False)
+
+    TALLIES = ("pair_energy", "force", "torque", "plat_force")
+    CONTACT_ARRAYS = ("ca", "cb", "cand_key", "cand_amax", "cand_fnmax", "cand_gap", "c_force", "c_ta", "c_tb", "cadj")
+
+    def memory(self) -> dict:
+        """Bytes of this rank's arrays, by part: ``blocks`` (owned and ghosts), ``interfaces``,
+        ``contacts`` (candidate pairs, their history and force slots), ``halo`` (exchange plans
+        and buffers), ``work`` (the rest of the per-step arrays: pair force slots, adjacency,
+        Verlet references, ...) and ``tallies`` (only after a step that filled them)."""
+        def size(v):
+            if isinstance(v, np.ndarray):
+                return v.nbytes
+            if isinstance(v, (tuple, list)):
+                return sum(size(x) for x in v)
+            if isinstance(v, dict):
+                return sum(size(x) for x in v.values())
+            return 0
+        m, st = self.model, self.strips
+        parts = {"blocks": size(list(vars(m.blocks).values())), "interfaces": size(list(vars(m.ifaces).values())),
+                 "contacts": size([getattr(self, k) for k in self.CONTACT_ARRAYS]),
+                 "halo": size([st.send_idx, getattr(st, "send_buf", {}), getattr(st, "recv_buf", {})]),
+                 "tallies": size([getattr(self, k) for k in self.TALLIES])}
+        skip = set(self.TALLIES) | set(self.CONTACT_ARRAYS) | {"model", "strips", "history", "events", "job"}
+        parts["work"] = size([v for k, v in vars(self).items() if k not in skip])
+        return parts
+
+    @property
+    def canonical(self) -> np.ndarray:
+        """Mask of the interfaces this rank accounts for (block A owned here)."""
+        return self.model.ifaces.ia < self.model.blocks.n_owned
+
+    def set_tallies(self, on: bool, zero=False):
+        """The arrays a step fills only when asked (``step(tally=True)``), as LAMMPS computes
+        energies only on output steps: ``pair_energy`` (elastic energy of each interface's
+        intact springs), ``force``, ``torque`` (total on each owned block) and ``plat_force``
+        (fx, fy of the bottom platen, then of the top, on each owned block). Off, they are
+        None and the step passes empty arrays."""
+        no, k = self.model.blocks.n_owned, self.model.ifaces.n
+        new = np.zeros if zero else np.empty
+        if on:
+            self.pair_energy, self.force, self.torque, self.plat_force = (
+                new(k), new((no, 2)), new(no), new((no, 4)))
+        else:
+            self.pair_energy = self.force = self.torque = self.plat_force = None
+        self.tally_step = self.step_count if on else -1
 
     def rebuild(self):
         """Verlet rebuild: move blocks to their owners (several ranks), then new candidates."""
@@ -259,7 +303,7 @@ class Simulation:
             cap = -m
         ca, cb = out_a[:m], out_b[:m]
         keep = (ca < b.n_owned) | (cb < b.n_owned)  # pairs of two ghosts belong to other ranks
-        ca, cb = ca[keep], cb[keep]
+        ca, cb = ca[keep].astype(np.int32), cb[keep].astype(np.int32)
         ngl = self.n_global
         key = b.gid[ca] * ngl + b.gid[cb]
         order = np.argsort(key, kind="stable")
@@ -302,7 +346,7 @@ class Simulation:
         ptr = np.zeros(b.n_owned + 1, dtype=np.int64)
         np.add.at(ptr, blocks + 1, 1)
         np.cumsum(ptr, out=ptr)
-        self.cadj = (ptr, pairs[order].astype(np.int64), sides[order])
+        self.cadj = (ptr.astype(np.int32), (2 * pairs[order] + sides[order]).astype(np.int32))
         self.n_c_inner = int(np.count_nonzero((ca < b.n_owned) & (cb < b.n_owned)))
         self.ref_position = b.position.copy()
         self.ref_angle = b.angle.copy()
@@ -351,9 +395,16 @@ class Simulation:
         same exact sums as `sample` takes)."""
         b = self.model.blocks
         no = b.n_owned
-        kinetic_energy(no, b.mass, b.inertia, b.velocity, b.angular_velocity, self.ke)
-        ke, e_el = exact_sums(self.comm, [self.ke[:no], self.pair_energy[self.canonical]])
+        ke = np.empty(no)
+        kinetic_energy(no, b.mass, b.inertia, b.velocity, b.angular_velocity, ke)
+        ke, e_el = exact_sums(self.comm, [ke, self.tallied("pair_energy")[self.canonical]])
         return ke, e_el
+
+    def tallied(self, name: str) -> np.ndarray:
+        """A tally of the state as it is (see `set_tallies`); an error if the last step did not fill it."""
+        if self.tally_step != self.step_count:
+            raise RuntimeError(f"Simulation.{name}: step {self.step_count} was taken with tally=False")
+        return getattr(self, name)
 
     def platen_velocities(self, t: float) -> np.ndarray:
         """Vertical velocities of (bottom, top) at time t [m/s]."""
@@ -361,7 +412,9 @@ class Simulation:
         return np.array([s, -s])
 
     # ----------------------------------------------------------------- one step
-    def step(self):
+    def step(self, tally: bool = True):
+        """One time step of every block. ``tally``: also fill the arrays that only sampling
+        reads (`set_tallies`); `run` asks for them only on the steps it samples."""
         m, job = self.model, self.job
         b, f, pl = m.blocks, m.ifaces, m.platens
         dt = m.dt
@@ -379,6 +432,8 @@ class Simulation:
             self.rebuild_pending = False
             self.rebuild()
             b, f = m.blocks, m.ifaces
+        self.set_tallies(tally)
+        energy = self.pair_energy if tally else self._none
 
         # interior pairs (both blocks owned) are computed while the ghost update is in flight
         t0 = time.perf_counter()
@@ -387,21 +442,13 @@ class Simulation:
         spring_args = (f.ia, f.ib, f.rho_a, f.rho_b, f.tangent, f.width, f.kn, f.ks, f.breakable, f.failed, f.mode,
                        f.fres, f.fres_pending, b.position, b.rot, pl.level, vmid, self.nsp, th,
                        mat.tensile_strength, mat.cohesion, mat.friction, dt, self.pair_force, self.pair_ta,
-                       self.pair_tb, self.pair_energy, f.platen_work, f.fracture_energy, self.new_failed,
-                       self.new_shear)
+                       self.pair_tb, energy, b.platen_work, f.fracture_energy, self.new_failed, self.new_shear)
         contact_args = (self.ca, self.cb, self.cand_gap, self.moved, self.cand_amax, self.cand_fnmax, b.position,
                         b.rot, b.velocity, b.angular_velocity, b.radius, b.area, b.shape_ptr, b.shape_xy, th, *lu,
                         con.friction, self.c_force, self.c_ta, self.c_tb, self.work)
         n_new = compute_interface_forces(0, self.n_if_inner, *spring_args)
         t2 = time.perf_counter()
         n_touch, worst, worst_c = compute_contact_forces(0, self.n_c_inner, *contact_args)
-        worst_p = 0.0
-        if pl.active:
-            worst_p = compute_platen_contacts(
-                b.n_owned, b.position, b.rot, b.velocity, b.angular_velocity, b.radius, b.area, b.shape_ptr,
-                b.shape_xy, self.bonded, pl.level, v_prev, vmid, b.amax_p, b.fnmax_p, th, *lu, pl.friction, dt,
-                self.plat_force, self.plat_torque, self.plat_pwork, self.work)
-            b.platen_work[:b.n_owned] += self.plat_pwork[:b.n_owned]
         t3 = time.perf_counter()
         self.strips.finish_exchange(reqs, b, b.rot, self.moved)
         t4 = time.perf_counter()
@@ -427,22 +474,25 @@ class Simulation:
         timers["interfaces"] += (t2 - t1) + (t5 - t4)
         timers["contacts"] += (t3 - t2) + (t6 - t5)
         t3 = time.perf_counter()
-        gather_forces(b.n_owned, *self.adj, f.mode, self.pair_force, self.pair_ta, self.pair_tb, *self.cadj,
-                      self.c_force, self.c_ta, self.c_tb, self.plat_force, self.plat_torque, self.force, self.torque,
-                      self.force_c, self.torque_c)
         g = job.solver.gravity
         ramp = job.loading.ramp_time
         pscale = min(1.0, (t_now + 0.5 * dt) / ramp) if ramp > 0 else 1.0  # group velocities, as the platens
-        dmax = integrate_central_difference(
-            b.n_owned, b.fixed, b.prescribed, b.prescribed_velocity, pscale, b.external_force, b.w_external,
-            b.mass, b.inertia, b.radius, self.force, self.torque, self.force_c, self.torque_c,
-            g[0], g[1], m.alpha, dt, b.position, b.angle, b.rot, b.velocity, b.angular_velocity,
-            self.ref_position, self.ref_angle, self.moved, b.e_damping, b.w_gravity, b.w_contact,
-            self.step_count == 0)
+        none2 = self._none2
+        dmax, worst_p = advance_blocks(
+            b.n_owned, *self.adj, f.mode, self.pair_force, self.pair_ta, self.pair_tb, *self.cadj, self.c_force,
+            self.c_ta, self.c_tb, pl.active, self.bonded, pl.level, v_prev, vmid, b.amax_p, b.fnmax_p,
+            b.platen_work, b.area, b.shape_ptr, b.shape_xy, th, *lu, pl.friction,
+            b.fixed, b.prescribed, b.group, *self.group_tables, pscale, b.w_external,
+            b.mass, b.inertia, b.radius, g[0], g[1], m.alpha, dt, b.position, b.angle, b.rot, b.velocity,
+            b.angular_velocity, self.ref_position, self.ref_angle, self.moved, b.e_damping, b.w_gravity,
+            b.w_contact, self.step_count == 0, self.force if tally else none2, self.torque if tally else self._none,
+            self.plat_force if tally else self._none4, self.work)
         pl.level += dt * v_next
         pl.velocity[:] = v_next
         self.time = t_now + dt
         self.step_count += 1
+        if tally:
+            self.tally_step = self.step_count
         timers["integration"] += time.perf_counter() - t3
         self.check_and_rebuild(dmax, worst, worst_c, worst_p)
 
@@ -537,18 +587,21 @@ class Simulation:
         m, job = self.model, self.job
         b, f, pl = m.blocks, m.ifaces, m.platens
         no = b.n_owned
-        kinetic_energy(no, b.mass, b.inertia, b.velocity, b.angular_velocity, self.ke)
+        ke = np.empty(no)
+        kinetic_energy(no, b.mass, b.inertia, b.velocity, b.angular_velocity, ke)
         canon = self.canonical
+        pf = self.tallied("plat_force")
         bond_fy = [-self.pair_force[idx, 1] for idx in self.platen_iface]
         bond_fx = [-self.pair_force[idx, 0] for idx in self.platen_iface]
         all_mask = (1 << self.nsp) - 1
         touching = float(np.count_nonzero((self.cand_amax > 0) & (self.ca < no))
                          + np.count_nonzero((f.contact_amax[self.cracked] > 0) & canon[self.cracked]))
+        bonded = self.bonded[:no] == 1  # the platens' work on these went through their bonds
         cols = [
-            self.ke[:no], self.pair_energy[canon], b.e_damping[:no], f.fracture_energy[canon],
-            b.w_contact[:no], b.platen_work[:no], f.platen_work[canon],
-            b.w_gravity[:no], self.plat_force[:no, 1], bond_fy[0], self.plat_force[:no, 3], bond_fy[1],
-            self.plat_force[:no, 0], bond_fx[0], self.plat_force[:no, 2], bond_fx[1],
+            ke, self.pair_energy[canon], b.e_damping[:no], f.fracture_energy[canon],
+            b.w_contact[:no], b.platen_work[:no][~bonded], b.platen_work[:no][bonded],
+            b.w_gravity[:no], pf[:, 1], bond_fy[0], pf[:, 3], bond_fy[1],
+            pf[:, 0], bond_fx[0], pf[:, 2], bond_fx[1],
             failed_count(f.failed[canon]).astype(float), (f.failed[canon] == all_mask).astype(float),
             np.array([touching]),
         ]
@@ -601,15 +654,17 @@ class Simulation:
         no = b.n_owned
         grp = b.group[:no]
         g = job.solver.gravity
+        force = self.tallied("force")
         cols = [b.w_external[:no]]
         for j, info in enumerate(self.model.groups):
             idx = np.nonzero(grp == j)[0]
             if info.kind == "force":
-                fx, fy = b.external_force[idx, 0], b.external_force[idx, 1]
+                ext = external_forces(self.model.groups, grp[idx], b.mass[idx])
+                fx, fy = ext[:, 0], ext[:, 1]
             else:  # a free component has no reaction
                 comp = job.groups[j].components
-                fx = -(self.force[idx, 0] + b.mass[idx] * g[0]) if "x" in comp else np.zeros(len(idx))
-                fy = -(self.force[idx, 1] + b.mass[idx] * g[1]) if "y" in comp else np.zeros(len(idx))
+                fx = -(force[idx, 0] + b.mass[idx] * g[0]) if "x" in comp else np.zeros(len(idx))
+                fy = -(force[idx, 1] + b.mass[idx] * g[1]) if "y" in comp else np.zeros(len(idx))
             cols += [fx, fy, b.position[idx, 0] - b.origin[idx, 0], b.position[idx, 1] - b.origin[idx, 1]]
         return cols
 
@@ -632,7 +687,8 @@ class Simulation:
         adaptive = job.loading.control == "adaptive"
         every = job.loading.control_every
         while True:
-            self.step()
+            n = self.step_count + 1
+            self.step(tally=n % out.history_every == 0 or n >= sol.max_steps or (adaptive and n % every == 0))
             sampled = self.step_count % out.history_every == 0 or self.step_count >= sol.max_steps
             if adaptive and self.step_count % every == 0:
                 # the history row keeps the speed that led to it; the new speed acts from the next step
@@ -698,9 +754,12 @@ class Simulation:
 
     def fastest_block(self) -> str:
         """'block <gid> (<KE> J)' of the block with the largest kinetic energy (collective)."""
-        no = self.model.blocks.n_owned
-        i = int(np.argmax(self.ke[:no])) if no else -1
-        mine = (float(self.ke[i]), int(self.model.blocks.gid[i])) if no else (-1.0, -1)
+        b = self.model.blocks
+        no = b.n_owned
+        ke = np.empty(no)
+        kinetic_energy(no, b.mass, b.inertia, b.velocity, b.angular_velocity, ke)
+        i = int(np.argmax(ke)) if no else -1
+        mine = (float(ke[i]), int(b.gid[i])) if no else (-1.0, -1)
         ke, gid = max([mine] if self.comm is None else self.comm.allgather(mine))
         return f"block {gid} ({ke:.3g} J)"
 

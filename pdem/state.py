@@ -5,7 +5,8 @@ run has no ghosts. ``gid`` is the block's global id (its cell index in the assem
 for the whole run; pairs are keyed by global ids and always oriented lower gid first.
 Shapes are vertex offsets from the centroid in the block frame (angle 0), in CSR form.
 
-Interfaces join block A (``ia``) to block B (``ib``), or to platen k when ``ib = -1 - k``.
+Interfaces join block A (``ia``) to block B (``ib``), or to platen k when ``ib = -1 - k``
+(local indices, int32; the global ids ``gid_a``, ``gid_b`` are int64).
 Their geometry is stored in the bodies' frames at angle 0: the spring rectangle's centre
 relative to each centroid (``rho_a``, ``rho_b``) and the shear direction ``tangent``; the
 normal is (-t_y, t_x), from A to B. ``failed`` is a bit mask of the failed springs.
@@ -48,13 +49,12 @@ class Blocks:
     e_damping: np.ndarray  # (n,) [J] energy lost to damping so far
     w_gravity: np.ndarray  # (n,) [J] work of gravity so far
     w_contact: np.ndarray  # (n,) [J] work of contact forces on the block so far
-    platen_work: np.ndarray  # (n,) [J] work of platen contacts on the block so far
+    platen_work: np.ndarray  # (n,) [J] work of the platens on the block so far (its contacts, or its bond)
     amax_p: np.ndarray  # (n, 2) [m^2] A_max of the contact with the bottom / top platen
     fnmax_p: np.ndarray  # (n, 2) [N] Fn_max of that contact
-    group: np.ndarray  # (n,) int64 index of the block's [[groups]] table, -1 for none
+    group: np.ndarray  # (n,) int32 index of the block's [[groups]] table, -1 for none
     prescribed: np.ndarray  # (n,) int8 bits: PRESCRIBED_X, PRESCRIBED_Y (moved kinematically), EXTERNAL_FORCE
-    prescribed_velocity: np.ndarray  # (n, 2) [m/s] full prescribed velocity (times the ramp factor)
-    external_force: np.ndarray  # (n, 2) [N] constant external force of a force group
+    # (the prescribed velocity and force are the group's, pdem/groups.py: GroupInfo)
     origin: np.ndarray  # (n, 2) [m] initial centroid (group displacements)
     w_external: np.ndarray  # (n,) [J] work of the group condition on the block so far
     n_owned: int
@@ -68,8 +68,8 @@ class Blocks:
 @dataclass
 class Interfaces:
     gid: np.ndarray  # (k,) int64
-    ia: np.ndarray  # (k,) int64 local index of block A
-    ib: np.ndarray  # (k,) int64 local index of block B, or -1 - platen
+    ia: np.ndarray  # (k,) int32 local index of block A
+    ib: np.ndarray  # (k,) int32 local index of block B, or -1 - platen
     gid_a: np.ndarray
     gid_b: np.ndarray  # -1 - platen for platen bonds
     rho_a: np.ndarray  # (k, 2) [m]
@@ -87,7 +87,6 @@ class Interfaces:
     contact_amax: np.ndarray  # (k,) [m^2] A_max of the contact of a cracked interface
     contact_fnmax: np.ndarray  # (k,) [N] Fn_max of that contact
     fracture_energy: np.ndarray  # (k,) [J] elastic energy released by its failed springs
-    platen_work: np.ndarray  # (k,) [J] work done by a platen through this bond so far
 
     @property
     def n(self) -> int:
@@ -127,9 +126,8 @@ def build_blocks(asm, job) -> Blocks:
         mass=rho * t * asm.area, inertia=rho * t * asm.polar_moment, radius=radius, area=asm.area.copy(),
         fixed=asm.fixed.astype(np.int8).copy(), shape_ptr=shape_ptr, shape_xy=shape_xy,
         e_damping=np.zeros(n), w_gravity=np.zeros(n), w_contact=np.zeros(n), platen_work=np.zeros(n),
-        amax_p=np.zeros((n, 2)), fnmax_p=np.zeros((n, 2)), group=-np.ones(n, dtype=np.int64),
-        prescribed=np.zeros(n, dtype=np.int8), prescribed_velocity=np.zeros((n, 2)), external_force=np.zeros((n, 2)),
-        origin=asm.centroid.copy(), w_external=np.zeros(n), n_owned=n)
+        amax_p=np.zeros((n, 2)), fnmax_p=np.zeros((n, 2)), group=-np.ones(n, dtype=np.int32),
+        prescribed=np.zeros(n, dtype=np.int8), origin=asm.centroid.copy(), w_external=np.zeros(n), n_owned=n)
 
 
 def build_interfaces(asm, job, platen_edges=None) -> Interfaces:
@@ -168,11 +166,12 @@ def build_interfaces(asm, job, platen_edges=None) -> Interfaces:
     kn = e * width * t / (length * nsp)
     ks = g * width * t / (length * nsp)
     return Interfaces(
-        gid=np.arange(k, dtype=np.int64), ia=ia_all, ib=ib_all, gid_a=ia_all.copy(), gid_b=ib_all.copy(),
+        gid=np.arange(k, dtype=np.int64), ia=ia_all.astype(np.int32), ib=ib_all.astype(np.int32),
+        gid_a=ia_all.astype(np.int64), gid_b=ib_all.astype(np.int64),
         rho_a=cat(2), rho_b=cat(3), tangent=geo_cat["tangent"], length=length, width=width, kn=kn, ks=ks,
         breakable=cat(5), failed=np.zeros(k, dtype=np.int32), mode=np.zeros(k, dtype=np.int8),
         fres=np.zeros(k), fres_pending=np.zeros(k, dtype=np.int8), contact_amax=np.zeros(k),
-        contact_fnmax=np.zeros(k), fracture_energy=np.zeros(k), platen_work=np.zeros(k))
+        contact_fnmax=np.zeros(k), fracture_energy=np.zeros(k))
 
 
 # ---------------------------------------------------------------------- records
@@ -180,10 +179,11 @@ def build_interfaces(asm, job, platen_edges=None) -> Interfaces:
 # checkpoint holds. Everything else is derived or scratch and rebuilt locally.
 BLOCK_ARRAYS = ("gid", "position", "angle", "rot", "velocity", "angular_velocity", "mass", "inertia", "radius", "area",
                 "fixed", "e_damping", "w_gravity", "w_contact", "platen_work", "amax_p", "fnmax_p", "group",
-                "prescribed", "prescribed_velocity", "external_force", "origin", "w_external")
+                "prescribed", "origin", "w_external")
 IFACE_ARRAYS = ("gid", "gid_a", "gid_b", "rho_a", "rho_b", "tangent", "length", "width", "kn", "ks", "breakable",
-                "failed", "mode", "fres", "fres_pending", "contact_amax", "contact_fnmax", "fracture_energy",
-                "platen_work")
+                "failed", "mode", "fres", "fres_pending", "contact_amax", "contact_fnmax", "fracture_energy")
+# integer dtypes of the block records (every other array is float64)
+BLOCK_INT_DTYPES = {"gid": np.int64, "group": np.int32, "fixed": np.int8, "prescribed": np.int8}
 
 
 def failed_count(failed: np.ndarray) -> np.ndarray:
@@ -229,15 +229,13 @@ def blocks_from_records(owned: list, ghosts: list) -> Blocks:
         counts.append(0 if cat is None else len(cat["gid"]))
     live = [p for p in parts if p is not None]
     if not live:
-        arrs = {k: np.zeros((0, 2) if k in ("position", "rot", "velocity", "amax_p", "fnmax_p", "prescribed_velocity",
-                                            "external_force", "origin") else 0,
-                            dtype=np.int64 if k in ("gid", "group") else np.int8 if k in ("fixed", "prescribed")
-                            else float)
-                for k in BLOCK_ARRAYS}
+        arrs = {k: np.zeros((0, 2) if k in ("position", "rot", "velocity", "amax_p", "fnmax_p", "origin") else 0,
+                            dtype=BLOCK_INT_DTYPES.get(k, float)) for k in BLOCK_ARRAYS}
         ptr = np.zeros(1, dtype=np.int64)
         xy = np.zeros((0, 2))
     else:
-        arrs = {k: np.concatenate([p[k] for p in live]) for k in BLOCK_ARRAYS}
+        arrs = {k: np.concatenate([p[k] for p in live]).astype(BLOCK_INT_DTYPES.get(k, float), copy=False)
+                for k in BLOCK_ARRAYS}
         cnt = np.concatenate([p["shape_count"] for p in live])
         ptr = np.zeros(len(cnt) + 1, dtype=np.int64)
         np.cumsum(cnt, out=ptr[1:])
@@ -269,7 +267,7 @@ def ifaces_from_records(recs: list, local_gid: np.ndarray) -> Interfaces:
     ib = cat["gid_b"].copy()
     to_block = ib >= 0  # platen bonds keep -1 - platen; only block partners are looked up
     ib[to_block] = local_index(local_gid, ib[to_block])
-    return Interfaces(ia=local_index(local_gid, cat["gid_a"]), ib=ib, **cat)
+    return Interfaces(ia=local_index(local_gid, cat["gid_a"]).astype(np.int32), ib=ib.astype(np.int32), **cat)
 
 
 def local_index(local_gid: np.ndarray, gids: np.ndarray) -> np.ndarray:

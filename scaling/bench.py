@@ -43,26 +43,25 @@ def bench_bonded(n_blocks: int, steps: int, repeats: int) -> dict:
     sim = Simulation(bonded_job(n_blocks))
     setup = time.perf_counter() - t0
     for _ in range(3):
-        sim.step()
+        sim.step(tally=False)
     rates, phases = [], []
     for _ in range(repeats):
         sim.timers.clear()
         t = time.perf_counter()
         for _ in range(steps):
-            sim.step()
+            sim.step(tally=False)  # as `Simulation.run` steps between history samples
         dt = time.perf_counter() - t
         rates.append(n_blocks * steps / dt)
         phases.append({k: v / steps for k, v in sim.timers.items()})
     failed = int(sim.model.ifaces.failed.any())
-    state = sum(v.nbytes for v in vars(sim.model.blocks).values() if hasattr(v, "nbytes"))
-    state += sum(v.nbytes for v in vars(sim.model.ifaces).values() if hasattr(v, "nbytes"))
-    work = sum(v.nbytes for v in vars(sim).values() if hasattr(v, "nbytes"))
+    mem = sim.memory()
     med = statistics.median(rates)
     mid = phases[rates.index(sorted(rates)[len(rates) // 2])]
     return {"n_blocks": n_blocks, "n_interfaces": int(sim.model.ifaces.n), "steps_per_run": steps,
             "repeats": repeats, "block_steps_per_s_median": med, "block_steps_per_s_all": rates,
             "time_per_step_s_by_phase": mid, "setup_s": setup, "any_spring_failed": bool(failed),
-            "array_bytes_per_block": (state + work) / n_blocks,
+            "array_bytes_per_block": sum(mem.values()) / n_blocks,
+            "array_bytes_per_block_by_part": {k: v / n_blocks for k, v in mem.items()},
             "peak_rss_bytes_per_block": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 / n_blocks}
 
 

@@ -257,7 +257,7 @@ def pdem_setup(n_blocks: int, warmup: int):
     t0 = time.perf_counter()
     sim = Simulation(bonded_job(n_blocks))
     for _ in range(warmup):
-        sim.step()
+        sim.step(tally=False)
     m = sim.model
     f = m.ifaces
     deg = np.bincount(f.ia, minlength=m.blocks.n) + np.bincount(f.ib[f.ib >= 0], minlength=m.blocks.n)
@@ -273,7 +273,7 @@ def time_pdem(sim, steps: int) -> dict:
     """Wall and CPU time [s] of ``steps`` steps of ``sim``."""
     t, c = time.perf_counter(), time.process_time()
     for _ in range(steps):
-        sim.step()
+        sim.step(tally=False)
     return {"seconds": time.perf_counter() - t, "cpu_seconds": time.process_time() - c}
 
 

@@ -113,7 +113,7 @@ def main(argv=None):
 
     t = time.perf_counter()
     for _ in range(a.warmup):
-        sim.step()
+        sim.step(tally=False)
     warmup = time.perf_counter() - t
     sim.timers.clear()
     per_chunk = max(1, a.steps // a.chunks)
@@ -121,7 +121,7 @@ def main(argv=None):
     for c in range(a.chunks):
         t = time.perf_counter()
         for _ in range(per_chunk):
-            sim.step()
+            sim.step(tally=False)
         per_step.append((time.perf_counter() - t) / per_chunk)
         print(f"  chunk {c + 1}/{a.chunks}: {1e3 * per_step[-1]:.1f} ms/step", flush=True)
     steps_timed = per_chunk * a.chunks

@@ -39,11 +39,11 @@ def main(argv=None):
     sim = Simulation(make_job(a.blocks, ["parallel.rebalance_threshold=0"]), comm=comm)
     writer = ResultsWriter(base, comm, a.writer)
     for _ in range(20):
-        sim.step()
+        sim.step(tally=False)
     comm.Barrier()
     t0 = time.perf_counter()
-    for _ in range(a.steps):
-        sim.step()
+    for i in range(a.steps):
+        sim.step(tally=i == a.steps - 1)  # the frame below samples the last step
     comm.Barrier()
     t_step = (time.perf_counter() - t0) / a.steps
     sample = sim.sample()

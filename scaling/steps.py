@@ -5,7 +5,9 @@
 Builds the paper prism's block size scaled to N blocks (height = 2 x width), takes a few
 warm-up steps, then times C chunks of S steps between barriers and prints one JSON line
 (rank 0): the median time per step, block-steps per second per rank, the time per phase
-summed over the ranks, halo bytes per step and the block counts per rank.
+summed over the ranks, halo bytes per step, the block counts per rank, and the bytes of
+arrays per block, over all ranks (ghost copies included; `Simulation.memory`). Steps are
+taken as `pdem run` takes them between history samples (``tally=False``).
 
 Regimes: ``bonded`` is the pre-peak state (every interface intact, compression running);
 ``contact`` cracks every interface first (all springs failed, F_res = 0), so the blocks
@@ -63,7 +65,7 @@ def main(argv=None):
         crack_everything(sim)
     setup = time.perf_counter() - t0
     for _ in range(a.warmup):  # includes up to three re-cuts of the strips from measured time
-        sim.step()
+        sim.step(tally=False)
     object.__setattr__(sim.job.parallel, "rebalance_threshold", 0.0)  # fixed cuts while timing
     sim.timers.clear()
     per_step = []
@@ -71,7 +73,7 @@ def main(argv=None):
         comm.Barrier()
         t = time.perf_counter()
         for _ in range(a.steps):
-            sim.step()
+            sim.step(tally=False)
         comm.Barrier()
         per_step.append((time.perf_counter() - t) / a.steps)
     steps_timed = a.steps * a.chunks
@@ -80,12 +82,15 @@ def main(argv=None):
     counts = comm.gather(int(sim.model.blocks.n_owned), root=0)
     halo = comm.gather(int(sim.strips.bytes_per_step), root=0)
     failed = comm.allreduce(int(np.count_nonzero(sim.model.ifaces.failed[sim.canonical])), op=MPI.SUM)
+    mem = comm.gather(sim.memory(), root=0)
     if comm.rank == 0:
         t = statistics.median(per_step)
         out = {"blocks": a.blocks, "ranks": comm.size, "regime": a.regime, "time_per_step_s": t,
                "time_per_step_all_s": per_step, "block_steps_per_s_per_rank": a.blocks / t / comm.size,
                "phases_per_rank_s": allph, "halo_bytes_per_step": sum(halo), "blocks_per_rank": counts,
-               "failed_interfaces": failed, "setup_s": setup, "rebalances": sim.rebalances}
+               "failed_interfaces": failed, "setup_s": setup, "rebalances": sim.rebalances,
+               "array_bytes_per_block": sum(sum(m.values()) for m in mem) / a.blocks,
+               "array_bytes_per_block_by_part": {k: sum(m[k] for m in mem) / a.blocks for k in mem[0]}}
         print(json.dumps(out), flush=True)
 
 

@@ -98,7 +98,8 @@ def summarise(pts: list[dict]) -> dict:
             "time_per_step_min_s": min(times), "time_per_step_max_s": max(times),
             "time_per_step_quiet_s": statistics.median(quiet) if quiet else None, "quiet_runs": len(quiet),
             "block_steps_per_s_per_rank": n / t / ranks, "halo_share": ghost / t,
-            "halo_bytes_per_step": pts[0]["halo_bytes_per_step"], "runs": times}
+            "halo_bytes_per_step": pts[0]["halo_bytes_per_step"],
+            "array_bytes_per_block": pts[0].get("array_bytes_per_block"), "runs": times}
 
 
 def machine() -> dict:
@@ -172,4 +173,5 @@ def report(r: dict) -> str:
             + (f"{quiet * 1e3:.2f} over {r['quiet_runs']} quiet runs), " if quiet else "no quiet run), ") +
             f"{r['block_steps_per_s_per_rank'] / 1e6:.2f} M block-steps/s/rank, efficiency "
             f"{(r['efficiency'] or 0) * 100:.1f} %, halo share {r['halo_share'] * 100:.1f} %, "
-            f"{r['halo_bytes_per_step']} B halo/step")
+            f"{r['halo_bytes_per_step']} B halo/step"
+            + (f", {r['array_bytes_per_block']:.0f} B of arrays per block" if r.get("array_bytes_per_block") else ""))

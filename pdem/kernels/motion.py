@@ -1,11 +1,10 @@
-"""Force gathering in canonical order, central-difference integration, energies.
+"""Per-block work of a step: platen contacts, force sums in canonical order, central differences.
 
-`gather_forces` sums, for every owned block, the pair forces in the order of its adjacency
-lists (interfaces, then contacts, each sorted by partner gid), so a block's force is
-bitwise the same however the pairs were distributed.
-
-`integrate_central_difference` advances M u'' + alpha M u' = F (and the rotational
-analogue) with the leapfrog form of the central-difference method:
+`advance_blocks` takes each owned block in turn: its contacts with the platens, the sum of
+its pair forces in the order of its adjacency lists (interfaces, then contacts, each sorted
+by partner gid), so a block's force is bitwise the same however the pairs were distributed,
+and its motion. It advances M u'' + alpha M u' = F (and the rotational analogue) with the
+leapfrog form of the central-difference method:
 
     v(t+dt/2) = ((1 - alpha dt/2) v(t-dt/2) + dt F(t) / m) / (1 + alpha dt/2)
     x(t+dt)   = x(t) + dt v(t+dt/2)
@@ -18,18 +17,133 @@ round-off.
 
 import math
 
+from .contacts import normal_force
+from .geometry import polygon_area_centroid, world_vertices
 from .jit import kernel
 
 
 @kernel
-def gather_forces(n_owned, adj_ptr, adj_pair, adj_side, mode, pair_force, pair_ta, pair_tb, cadj_ptr,
-                  cadj_pair, cadj_side, c_force, c_ta, c_tb, plat_force, plat_torque, force, torque, force_c,
-                  torque_c):
-    """Total force and torque of each owned block, and the part due to contacts.
+def platen_contact(i, k, position, rot, velocity, omega, area, shape_ptr, shape_xy, platen_level, platen_vel,
+                   amax_p, fnmax_p, thickness, a1, a2, l0, kfac, mu, pv, ov):
+    """Contact of block i with platen k (0 bottom, 1 top), the half-plane beyond its level.
 
-    A cracked interface (mode >= 2) carries a contact force in its slot; it counts as a
-    contact for the energy accounts."""
+    Updates the contact's history (amax_p, fnmax_p) and returns (touching, fx, fy, torque,
+    overlap / block area) of the force the platen exerts on the block."""
+    lev = platen_level[k]
+    side = 1.0 if k == 0 else -1.0  # platen normal, pointing into the specimen; the half-plane is side (y - lev) < 0
+    nv = world_vertices(i, position, rot, shape_ptr, shape_xy, pv)
+    m = 0
+    for v in range(nv):
+        w = v + 1 if v + 1 < nv else 0
+        dv = side * (pv[v, 1] - lev)
+        dw = side * (pv[w, 1] - lev)
+        if dv <= 0.0:
+            ov[m, 0] = pv[v, 0]
+            ov[m, 1] = pv[v, 1]
+            m += 1
+        if (dv < 0.0 < dw) or (dw < 0.0 < dv):
+            t = dv / (dv - dw)
+            ov[m, 0] = pv[v, 0] + t * (pv[w, 0] - pv[v, 0])
+            ov[m, 1] = lev
+            m += 1
+    ar, gx, gy = polygon_area_centroid(ov, m)
+    if ar <= 0.0:
+        amax_p[i, k] = 0.0
+        fnmax_p[i, k] = 0.0
+        return False, 0.0, 0.0, 0.0, 0.0
+    ratio = ar / area[i]
+    fn, amax_p[i, k], fnmax_p[i, k] = normal_force(ar, amax_p[i, k], fnmax_p[i, k], 0.0, thickness, a1, a2, l0, kfac)
+    rx = gx - position[i, 0]
+    ry = gy - position[i, 1]
+    vrx = velocity[i, 0] - omega[i] * ry
+    vry = velocity[i, 1] + omega[i] * rx - platen_vel[k]
+    vr = math.sqrt(vrx * vrx + vry * vry)
+    fx = 0.0
+    if vr > 0.0 and mu > 0.0:
+        fx = -mu * fn * (vrx / vr)
+    fy = side * fn
+    return True, fx, fy, rx * fy - ry * fx, ratio
+
+
+@kernel
+def advance_blocks(n_owned, adj_ptr, adj_code, mode, pair_force, pair_ta, pair_tb, cadj_ptr, cadj_code, c_force,
+                   c_ta, c_tb, platens_on, bonded, platen_level, platen_vel, platen_vmid, amax_p, fnmax_p, platen_work,
+                   area, shape_ptr, shape_xy, thickness, a1, a2, l0, kfac, platen_mu,
+                   fixed, prescribed, group, group_velocity, group_force, group_mass, pscale, w_external,
+                   mass, inertia, radius, gx, gy, alpha, dt, position, angle, rot, velocity, omega, ref_position,
+                   ref_angle, moved, e_damping, w_gravity, w_contact, first_step, tally_force, tally_torque,
+                   tally_platen, work):
+    """One step for each owned block in turn: its platen contacts, the sum of its forces, its motion.
+
+    Block i's platen contacts read only block i, and its forces only the pair slots computed
+    before, so each block is finished before the next one is started and no per-block force
+    array is needed. Returns (dmax, worst platen overlap / block area), dmax being the largest
+    ``moved`` or NaN if a block's state is not finite.
+
+    Forces. The pair forces are summed in the order of the block's adjacency lists
+    (interfaces, then contacts, each sorted by partner gid; entries are ``2 pair + side``, side
+    0 for block A, whose force is minus the slot's), so a block's force is bitwise the same
+    however the pairs were distributed. A cracked interface (mode >= 2) carries a contact force
+    in its slot; it counts as a contact for the energy accounts, as do the platen contacts
+    (``platens_on``; a block bonded to a platen has none, its bond is an interface). The platen
+    contacts' work this step is added to ``platen_work``.
+
+    Motion (central differences, leapfrog form; see the module docstring). ``moved[i]`` gets
+    block i's displacement bound since the last candidate rebuild [m] (|dx| + r |dtheta|). On
+    the first step the stored velocity is v(0) and the update is a half step (h = dt/2) to
+    v(dt/2), the usual start of the scheme; the energy accounts then start from the kinetic
+    energy at t = 0.
+
+    Group conditions (pdem/groups.py), bits of ``prescribed``: 1 (x) and 2 (y) give those
+    velocity components the value ``pscale * group_velocity[group]`` (not damped; with both, the
+    rotation is held too), and ``w_external`` books the work the support does (the change of
+    kinetic energy in the held components minus the work of the other forces in them); 4 adds
+    the block's share ``mass / group_mass * group_force`` of its group's force and books its work.
+
+    Tallies (arrays of length 0 when not wanted): the total force and torque on each block,
+    and the platen forces (fx, fy of the bottom, fx, fy of the top)."""
+    pv = work[0]
+    ov = work[2]
+    tally = tally_force.shape[0] > 0
+    h = 0.5 * dt if first_step else dt
+    c1 = 1.0 - 0.5 * alpha * h
+    c2 = 1.0 / (1.0 + 0.5 * alpha * h)
+    dmax = 0.0
+    worst_p = 0.0
     for i in range(n_owned):
+        # --- platen contacts
+        pfx0 = 0.0
+        pfy0 = 0.0
+        pfx1 = 0.0
+        pfy1 = 0.0
+        ptq = 0.0
+        if platens_on:
+            pw = 0.0
+            y = position[i, 1]
+            r = radius[i]
+            for k in range(2):
+                side = 1.0 if k == 0 else -1.0
+                if bonded[i] or side * (y - platen_level[k]) >= r:
+                    amax_p[i, k] = 0.0
+                    fnmax_p[i, k] = 0.0
+                    continue
+                touch, fxk, fyk, tqk, ratio = platen_contact(i, k, position, rot, velocity, omega, area, shape_ptr,
+                                                      shape_xy, platen_level, platen_vel, amax_p, fnmax_p,
+                                                      thickness, a1, a2, l0, kfac, platen_mu, pv, ov)
+                if not touch:
+                    continue
+                if ratio > worst_p:
+                    worst_p = ratio
+                if k == 0:
+                    pfx0 = fxk
+                    pfy0 = fyk
+                else:
+                    pfx1 = fxk
+                    pfy1 = fyk
+                ptq += tqk
+                pw += fyk * platen_vmid[k] * dt
+            platen_work[i] += pw
+        # --- forces
         fx = 0.0
         fy = 0.0
         tq = 0.0
@@ -37,9 +151,10 @@ def gather_forces(n_owned, adj_ptr, adj_pair, adj_side, mode, pair_force, pair_t
         cfy = 0.0
         ctq = 0.0
         for e in range(adj_ptr[i], adj_ptr[i + 1]):
-            k = adj_pair[e]
+            code = adj_code[e]
+            k = code >> 1
             if mode[k] >= 2:
-                if adj_side[e] == 0:
+                if code & 1 == 0:
                     cfx -= pair_force[k, 0]
                     cfy -= pair_force[k, 1]
                     ctq += pair_ta[k]
@@ -47,7 +162,7 @@ def gather_forces(n_owned, adj_ptr, adj_pair, adj_side, mode, pair_force, pair_t
                     cfx += pair_force[k, 0]
                     cfy += pair_force[k, 1]
                     ctq += pair_tb[k]
-            elif adj_side[e] == 0:
+            elif code & 1 == 0:
                 fx -= pair_force[k, 0]
                 fy -= pair_force[k, 1]
                 tq += pair_ta[k]
@@ -56,8 +171,9 @@ def gather_forces(n_owned, adj_ptr, adj_pair, adj_side, mode, pair_force, pair_t
                 fy += pair_force[k, 1]
                 tq += pair_tb[k]
         for e in range(cadj_ptr[i], cadj_ptr[i + 1]):
-            c = cadj_pair[e]
-            if cadj_side[e] == 0:
+            code = cadj_code[e]
+            c = code >> 1
+            if code & 1 == 0:
                 cfx -= c_force[c, 0]
                 cfy -= c_force[c, 1]
                 ctq += c_ta[c]
@@ -65,62 +181,51 @@ def gather_forces(n_owned, adj_ptr, adj_pair, adj_side, mode, pair_force, pair_t
                 cfx += c_force[c, 0]
                 cfy += c_force[c, 1]
                 ctq += c_tb[c]
-        cfx += plat_force[i, 0] + plat_force[i, 2]
-        cfy += plat_force[i, 1] + plat_force[i, 3]
-        ctq += plat_torque[i]
-        force_c[i, 0] = cfx
-        force_c[i, 1] = cfy
-        torque_c[i] = ctq
-        force[i, 0] = fx + cfx
-        force[i, 1] = fy + cfy
-        torque[i] = tq + ctq
-
-
-@kernel
-def integrate_central_difference(n_owned, fixed, prescribed, prescribed_velocity, pscale, external_force, w_external,
-                                 mass, inertia, radius, force, torque, force_c, torque_c,
-                                 gx, gy, alpha, dt, position, angle, rot, velocity, omega, ref_position,
-                                 ref_angle, moved, e_damping, w_gravity, w_contact, first_step):
-    """One step for the owned blocks. ``moved[i]`` gets block i's displacement bound since the
-    last candidate rebuild [m] (|dx| + r |dtheta|); returns its maximum, or NaN if a block's
-    state is not finite. On the first step the stored velocity is v(0) and the update is a half
-    step (h = dt/2) to v(dt/2), the usual start of the scheme; the energy accounts then start
-    from the kinetic energy at t = 0.
-
-    Group conditions (pdem/groups.py), bits of ``prescribed``: 1 (x) and 2 (y) give those
-    velocity components the value ``pscale * prescribed_velocity`` (not damped; with both, the
-    rotation is held too), and ``w_external`` books the work the support does (the change of
-    kinetic energy in the held components minus the work of the other forces in them); 4 adds
-    ``external_force`` and books its work."""
-    h = 0.5 * dt if first_step else dt
-    c1 = 1.0 - 0.5 * alpha * h
-    c2 = 1.0 / (1.0 + 0.5 * alpha * h)
-    dmax = 0.0
-    for i in range(n_owned):
+        cfx += pfx0 + pfx1
+        cfy += pfy0 + pfy1
+        ctq += ptq
+        fx += cfx
+        fy += cfy
+        tq += ctq
+        if tally:
+            tally_force[i, 0] = fx
+            tally_force[i, 1] = fy
+            tally_torque[i] = tq
+            tally_platen[i, 0] = pfx0
+            tally_platen[i, 1] = pfy0
+            tally_platen[i, 2] = pfx1
+            tally_platen[i, 3] = pfy1
+        # --- motion
         if fixed[i]:
             velocity[i, 0] = 0.0
             velocity[i, 1] = 0.0
             omega[i] = 0.0
             continue
         m = mass[i]
-        fx = force[i, 0] + m * gx
-        fy = force[i, 1] + m * gy
+        fx = fx + m * gx
+        fy = fy + m * gy
         p = prescribed[i]
+        efx = 0.0
+        efy = 0.0
         if p & 4:
-            fx += external_force[i, 0]
-            fy += external_force[i, 1]
+            g = group[i]
+            efx = (m / group_mass[g]) * group_force[g, 0]
+            efy = (m / group_mass[g]) * group_force[g, 1]
+            fx += efx
+            fy += efy
         vx0 = velocity[i, 0]
         vy0 = velocity[i, 1]
         w0 = omega[i]
         vx = (c1 * vx0 + h * fx / m) * c2
         vy = (c1 * vy0 + h * fy / m) * c2
-        w = (c1 * w0 + h * torque[i] / inertia[i]) * c2
+        w = (c1 * w0 + h * tq / inertia[i]) * c2
         if p & 3:
             kx, ky, kw = p & 1, p & 2, (p & 3) == 3  # held components
+            g = group[i]
             if kx:
-                vx = pscale * prescribed_velocity[i, 0]
+                vx = pscale * group_velocity[g, 0]
             if ky:
-                vy = pscale * prescribed_velocity[i, 1]
+                vy = pscale * group_velocity[g, 1]
             if kw:
                 w = 0.0
         bx = 0.5 * (vx0 + vx)
@@ -137,14 +242,14 @@ def integrate_central_difference(n_owned, fixed, prescribed, prescribed_velocity
             if ky:
                 held += 0.5 * m * (vy * vy - vy0 * vy0) - fy * by * h
             if kw:
-                held += 0.5 * inertia[i] * (w * w - w0 * w0) - torque[i] * bw * h
+                held += 0.5 * inertia[i] * (w * w - w0 * w0) - tq * bw * h
             w_external[i] += held
         else:
             e_damping[i] += alpha * h * (m * (bx * bx + by * by) + inertia[i] * bw * bw)
         if p & 4:
-            w_external[i] += (external_force[i, 0] * bx + external_force[i, 1] * by) * h
+            w_external[i] += (efx * bx + efy * by) * h
         w_gravity[i] += m * (gx * bx + gy * by) * h
-        w_contact[i] += (force_c[i, 0] * bx + force_c[i, 1] * by + torque_c[i] * bw) * h
+        w_contact[i] += (cfx * bx + cfy * by + ctq * bw) * h
         velocity[i, 0] = vx
         velocity[i, 1] = vy
         omega[i] = w
@@ -160,9 +265,9 @@ def integrate_central_difference(n_owned, fixed, prescribed, prescribed_velocity
         moved[i] = d
         if not (d <= dmax):
             if d != d:
-                return math.nan
+                return math.nan, worst_p
             dmax = d
-    return dmax
+    return dmax, worst_p
 
 
 @kernel

@@ -30,16 +30,19 @@ def compute_interface_forces(k0, k1, ia, ib, rho_a, rho_b, tangent, width, kn, k
 
     out_force[k] is the force on body B [N]; the force on A is its opposite. Torques [N m]
     are about each body's centroid. out_energy[k] is the elastic energy of the intact springs
-    [J]; platen_work[k] accumulates the work done by a platen on block A (platen bonds) [J].
+    [J] (pass an empty array on steps that do not need it); ``platen_work`` (per block)
+    accumulates the work done by a platen on block A through its bond (platen bonds) [J].
     """
     all_mask = (1 << nsp) - 1
     n_new = 0
+    energies = out_energy.shape[0] > 0
     for k in range(k0, k1):
         out_force[k, 0] = 0.0
         out_force[k, 1] = 0.0
         out_torque_a[k] = 0.0
         out_torque_b[k] = 0.0
-        out_energy[k] = 0.0
+        if energies:
+            out_energy[k] = 0.0
         fm = failed[k]
         if fm == all_mask:
             continue
@@ -148,9 +151,10 @@ def compute_interface_forces(k0, k1, ia, ib, rho_a, rho_b, tangent, width, kn, k
         out_force[k, 1] = fy
         out_torque_a[k] = tqa
         out_torque_b[k] = tqb
-        out_energy[k] = energy
+        if energies:
+            out_energy[k] = energy
         if b < 0:
-            platen_work[k] -= fy * vpy * dt
+            platen_work[a] -= fy * vpy * dt
     return n_new
 
 

@@ -214,10 +214,10 @@ def test_error_on_one_rank_ends_all_ranks(tmp_path):
         "from mpi4py import MPI\n"
         "import pdem.simulation as s\n"
         "orig = s.Simulation.step\n"
-        "def step(self):\n"
+        "def step(self, tally=True):\n"
         "    if self.rank == 1 and self.step_count == 50:\n"
         "        raise RuntimeError('disk on fire')\n"
-        "    orig(self)\n"
+        "    orig(self, tally)\n"
         "s.Simulation.step = step\n"
         "from pdem.cli import main\n"
         "sys.exit(main(sys.argv[1:]))\n")

@@ -407,10 +407,10 @@ BOOM = (
     "import sys\n"
     "import pdem.simulation as s\n"
     "orig = s.Simulation.step\n"
-    "def step(self):\n"
+    "def step(self, tally=True):\n"
     "    if self.rank == self.size - 1 and self.step_count == 3000:\n"
     "        raise RuntimeError('disk on fire')\n"
-    "    orig(self)\n"
+    "    orig(self, tally)\n"
     "s.Simulation.step = step\n"
     "from pdem.cli import main\n"
     "sys.exit(main(sys.argv[1:]))\n")
@@ -442,10 +442,10 @@ def test_files_are_closed_after_an_error_in_process(tmp_path, monkeypatch):
     import pdem.simulation as sim_mod
     orig = sim_mod.Simulation.step
 
-    def step(self):
+    def step(self, tally=True):
         if self.step_count == 500:
             raise RuntimeError("disk on fire")
-        orig(self)
+        orig(self, tally)
 
     monkeypatch.setattr(sim_mod.Simulation, "step", step)
     job = api.load_job(JOB, overrides=[a for a in SMALL if a != "--set"])

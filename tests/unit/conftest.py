@@ -114,8 +114,8 @@ def interface_forces(sim, position=None, angle=None, failed=None):
              platen_vmid=np.zeros(2), nsp=sim.nsp, thickness=job.specimen.thickness,
              sig_t=mat.tensile_strength, cohesion=mat.cohesion, mu=mat.friction, dt=m.dt,
              out_force=np.zeros((k, 2)), out_torque_a=np.zeros(k), out_torque_b=np.zeros(k),
-             out_energy=np.zeros(k), platen_work=np.zeros(k), fracture_energy=np.zeros(k),
-             new_failed=np.zeros(k, dtype=np.int32), new_shear=np.zeros(k, dtype=np.int32))
+             out_energy=np.zeros(k), platen_work=np.zeros(len(position)), fracture_energy=np.zeros(k),
+             new_failed=np.zeros(k, dtype=np.uint16), new_shear=np.zeros(k, dtype=np.uint16))
     n_new = call_kernel(compute_interface_forces, v)
     return dict(force=v["out_force"], torque_a=v["out_torque_a"], torque_b=v["out_torque_b"],
                 energy=v["out_energy"], failed=v["failed"], mode=v["mode"], fres=v["fres"],

@@ -434,7 +434,7 @@ def test_platen_contact(platens, mu):
     # moments about the centroid: the platens push at the overlaps' centroids
     # (bottom overlap centroid at y = dep / 2, top one at y = 1 - dep; centroid at y = 1/2)
     tq = -(dep / 2 - 0.5) * (-mu * fb) - (0.5 - dep) * (-mu * ft)
-    assert sim.plat_torque[0] == pytest.approx(tq, rel=1e-9)
+    assert sim.torque[0] == pytest.approx(tq, rel=1e-9)  # the block's only forces are the platens'
     s = sim.sample()
     assert s["force_bottom"] == pytest.approx(fb, rel=1e-12)
     assert s["force_top"] == pytest.approx(ft, rel=1e-12)

@@ -325,3 +325,24 @@ def test_fixed_block_does_not_move(pair_sim):
     assert np.array_equal(b.position[1], p0[1]) and b.angle[1] == 0.0
     assert np.all(b.velocity[1] == 0.0)
     assert b.position[0, 1] < p0[0, 1]  # the free one falls
+
+
+def test_tallies_are_bookkeeping_only():
+    """A step without tallies (what `run` takes between samples) moves the blocks exactly as a
+    step with them; sampling a state whose step filled no tally is refused, not silently wrong."""
+    over = ["specimen.n_blocks=120", "specimen.width=0.06", "specimen.height=0.12", "loading.platens='frictional'"]
+    a, b = Simulation(default_job(over)), Simulation(default_job(over))
+    for i in range(400):
+        a.step()
+        b.step(tally=(i % 7 == 6))
+    assert a.state_sha256() == b.state_sha256()
+    assert np.array_equal(a.model.blocks.platen_work, b.model.blocks.platen_work)
+    assert np.array_equal(a.model.blocks.w_contact, b.model.blocks.w_contact)
+    a.step()
+    b.step(tally=False)
+    assert b.force is None and b.pair_energy is None
+    with pytest.raises(RuntimeError, match="tally=False"):
+        b.sample()
+    a.step()
+    b.step()
+    assert a.sample() == b.sample() and a.sample()["stress"] > 0

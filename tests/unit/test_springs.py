@@ -190,16 +190,16 @@ def _run_single(call_kernel, dn=0.0, ds=0.0, theta_b=0.0, failed=0, sig_t=SIG_T,
     xb = centre + np.array([c * xb[0] - s * xb[1], s * xb[0] + c * xb[1]]) + dn * n0 + ds * t0
     position = np.array([[0.0, 0.0], xb])
     angle = np.array([0.0, theta_b])
-    v = dict(ia=np.array([0]), ib=np.array([1]), rho_a=np.array([[0.5, 0.0]]), rho_b=np.array([[-0.5, 0.0]]),
+    v = dict(ia=np.array([0], dtype=np.int32), ib=np.array([1], dtype=np.int32), rho_a=np.array([[0.5, 0.0]]), rho_b=np.array([[-0.5, 0.0]]),
              tangent=t0[None].copy(), width=np.array([W]), kn=np.array([KN]), ks=np.array([KS]),
              breakable=np.array([breakable], dtype=np.int8), failed=np.array([failed], dtype=np.int32),
              mode=np.array([mode], dtype=np.int8), fres=np.zeros(1), fres_pending=np.zeros(1, dtype=np.int8),
              position=position, angle=angle, rot=np.column_stack([np.cos(angle), np.sin(angle)]),
              platen_level=np.zeros(2), platen_vmid=np.zeros(2), nsp=N_SPRINGS, thickness=T, sig_t=sig_t,
              cohesion=cohesion, mu=mu, dt=1e-6, out_force=np.zeros((1, 2)), out_torque_a=np.zeros(1),
-             out_torque_b=np.zeros(1), out_energy=np.zeros(1), platen_work=np.zeros(1),
-             fracture_energy=np.zeros(1), new_failed=np.zeros(1, dtype=np.int32),
-             new_shear=np.zeros(1, dtype=np.int32))
+             out_torque_b=np.zeros(1), out_energy=np.zeros(1), platen_work=np.zeros(2),
+             fracture_energy=np.zeros(1), new_failed=np.zeros(1, dtype=np.uint16),
+             new_shear=np.zeros(1, dtype=np.uint16))
     n_new = call_kernel(compute_interface_forces, v)
     v["n_new"] = n_new
     return v
