@@ -166,7 +166,6 @@ class Simulation:
             self.cand_amax = np.zeros(0)
             self.cand_fnmax = np.zeros(0)
         self.localize()
-        self.set_tallies(True, zero=True)  # the state before any step: no force yet
         self.rebuild_candidates()
 
     def localize(self):
@@ -189,6 +188,7 @@ class Simulation:
         self.pair_tb = np.zeros(k)
         self.new_failed = np.zeros(k, dtype=np.uint16)  # bit masks of this step's failures (N <= 16)
         self.new_shear = np.zeros(k, dtype=np.uint16)
+        self.crack_hint = np.zeros(k, dtype=np.int8)  # separating edges of the crack contacts (speed only)
         self.moved = np.zeros(n)
         self.cracked = np.nonzero(f.mode >= 2)[0].astype(np.int64)
         self.bonded = np.zeros(n, dtype=np.int8)
@@ -196,7 +196,7 @@ class Simulation:
         self.adj = interface_adjacency(f.ia, f.ib, f.gid_a, f.gid_b, b.n_owned, self.n_global)
         canon = f.ia < b.n_owned
         self.platen_iface = [np.nonzero((f.ib == -1 - p) & canon)[0] for p in (BOTTOM, TOP)]
-        self.set_tallies(False)
+        self.set_tallies(self.step_count == 0, zero=True)  # before the first step no force acts yet
 
     TALLIES = ("pair_energy", "force", "torque", "plat_force")
     CONTACT_ARRAYS = ("ca", "cb", "cand_key", "cand_amax", "cand_fnmax", "cand_gap", "c_force", "c_ta", "c_tb", "cadj")
@@ -335,6 +335,7 @@ class Simulation:
         self.c_force = np.zeros((m, 2))
         self.c_ta = np.zeros(m)
         self.c_tb = np.zeros(m)
+        self.c_hint = np.zeros(m, dtype=np.int8)  # separating edges (speed only)
         # contact adjacency of the owned blocks, sorted by partner gid
         blocks = np.concatenate([ca, cb])
         pairs = np.concatenate([np.arange(m), np.arange(m)])
@@ -445,7 +446,7 @@ class Simulation:
                        self.pair_tb, energy, b.platen_work, f.fracture_energy, self.new_failed, self.new_shear)
         contact_args = (self.ca, self.cb, self.cand_gap, self.moved, self.cand_amax, self.cand_fnmax, b.position,
                         b.rot, b.velocity, b.angular_velocity, b.radius, b.area, b.shape_ptr, b.shape_xy, th, *lu,
-                        con.friction, self.c_force, self.c_ta, self.c_tb, self.work)
+                        con.friction, self.c_force, self.c_ta, self.c_tb, self.work, self.c_hint)
         n_new = compute_interface_forces(0, self.n_if_inner, *spring_args)
         t2 = time.perf_counter()
         n_touch, worst, worst_c = compute_contact_forces(0, self.n_c_inner, *contact_args)
@@ -465,7 +466,7 @@ class Simulation:
         n_crack, worst_k_ratio, worst_k = compute_crack_contacts(
             self.cracked, f.ia, f.ib, f.contact_amax, f.contact_fnmax, f.fres, f.fres_pending, b.position,
             b.rot, b.velocity, b.angular_velocity, b.radius, b.area, b.shape_ptr, b.shape_xy, th, *lu,
-            con.friction, self.pair_force, self.pair_ta, self.pair_tb, self.work)
+            con.friction, self.pair_force, self.pair_ta, self.pair_tb, self.work, self.crack_hint)
         self.n_touch = n_touch + n_crack
         if worst_k_ratio > worst:
             worst, worst_c = worst_k_ratio, -1 - worst_k

@@ -19,9 +19,9 @@ import math
 
 import numpy as np
 
-from .geometry import (boundary_crossings, clip_convex, convex_distance, convex_separated,
-                       polygon_area_centroid, world_vertices)
-from .jit import kernel
+from .geometry import (boundary_crossings, clip_convex, convex_distance, polygon_area_centroid, separating_axis,
+                       world_vertices)
+from .jit import inline_kernel, kernel
 
 
 
@@ -52,6 +52,16 @@ def pair_contact(a, b, amax, fnmax, fres, position, rot, velocity, omega, radius
     fres_used). ``fres`` < 0 means "carry the springs' compression -fres over at this first
     touch"; the returned fres_used is the value to keep.
     """
+    r = hinted_contact(a, b, amax, fnmax, fres, position, rot, velocity, omega, radius, area, shape_ptr,
+                       shape_xy, thickness, a1, a2, l0, kfac, mu, work, cross, -1)
+    return r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8]
+
+
+@inline_kernel
+def hinted_contact(a, b, amax, fnmax, fres, position, rot, velocity, omega, radius, area, shape_ptr, shape_xy,
+                   thickness, a1, a2, l0, kfac, mu, work, cross, hint):
+    """`pair_contact` with the pair's separating-edge ``hint`` (`geometry.separating_axis`);
+    returns its values and the new hint. Inlined into the loops over pairs."""
     pa = work[0]
     pb = work[1]
     ov = work[2]
@@ -60,15 +70,16 @@ def pair_contact(a, b, amax, fnmax, fres, position, rot, velocity, omega, radius
     dyc = position[b, 1] - position[a, 1]
     rs = radius[a] + radius[b]
     if dxc * dxc + dyc * dyc >= rs * rs:
-        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, hint
     na = world_vertices(a, position, rot, shape_ptr, shape_xy, pa)
     nb = world_vertices(b, position, rot, shape_ptr, shape_xy, pb)
-    if convex_separated(pa, na, pb, nb):
-        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    separated, hint = separating_axis(pa, na, pb, nb, hint)
+    if separated:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, hint
     m = clip_convex(pa, na, pb, nb, ov, tmp)
     ar, gx, gy = polygon_area_centroid(ov, m)
     if ar <= 0.0:
-        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, hint
     ratio = ar / min(area[a], area[b])
     if fres < 0.0:
         # carry the springs' compression over without a jump in force
@@ -123,19 +134,20 @@ def pair_contact(a, b, amax, fnmax, fres, position, rot, velocity, omega, radius
         fsy = -mu * fn * proj * usy
     fax = fn * nx + fsx
     fay = fn * ny + fsy
-    return (True, -fax, -fay, rax * fay - ray * fax, -(rbx * fay - rby * fax), amax, fnmax, ratio, fres)
+    return (True, -fax, -fay, rax * fay - ray * fax, -(rbx * fay - rby * fax), amax, fnmax, ratio, fres, hint)
 
 
 @kernel
 def compute_contact_forces(c0, c1, ca, cb, gap, moved, amax, fnmax, position, rot, velocity, omega, radius, area,
                            shape_ptr, shape_xy, thickness, a1, a2, l0, kfac, mu, out_force, out_torque_a,
-                           out_torque_b, work):
+                           out_torque_b, work, hints):
     """Contacts of the candidate pairs c0 <= c < c1 (blocks without an interface). out_force[c] is the force
     on B [N]. Returns (touching pairs, largest overlap / smaller block area, its pair index).
 
     A pair whose gap at the last rebuild exceeds what its two blocks have moved since
     (``moved``: |dx| + r |dtheta|) cannot touch and is skipped without geometry.
-    ``work`` is scratch of shape (4, MAXV, 2)."""
+    ``work`` is scratch of shape (4, MAXV, 2); ``hints`` (int8, per pair) the separating edges
+    of the last evaluation (`geometry.separating_axis`)."""
     cross = np.empty((8, 2))
     n_touch = 0
     worst = 0.0
@@ -149,9 +161,9 @@ def compute_contact_forces(c0, c1, ca, cb, gap, moved, amax, fnmax, position, ro
             amax[c] = 0.0
             fnmax[c] = 0.0
             continue
-        touch, fx, fy, ta, tb, am, fm, ratio, _ = pair_contact(
+        touch, fx, fy, ta, tb, am, fm, ratio, _, hints[c] = hinted_contact(
             ca[c], cb[c], amax[c], fnmax[c], 0.0, position, rot, velocity, omega, radius, area, shape_ptr,
-            shape_xy, thickness, a1, a2, l0, kfac, mu, work, cross)
+            shape_xy, thickness, a1, a2, l0, kfac, mu, work, cross, hints[c])
         out_force[c, 0] = fx
         out_force[c, 1] = fy
         out_torque_a[c] = ta
@@ -169,11 +181,12 @@ def compute_contact_forces(c0, c1, ca, cb, gap, moved, amax, fnmax, position, ro
 @kernel
 def compute_crack_contacts(cracked, ia, ib, amax, fnmax, fres, fres_pending, position, rot, velocity, omega,
                            radius, area, shape_ptr, shape_xy, thickness, a1, a2, l0, kfac, mu, out_force,
-                           out_torque_a, out_torque_b, work):
+                           out_torque_a, out_torque_b, work, hints):
     """Contacts of cracked interfaces, written into the interfaces' own force slots.
 
     F_res (the springs' compression at cracking) enters the loading law and is released
     when the pair separates. Returns (touching pairs, largest overlap ratio, its interface).
+    ``hints`` (int8, per interface): separating edges, as for `compute_contact_forces`.
     """
     cross = np.empty((8, 2))
     n_touch = 0
@@ -182,9 +195,9 @@ def compute_crack_contacts(cracked, ia, ib, amax, fnmax, fres, fres_pending, pos
     for j in range(cracked.shape[0]):
         k = cracked[j]
         f0 = -fres[k] if fres_pending[k] else fres[k]
-        touch, fx, fy, ta, tb, am, fm, ratio, fr = pair_contact(
+        touch, fx, fy, ta, tb, am, fm, ratio, fr, hints[k] = hinted_contact(
             ia[k], ib[k], amax[k], fnmax[k], f0, position, rot, velocity, omega, radius, area, shape_ptr,
-            shape_xy, thickness, a1, a2, l0, kfac, mu, work, cross)
+            shape_xy, thickness, a1, a2, l0, kfac, mu, work, cross, hints[k])
         out_force[k, 0] = fx
         out_force[k, 1] = fy
         out_torque_a[k] = ta

@@ -31,39 +31,68 @@ def world_vertices(i, position, rot, shape_ptr, shape_xy, out):
 
 
 @kernel
-def _separated_by_edges_of(p, np_, q, nq):
-    """True when an edge normal of polygon p separates p and q (both CCW)."""
+def _edge_separates(p, np_, i, q, nq):
+    """True when the line of edge i of polygon p has no vertex of q inside (both CCW)."""
+    j = i + 1 if i + 1 < np_ else 0
+    ex = p[j, 0] - p[i, 0]
+    ey = p[j, 1] - p[i, 1]
+    # outward normal of a CCW edge: (ey, -ex)
+    for v in range(nq):
+        if (q[v, 0] - p[i, 0]) * ey - (q[v, 1] - p[i, 1]) * ex < 0.0:
+            return False
+    return True
+
+
+@kernel
+def _separating_edge_of(p, np_, q, nq):
+    """The first edge of p whose line separates p and q, or -1."""
     for i in range(np_):
-        j = i + 1 if i + 1 < np_ else 0
-        ex = p[j, 0] - p[i, 0]
-        ey = p[j, 1] - p[i, 1]
-        # outward normal of a CCW edge: (ey, -ex)
-        lo = math.inf
-        for v in range(nq):
-            d = (q[v, 0] - p[i, 0]) * ey - (q[v, 1] - p[i, 1]) * ex
-            if d < lo:
-                lo = d
-        if lo >= 0.0:
-            return True
-    return False
+        if _edge_separates(p, np_, i, q, nq):
+            return i
+    return -1
 
 
 @kernel
 def convex_separated(p, np_, q, nq):
     """Separating-axis test for two convex CCW polygons (touching counts as separated)."""
-    return _separated_by_edges_of(p, np_, q, nq) or _separated_by_edges_of(q, nq, p, np_)
+    return _separating_edge_of(p, np_, q, nq) >= 0 or _separating_edge_of(q, nq, p, np_) >= 0
+
+
+@kernel
+def separating_axis(p, np_, q, nq, hint):
+    """`convex_separated` that tries edge ``hint`` first (an edge of p for hint < np_, else edge
+    hint - np_ of q): the edge that separated a pair last time mostly separates it again, and
+    one edge costs what the whole test costs otherwise. Returns (separated, the separating
+    edge in the same numbering, or ``hint`` when none). The answer does not depend on the hint."""
+    if 0 <= hint < np_:
+        if _edge_separates(p, np_, hint, q, nq):
+            return True, hint
+    elif np_ <= hint < np_ + nq:
+        if _edge_separates(q, nq, hint - np_, p, np_):
+            return True, hint
+    i = _separating_edge_of(p, np_, q, nq)
+    if i >= 0:
+        return True, i
+    j = _separating_edge_of(q, nq, p, np_)
+    if j >= 0:
+        return True, np_ + j
+    return False, hint
 
 
 @kernel
 def clip_convex(p, np_, q, nq, out, tmp):
     """Intersection of convex CCW polygons p and q (Sutherland-Hodgman); returns its vertex count.
 
-    The result is written to ``out``; ``tmp`` is scratch of the same size.
+    The result is written to ``out``; ``tmp`` is scratch of the same size. Each clipping edge
+    reads the polygon from one buffer and writes the clipped one to the other (p itself is the
+    first source and is left as it is), and each vertex's side is evaluated once per edge.
     """
     m = np_
-    for v in range(np_):
-        out[v, 0] = p[v, 0]
-        out[v, 1] = p[v, 1]
+    src = p
+    dst = out
+    src_is_out = False
+    dst_is_out = True
+    cap = out.shape[0]
     for e in range(nq):
         if m == 0:
             break
@@ -72,27 +101,44 @@ def clip_convex(p, np_, q, nq, out, tmp):
         ay = q[e, 1]
         ex = q[f, 0] - ax
         ey = q[f, 1] - ay
-        for v in range(m):
-            tmp[v, 0] = out[v, 0]
-            tmp[v, 1] = out[v, 1]
+        # inside: left of the CCW edge, ex * (y - ay) - ey * (x - ax) >= 0
+        d0 = ex * (src[0, 1] - ay) - ey * (src[0, 0] - ax)
+        cuts = d0 < 0.0
+        v = 1
+        while not cuts and v < m:
+            cuts = ex * (src[v, 1] - ay) - ey * (src[v, 0] - ax) < 0.0
+            v += 1
+        if not cuts:  # every vertex inside: the polygon stays as it is
+            continue
+        dv = d0
         cnt = 0
         for v in range(m):
             w = v + 1 if v + 1 < m else 0
-            # inside: left of the CCW edge, ex * (y - ay) - ey * (x - ax) >= 0
-            dv = ex * (tmp[v, 1] - ay) - ey * (tmp[v, 0] - ax)
-            dw = ex * (tmp[w, 1] - ay) - ey * (tmp[w, 0] - ax)
+            dw = d0 if w == 0 else ex * (src[w, 1] - ay) - ey * (src[w, 0] - ax)
             if dv >= 0.0:
-                if cnt < out.shape[0]:
-                    out[cnt, 0] = tmp[v, 0]
-                    out[cnt, 1] = tmp[v, 1]
+                if cnt < cap:
+                    dst[cnt, 0] = src[v, 0]
+                    dst[cnt, 1] = src[v, 1]
                     cnt += 1
             if (dv >= 0.0) != (dw >= 0.0):
                 t = dv / (dv - dw)
-                if cnt < out.shape[0]:
-                    out[cnt, 0] = tmp[v, 0] + t * (tmp[w, 0] - tmp[v, 0])
-                    out[cnt, 1] = tmp[v, 1] + t * (tmp[w, 1] - tmp[v, 1])
+                if cnt < cap:
+                    dst[cnt, 0] = src[v, 0] + t * (src[w, 0] - src[v, 0])
+                    dst[cnt, 1] = src[v, 1] + t * (src[w, 1] - src[v, 1])
                     cnt += 1
+            dv = dw
         m = cnt
+        src = dst
+        src_is_out = dst_is_out
+        if src_is_out:
+            dst = tmp
+        else:
+            dst = out
+        dst_is_out = not src_is_out
+    if not src_is_out:
+        for v in range(m):
+            out[v, 0] = src[v, 0]
+            out[v, 1] = src[v, 1]
     return m
 
 
@@ -163,8 +209,10 @@ def boundary_crossings(p, np_, q, nq, out):
             qpx = bx - ax
             qpy = by - ay
             r2 = rx * rx + ry * ry
-            # parallel, and on one line, up to round-off (faces turned by any angle)
-            if abs(den) <= 1e-12 * math.sqrt(r2 * (sx * sx + sy * sy)):
+            rs2 = r2 * (sx * sx + sy * sy)
+            # parallel, and on one line, up to round-off (faces turned by any angle); the
+            # squared pre-test only spares the square root of the edges that are clearly not
+            if den * den <= 1.01e-24 * rs2 and abs(den) <= 1e-12 * math.sqrt(rs2):
                 if abs(qpx * ry - qpy * rx) <= 1e-12 * r2 and ns < segs.shape[0]:
                     t0 = (qpx * rx + qpy * ry) / r2
                     t1 = ((qpx + sx) * rx + (qpy + sy) * ry) / r2
@@ -177,8 +225,16 @@ def boundary_crossings(p, np_, q, nq, out):
                         segs[ns, 3] = ay + hi * ry
                         ns += 1
                 continue
-            t = (qpx * sy - qpy * sx) / den
-            u = (qpx * ry - qpy * rx) / den
+            tn = qpx * sy - qpy * sx
+            un = qpx * ry - qpy * rx
+            # t = tn / den and u = un / den outside [0, 1] without dividing
+            if den > 0.0:
+                if tn < 0.0 or tn > den or un < 0.0 or un > den:
+                    continue
+            elif tn > 0.0 or tn < den or un > 0.0 or un < den:
+                continue
+            t = tn / den
+            u = un / den
             if 0.0 <= t < 1.0 and 0.0 <= u < 1.0 and m < out.shape[0]:
                 out[m, 0] = ax + t * rx
                 out[m, 1] = ay + t * ry

@@ -39,3 +39,10 @@ numba.config.CACHE_DIR = _cache_dir()
 def kernel(fn):
     """Compile ``fn`` as a pdem kernel."""
     return numba.njit(**OPTIONS)(fn)
+
+
+def inline_kernel(fn):
+    """Compile ``fn`` as a pdem kernel that is inlined into the kernels calling it (numba IR
+    inlining): for small functions called once per pair, whose call would cost more than
+    their body (a dozen array arguments, each passed as a struct and reference counted)."""
+    return numba.njit(inline="always", **OPTIONS)(fn)

@@ -36,6 +36,7 @@ from pdem.kernels.geometry import (
     convex_distance,
     convex_separated,
     polygon_area_centroid,
+    separating_axis,
 )
 
 EPS = np.finfo(float).eps
@@ -317,6 +318,33 @@ def test_polygons_apart_beyond_their_bounding_boxes_do_not_interact(pair):
     r = contact(p, q, vel=((1.0, -2.0), (0.5, 3.0)), omega=(4.0, -1.0), mu=0.3)
     assert r["touch"] is False or r["touch"] == 0
     assert r["raw"][1:] == (0.0,) * 8
+
+
+@PROPS
+@given(pairs(), st.integers(-2, 40))
+def test_the_separating_edge_hint_changes_nothing_but_the_order(pair, hint):
+    """`separating_axis` answers as `convex_separated` whatever edge it is told to try first,
+    and the edge it names does separate the two polygons."""
+    _, p, q, _ = pair
+    sep, edge = separating_axis(p, len(p), q, len(q), hint)
+    assert sep == separated(p, q)
+    if not sep:
+        assert edge == hint
+        return
+    first, second, i = (p, q, edge) if edge < len(p) else (q, p, edge - len(p))
+    j = (i + 1) % len(first)
+    e = first[j] - first[i]
+    assert np.all((second[:, 0] - first[i, 0]) * e[1] - (second[:, 1] - first[i, 1]) * e[0] >= 0.0)
+    assert separating_axis(p, len(p), q, len(q), edge) == (True, edge)  # the hint is tried first
+
+
+@PROPS
+@given(pairs())
+def test_clipping_leaves_its_input_alone(pair):
+    _, p, q, _ = pair
+    p0, q0 = p.copy(), q.copy()
+    clip(p, q)
+    assert np.array_equal(p, p0) and np.array_equal(q, q0)
 
 
 @PROPS
