@@ -200,7 +200,7 @@ def check(net: dict = LOCAL_NET, studies: dict | None = None) -> list[dict]:
             other = nearest_calibration(studies, n / p, regime, name)
             cals = [own] + ([other] if other else [])
             for cal in cals:
-                pr = predict(n, p, cal, net)
+                pr = predict(n, p, cal, net, runs[0].get("aspect", 2.0))
                 times = [x["time_per_step_s"] for x in runs]
                 ghost = statistics.median(max(ph.get("ghosts", 0.0) for ph in x["phases_per_rank_s"]) for x in runs)
                 rows.append({"study": name, "blocks": n, "ranks": p, "calibrated_on": cal["source"][:-5] + " P=1",

@@ -1,8 +1,8 @@
 """Time steps of a generated specimen on the ranks it is started on (one point of a study).
 
-    mpirun -n P python -m scaling.steps --blocks N [--steps S] [--chunks C] [--regime bonded|contact]
+    mpirun -n P python -m scaling.steps --blocks N [--steps S] [--chunks C] [--regime bonded|contact] [--aspect A]
 
-Builds the paper prism's block size scaled to N blocks (height = 2 x width), takes a few
+Builds the paper prism's block size scaled to N blocks (height = A x width, 2 by default), takes a few
 warm-up steps, then times C chunks of S steps between barriers and prints one JSON line
 (rank 0): the median time per step, block-steps per second per rank, the time per phase
 summed over the ranks, halo bytes per step, the block counts per rank, and the bytes of
@@ -24,15 +24,16 @@ import time
 import numpy as np
 
 
-def make_job(n_blocks: int, extra=()):
+def make_job(n_blocks: int, extra=(), aspect: float = 2.0):
+    """The paper prism's job with n_blocks blocks of the paper's size, height = aspect x width."""
     from pdem.config import load_job
     import os
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     area = 0.15 * 0.30 * n_blocks / 626.0
-    width = (area / 2.0) ** 0.5
+    width = (area / aspect) ** 0.5
     return load_job(os.path.join(root, "jobs", "paper-compression-lubricated.toml"),
                     overrides=[f"specimen.n_blocks={n_blocks}", f"specimen.width={width}",
-                               f"specimen.height={2 * width}", "output.history_every=100000000",
+                               f"specimen.height={aspect * width}", "output.history_every=100000000",
                                "solver.max_steps=100000000", *extra])
 
 
@@ -52,6 +53,7 @@ def main(argv=None):
     p.add_argument("--chunks", type=int, default=5)
     p.add_argument("--warmup", type=int, default=150)
     p.add_argument("--regime", choices=("bonded", "contact"), default="bonded")
+    p.add_argument("--aspect", type=float, default=2.0, help="height / width of the prism (the paper's: 2)")
     p.add_argument("--rebalance", type=float, default=0.0,
                    help="parallel.rebalance_threshold during the warm-up (0: keep the initial cuts)")
     a = p.parse_args(argv)
@@ -60,7 +62,8 @@ def main(argv=None):
     comm = MPI.COMM_WORLD
     t0 = time.perf_counter()
     sim = Simulation(make_job(a.blocks, [f"parallel.rebalance_threshold={a.rebalance}",
-                                         f"parallel.rebalance_interval={max(1, a.warmup // 3)}"]), comm=comm)
+                                         f"parallel.rebalance_interval={max(1, a.warmup // 3)}"], a.aspect),
+                     comm=comm)
     if a.regime == "contact":
         crack_everything(sim)
     setup = time.perf_counter() - t0
@@ -85,7 +88,7 @@ def main(argv=None):
     mem = comm.gather(sim.memory(), root=0)
     if comm.rank == 0:
         t = statistics.median(per_step)
-        out = {"blocks": a.blocks, "ranks": comm.size, "regime": a.regime, "time_per_step_s": t,
+        out = {"blocks": a.blocks, "ranks": comm.size, "regime": a.regime, "aspect": a.aspect, "time_per_step_s": t,
                "time_per_step_all_s": per_step, "block_steps_per_s_per_rank": a.blocks / t / comm.size,
                "phases_per_rank_s": allph, "halo_bytes_per_step": sum(halo), "blocks_per_rank": counts,
                "failed_interfaces": failed, "setup_s": setup, "rebalances": sim.rebalances,

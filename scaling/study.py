@@ -57,15 +57,17 @@ def busy_seconds() -> tuple[float, float]:
     return busy / hz, ru.ru_utime + ru.ru_stime
 
 
-def run_point(blocks: int, ranks: int, regime: str, steps: int, chunks: int, max_load: float | None = None) -> dict:
+def run_point(blocks: int, ranks: int, regime: str, steps: int, chunks: int, max_load: float | None = None,
+              aspect: float = 2.0) -> dict:
     """One `mpirun -n ranks python -m scaling.steps` process; its JSON line as a dict.
 
-    ``max_load``: first wait until the machine's 1-minute load average is below it."""
+    ``max_load``: first wait until the machine's 1-minute load average is below it;
+    ``aspect``: height / width of the prism."""
     cmd = launcher() + ["-n", str(ranks)]
     if ranks > (os.cpu_count() or 1) and os.path.basename(cmd[0]).startswith(("mpirun", "mpiexec")):
         cmd.append("--oversubscribe")  # Open MPI on one machine; srun places ranks itself
     cmd += [sys.executable, "-m", "scaling.steps", "--blocks", str(blocks), "--regime", regime,
-            "--steps", str(steps), "--chunks", str(chunks)]
+            "--steps", str(steps), "--chunks", str(chunks), "--aspect", repr(float(aspect))]
     load = wait_for_quiet(max_load)
     busy0, ours0, t0 = *busy_seconds(), time.monotonic()
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
