@@ -75,9 +75,18 @@ def run_point(blocks: int, ranks: int, regime: str, steps: int, chunks: int, max
     if proc.returncode != 0:
         tail = "\n".join(proc.stderr.strip().splitlines()[-15:])
         raise RuntimeError(f"{' '.join(cmd)} exited with status {proc.returncode}:\n{tail}")
-    out = proc.stdout
-    # rank 0's JSON object; libraries may print terminal resets around it at exit
-    point = json.JSONDecoder().raw_decode(out[out.rindex('{"blocks"'):])[0]
+    # rank 0's JSON line (the last with a time per step); libraries may print terminal resets around it
+    point = None
+    for line in proc.stdout.splitlines():
+        if '{"blocks"' in line:
+            try:
+                got = json.JSONDecoder().raw_decode(line[line.index('{"blocks"'):])[0]
+            except json.JSONDecodeError:
+                continue
+            if "time_per_step_s" in got:
+                point = got
+    if point is None:
+        raise RuntimeError(f"{' '.join(cmd)} printed no result line:\n{proc.stdout[-2000:]}")
     point["load_average_before"] = load  # 1-minute load average when the point started
     # cores kept busy by other processes while the point ran (set-up included)
     point["other_cores"] = max(0.0, ((busy1 - busy0) - (ours1 - ours0)) / max(t1 - t0, 1e-9))
