@@ -173,8 +173,7 @@ def _summary(sim, writer, error=None) -> dict:
     s = sim.last_sample or {}
     b = m.blocks
     wall = getattr(sim, "wall", 0.0)
-    arrays = [v for obj in (b, m.ifaces, sim) for v in vars(obj).values() if isinstance(v, np.ndarray)]
-    local_bytes = sum(v.nbytes for v in arrays)
+    local_bytes = sim.memory()
     phases = ("setup", "ghosts", "interfaces", "contacts", "detection", "migration", "integration", "output")
     mine = {k: float(sim.timers.get(k, 0.0)) for k in phases}
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
@@ -216,7 +215,8 @@ def _summary(sim, writer, error=None) -> dict:
         "time_per_phase_s": {k: sum(r[1][k] for r in per_rank) for k in phases},
         "time_per_phase_per_rank_s": [r[1] for r in per_rank],
         "memory": {
-            "array_bytes_per_block": sum(r[2] for r in per_rank) / n,
+            "array_bytes_per_block": sum(sum(r[2].values()) for r in per_rank) / n,
+            "array_bytes_per_block_by_part": {k: sum(r[2][k] for r in per_rank) / n for k in local_bytes},
             "peak_rss_bytes_per_rank": [int(r[3]) for r in per_rank],
         },
         "output": {"writer": writer.mode if writer else "none", "frames": writer.n_frames if writer else 0,

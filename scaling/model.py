@@ -324,14 +324,15 @@ def measure_host(n: int = 100000, ranks: int = 1024):
     import time
     import numpy as np
     from pdem.parallel.reduce import exact_partials
-    from pdem.parallel.strips import GHOST_WIDTH, _pack, _unpack
+    from pdem.kernels.halo import pack_ghosts, unpack_ghosts
+    from pdem.parallel.strips import GHOST_WIDTH
     rng = np.random.default_rng(1)
     arr = [rng.random((n, 2)), rng.random(n), rng.random((n, 2)), rng.random((n, 2)), rng.random(n), rng.random(n)]
     out = {}
     for g in (500, 2000, 10000):
         idx = np.sort(rng.choice(n, g, replace=False))
         buf = np.empty((g, GHOST_WIDTH))
-        for name, fn in (("pack_s", _pack), ("unpack_s", _unpack)):
+        for name, fn in (("pack_s", pack_ghosts), ("unpack_s", unpack_ghosts)):
             best = math.inf
             for _ in range(5):
                 t = time.perf_counter()

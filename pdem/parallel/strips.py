@@ -24,6 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
+from ..kernels.halo import pack_ghosts, unpack_ghosts
 from ..state import blocks_from_records, ifaces_from_records, take_blocks, take_ifaces
 
 TAG_GHOSTS = 11
@@ -187,7 +188,7 @@ class Strips:
             idx = self.send_idx.get(q)
             buf = self.send_buf[q]
             if idx is not None and len(idx):
-                _pack(buf, idx, b.position, b.angle, rot, b.velocity, b.angular_velocity, moved)
+                pack_ghosts(buf, idx, b.position, b.angle, rot, b.velocity, b.angular_velocity, moved)
             reqs.append(self.comm.Isend([buf, MPI.DOUBLE], dest=q, tag=TAG_GHOSTS))
         return reqs
 
@@ -200,22 +201,4 @@ class Strips:
         for q in self.peers:
             idx = self.recv_slices.get(q)
             if idx is not None and len(idx):
-                _unpack(self.recv_buf[q], idx, b.position, b.angle, rot, b.velocity, b.angular_velocity, moved)
-
-
-def _pack(buf, idx, position, angle, rot, velocity, omega, moved):
-    buf[:, 0:2] = position[idx]
-    buf[:, 2] = angle[idx]
-    buf[:, 3:5] = rot[idx]
-    buf[:, 5:7] = velocity[idx]
-    buf[:, 7] = omega[idx]
-    buf[:, 8] = moved[idx]
-
-
-def _unpack(buf, idx, position, angle, rot, velocity, omega, moved):
-    position[idx] = buf[:, 0:2]
-    angle[idx] = buf[:, 2]
-    rot[idx] = buf[:, 3:5]
-    velocity[idx] = buf[:, 5:7]
-    omega[idx] = buf[:, 7]
-    moved[idx] = buf[:, 8]
+                unpack_ghosts(self.recv_buf[q], idx, b.position, b.angle, rot, b.velocity, b.angular_velocity, moved)
