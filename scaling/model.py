@@ -40,10 +40,11 @@ GHOST_BYTES = 9 * 8
 # s. r_max / s was 1.00-1.22 without a trend in N; the model takes the largest seen.
 GEOMETRY = {"ifaces_per_block": 2.99, "candidates_per_block": 0.44, "cross_ifaces": 2.11,
             "cross_candidates": 0.42, "ghost_fill": 1.0, "rmax_over_s": 1.22, "skin_over_s": 0.1}
-# pdem's numpy pack and unpack of the halo buffers per ghost, and the history allgather
-# (bytes, and unpickling + exact rounding per rank's contribution), measured on this
-# machine when quiet (`python -m scaling.model --pack`, medians of three runs).
-HOST = {"pack_s": 58e-9, "unpack_s": 46e-9, "sample_bytes": 1421, "sample_per_rank_s": 57e-6}
+# pdem's pack and unpack of the halo buffers per ghost (the `kernels.halo` loops; 58 and
+# 46 ns with numpy's fancy indexing before), and the history allgather (bytes, and
+# unpickling + exact rounding per rank's contribution), measured on this machine
+# (`python -m scaling.model --pack`: medians over 500, 2,000 and 10,000 ghosts).
+HOST = {"pack_s": 9e-9, "unpack_s": 9e-9, "sample_bytes": 1421, "sample_per_rank_s": 57e-6}
 # This machine's shared-memory Open MPI (`mpirun -n 2 python -m scaling.model --network`):
 # ping-pong latency, 4 MB bandwidth, and the rest of a 3-double MPI_Allreduce (3.5 us).
 LOCAL_NET = {"alpha": 0.7e-6, "beta": 3.0e9, "call": 2.8e-6}
