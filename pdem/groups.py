@@ -112,15 +112,3 @@ def tables(groups) -> tuple:
     return (np.array([g.velocity for g in groups], dtype=float), np.array([g.force for g in groups], dtype=float),
             np.array([g.mass for g in groups], dtype=float))
 
-
-def external_forces(groups, group, mass) -> np.ndarray:
-    """(n, 2) external force [N] of force-group blocks (group index ``group``, mass ``mass``), as
-    the integrator computes it: mass / group mass * group force (zero for other blocks)."""
-    out = np.zeros((len(group), 2))
-    for j, g in enumerate(groups):
-        if g.kind == "force":
-            sel = group == j
-            share = mass[sel] / g.mass
-            out[sel, 0] = share * g.force[0]
-            out[sel, 1] = share * g.force[1]
-    return out

@@ -22,7 +22,7 @@ from .kernels.contacts import build_candidates, candidate_gaps, compute_contact_
 from .kernels.geometry import MAXV
 from .kernels.motion import advance_blocks, kinetic_energy
 from .kernels.springs import collect_failures, compute_interface_forces
-from .groups import external_forces, history_fields as group_history_fields, tables as group_tables
+from .groups import history_fields as group_history_fields, tables as group_tables
 from .model import build_model, interface_adjacency
 from .parallel.reduce import exact_sums, global_max_array
 from .parallel.strips import Strips, balanced_cuts, choose_axis
@@ -394,12 +394,15 @@ class Simulation:
     def control_energies(self) -> tuple:
         """(kinetic, elastic) energy for the controller between history samples (collective; the
         same exact sums as `sample` takes)."""
-        b = self.model.blocks
-        no = b.n_owned
-        ke = np.empty(no)
-        kinetic_energy(no, b.mass, b.inertia, b.velocity, b.angular_velocity, ke)
-        ke, e_el = exact_sums(self.comm, [ke, self.tallied("pair_energy")[self.canonical]])
+        ke, e_el = exact_sums(self.comm, [self.kinetic_energies(), self.tallied("pair_energy")[self.canonical]])
         return ke, e_el
+
+    def kinetic_energies(self) -> np.ndarray:
+        """Kinetic energy of each owned block [J] (at the last half step)."""
+        b = self.model.blocks
+        ke = np.empty(b.n_owned)
+        kinetic_energy(b.n_owned, b.mass, b.inertia, b.velocity, b.angular_velocity, ke)
+        return ke
 
     def tallied(self, name: str) -> np.ndarray:
         """A tally of the state as it is (see `set_tallies`); an error if the last step did not fill it."""
@@ -434,7 +437,9 @@ class Simulation:
             self.rebuild()
             b, f = m.blocks, m.ifaces
         self.set_tallies(tally)
-        energy = self.pair_energy if tally else self._none
+        # the tallies, or empty arrays that tell the kernels not to fill them
+        energy, tforce, ttorque, tplaten = ((self.pair_energy, self.force, self.torque, self.plat_force) if tally
+                                            else (self._none, self._none2, self._none, self._none4))
 
         # interior pairs (both blocks owned) are computed while the ghost update is in flight
         t0 = time.perf_counter()
@@ -478,7 +483,6 @@ class Simulation:
         g = job.solver.gravity
         ramp = job.loading.ramp_time
         pscale = min(1.0, (t_now + 0.5 * dt) / ramp) if ramp > 0 else 1.0  # group velocities, as the platens
-        none2 = self._none2
         dmax, worst_p = advance_blocks(
             b.n_owned, *self.adj, f.mode, self.pair_force, self.pair_ta, self.pair_tb, *self.cadj, self.c_force,
             self.c_ta, self.c_tb, pl.active, self.bonded, pl.level, v_prev, vmid, b.amax_p, b.fnmax_p,
@@ -486,8 +490,7 @@ class Simulation:
             b.fixed, b.prescribed, b.group, *self.group_tables, pscale, b.w_external,
             b.mass, b.inertia, b.radius, g[0], g[1], m.alpha, dt, b.position, b.angle, b.rot, b.velocity,
             b.angular_velocity, self.ref_position, self.ref_angle, self.moved, b.e_damping, b.w_gravity,
-            b.w_contact, self.step_count == 0, self.force if tally else none2, self.torque if tally else self._none,
-            self.plat_force if tally else self._none4, self.work)
+            b.w_contact, self.step_count == 0, tforce, ttorque, tplaten, self.work)
         pl.level += dt * v_next
         pl.velocity[:] = v_next
         self.time = t_now + dt
@@ -588,8 +591,7 @@ class Simulation:
         m, job = self.model, self.job
         b, f, pl = m.blocks, m.ifaces, m.platens
         no = b.n_owned
-        ke = np.empty(no)
-        kinetic_energy(no, b.mass, b.inertia, b.velocity, b.angular_velocity, ke)
+        ke = self.kinetic_energies()
         canon = self.canonical
         pf = self.tallied("plat_force")
         bond_fy = [-self.pair_force[idx, 1] for idx in self.platen_iface]
@@ -660,8 +662,8 @@ class Simulation:
         for j, info in enumerate(self.model.groups):
             idx = np.nonzero(grp == j)[0]
             if info.kind == "force":
-                ext = external_forces(self.model.groups, grp[idx], b.mass[idx])
-                fx, fy = ext[:, 0], ext[:, 1]
+                share = b.mass[idx] / info.mass  # as the integrator splits the group's force
+                fx, fy = share * info.force[0], share * info.force[1]
             else:  # a free component has no reaction
                 comp = job.groups[j].components
                 fx = -(force[idx, 0] + b.mass[idx] * g[0]) if "x" in comp else np.zeros(len(idx))
@@ -757,8 +759,7 @@ class Simulation:
         """'block <gid> (<KE> J)' of the block with the largest kinetic energy (collective)."""
         b = self.model.blocks
         no = b.n_owned
-        ke = np.empty(no)
-        kinetic_energy(no, b.mass, b.inertia, b.velocity, b.angular_velocity, ke)
+        ke = self.kinetic_energies()
         i = int(np.argmax(ke)) if no else -1
         mine = (float(ke[i]), int(b.gid[i])) if no else (-1.0, -1)
         ke, gid = max([mine] if self.comm is None else self.comm.allgather(mine))

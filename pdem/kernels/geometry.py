@@ -90,8 +90,7 @@ def clip_convex(p, np_, q, nq, out, tmp):
     m = np_
     src = p
     dst = out
-    src_is_out = False
-    dst_is_out = True
+    src_is_out = False  # dst is out while src is p or tmp, and tmp while src is out
     cap = out.shape[0]
     for e in range(nq):
         if m == 0:
@@ -103,13 +102,6 @@ def clip_convex(p, np_, q, nq, out, tmp):
         ey = q[f, 1] - ay
         # inside: left of the CCW edge, ex * (y - ay) - ey * (x - ax) >= 0
         d0 = ex * (src[0, 1] - ay) - ey * (src[0, 0] - ax)
-        cuts = d0 < 0.0
-        v = 1
-        while not cuts and v < m:
-            cuts = ex * (src[v, 1] - ay) - ey * (src[v, 0] - ax) < 0.0
-            v += 1
-        if not cuts:  # every vertex inside: the polygon stays as it is
-            continue
         dv = d0
         cnt = 0
         for v in range(m):
@@ -129,12 +121,8 @@ def clip_convex(p, np_, q, nq, out, tmp):
             dv = dw
         m = cnt
         src = dst
-        src_is_out = dst_is_out
-        if src_is_out:
-            dst = tmp
-        else:
-            dst = out
-        dst_is_out = not src_is_out
+        src_is_out = not src_is_out
+        dst = tmp if src_is_out else out
     if not src_is_out:
         for v in range(m):
             out[v, 0] = src[v, 0]
