@@ -19,8 +19,8 @@ import math
 
 import numpy as np
 
-from .geometry import (boundary_crossings, clip_convex, convex_distance, polygon_area_centroid, separating_axis,
-                       world_vertices)
+from .geometry import (MAXV, boundary_crossings, clip_convex, convex_distance, polygon_area_centroid,
+                       separating_axis, vertices_on_boundary, world_vertices)
 from .jit import inline_kernel, kernel
 
 
@@ -87,18 +87,35 @@ def hinted_contact(a, b, amax, fnmax, fres, position, rot, velocity, omega, radi
     fn, amax, fnmax = normal_force(ar, amax, fnmax, fres, thickness, a1, a2, l0, kfac)
     # chord P1P2 between the boundary crossings (farthest pair); else the centroid line
     nc = boundary_crossings(pa, na, pb, nb, cross)
+    if nc & 1:  # a crossing lost to round-off at a vertex lying on the other's edge
+        nc = vertices_on_boundary(pa, na, pb, nb, cross, nc)
     sx = 0.0
     sy = 0.0
     best = 0.0
+    # (ties, to round-off, as two squares turned by 90 degrees make: the chord most nearly
+    # perpendicular to the centroid line, so that the pair's order does not pick it)
+    tie = 0.0
     for i in range(nc):
         for j in range(i + 1, nc):
             ex = cross[i, 0] - cross[j, 0]
             ey = cross[i, 1] - cross[j, 1]
             d2 = ex * ex + ey * ey
-            if d2 > best:
+            if d2 > best * (1.0 + 1e-9):
                 best = d2
                 sx = ex
                 sy = ey
+                tie = -1.0
+            elif d2 >= best * (1.0 - 1e-9) and d2 > 0.0:
+                if tie < 0.0:
+                    c0 = sx * dyc - sy * dxc
+                    tie = c0 * c0 / (sx * sx + sy * sy)
+                c1 = ex * dyc - ey * dxc
+                score = c1 * c1 / d2
+                if score > tie * (1.0 + 1e-9):
+                    best = max(best, d2)
+                    sx = ex
+                    sy = ey
+                    tie = score
     if best > 0.0:
         s_len = math.sqrt(best)
         usx = sx / s_len
@@ -148,7 +165,7 @@ def compute_contact_forces(c0, c1, ca, cb, gap, moved, amax, fnmax, position, ro
     (``moved``: |dx| + r |dtheta|) cannot touch and is skipped without geometry.
     ``work`` is scratch of shape (4, MAXV, 2); ``hints`` (int8, per pair) the separating edges
     of the last evaluation (`geometry.separating_axis`)."""
-    cross = np.empty((8, 2))
+    cross = np.empty((MAXV, 2))  # two convex blocks cross at most 2 x 32 times
     n_touch = 0
     worst = 0.0
     worst_c = -1
@@ -188,7 +205,7 @@ def compute_crack_contacts(cracked, ia, ib, amax, fnmax, fres, fres_pending, pos
     when the pair separates. Returns (touching pairs, largest overlap ratio, its interface).
     ``hints`` (int8, per interface): separating edges, as for `compute_contact_forces`.
     """
-    cross = np.empty((8, 2))
+    cross = np.empty((MAXV, 2))  # two convex blocks cross at most 2 x 32 times
     n_touch = 0
     worst = 0.0
     worst_k = -1

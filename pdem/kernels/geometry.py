@@ -252,6 +252,31 @@ def boundary_crossings(p, np_, q, nq, out):
 
 
 @kernel
+def vertices_on_boundary(p, np_, q, nq, out, m):
+    """Append to out[:m] the vertices of p that lie on an edge of q, and those of q on an
+    edge of p, within round-off (1e-24 of the squared edge length); returns the new count.
+
+    Where a vertex of one polygon lies on the other's edge, its two edges cross that edge
+    at (almost) the vertex itself, and round-off can drop both crossings, leaving an odd
+    number; the vertex is the crossing that was missed."""
+    for side in range(2):
+        a, na, b, nb = (p, np_, q, nq) if side == 0 else (q, nq, p, np_)
+        for i in range(na):
+            for j in range(nb):
+                j2 = j + 1 if j + 1 < nb else 0
+                ex = b[j2, 0] - b[j, 0]
+                ey = b[j2, 1] - b[j, 1]
+                l2 = ex * ex + ey * ey
+                if (_point_segment_d2(a[i, 0], a[i, 1], b[j, 0], b[j, 1], b[j2, 0], b[j2, 1]) <= 1e-24 * l2
+                        and m < out.shape[0]):
+                    out[m, 0] = a[i, 0]
+                    out[m, 1] = a[i, 1]
+                    m += 1
+                    break
+    return m
+
+
+@kernel
 def _vertex_edge_d2(p, np_, q, nq):
     """Smallest squared distance from a vertex of p to an edge of q."""
     best = math.inf

@@ -28,7 +28,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from scipy.spatial import ConvexHull, QhullError
 
-from pdem.kernels.contacts import pair_contact
+from pdem.kernels.contacts import compute_contact_forces, pair_contact
 from pdem.kernels.geometry import (
     MAXV,
     boundary_crossings,
@@ -37,6 +37,7 @@ from pdem.kernels.geometry import (
     convex_separated,
     polygon_area_centroid,
     separating_axis,
+    world_vertices,
 )
 
 EPS = np.finfo(float).eps
@@ -76,16 +77,20 @@ def separated(p, q):
     return convex_separated(np.ascontiguousarray(p), len(p), np.ascontiguousarray(q), len(q))
 
 
-def contact(pa, pb, vel=((0.0, 0.0), (0.0, 0.0)), omega=(0.0, 0.0), mu=0.0, angles=(0.0, 0.0)):
+def contact(pa, pb, vel=((0.0, 0.0), (0.0, 0.0)), omega=(0.0, 0.0), mu=0.0, angles=(0.0, 0.0), at_vertex=False):
     """pair_contact of two blocks whose world polygons are pa and pb (CCW).
 
-    The blocks' reference points are their centroids; with ``angles`` the shapes are stored
-    in the block frames and rotated back by the kernel. Returns a dict with the force on
-    each block, the torques about each centroid and the rest of the kernel's outputs.
+    The blocks' reference points are their centroids (``at_vertex``: their first vertices,
+    so that the kernel's world vertices, reference + offset, are exactly pa and pb when
+    their coordinates are exact differences); with ``angles`` the shapes are stored in the
+    block frames and rotated back by the kernel. Returns a dict with the force on each
+    block, the torques about each reference point and the rest of the kernel's outputs.
     """
     pos, shapes, radius, area = [], [], [], []
     for p, ang in zip((pa, pb), angles):
         a, c = shoelace(p)
+        if at_vertex:
+            c = p[0].copy()
         off = p - c
         cs, sn = math.cos(ang), math.sin(ang)
         # block frame: world offset rotated by -angle
@@ -99,14 +104,21 @@ def contact(pa, pb, vel=((0.0, 0.0), (0.0, 0.0)), omega=(0.0, 0.0), mu=0.0, angl
     shape_ptr = np.array([0, len(pa), len(pa) + len(pb)], dtype=np.int64)
     rot = np.array([[math.cos(a), math.sin(a)] for a in angles])
     work = np.zeros((4, MAXV, 2))
-    cross = np.zeros((8, 2))
+    cross = np.zeros((MAXV, 2))
     r = pair_contact(0, 1, 0.0, 0.0, 0.0, position, rot, np.array(vel, dtype=float),
                      np.array(omega, dtype=float), np.array(radius), np.array(area), shape_ptr, shape_xy,
                      T, A1, A2, L0, KFAC, mu, work, cross)
     touch, fx, fy, ta, tb, amax, fnmax, ratio, fres = r
     fb = np.array([fx, fy])
+    # the world polygons as the kernel rebuilt them from the block frames (to round-off
+    # from pa and pb; a sliver's overlap centroid can move by far more than that)
+    world = []
+    for i, n in enumerate((len(pa), len(pb))):
+        out = np.zeros((n, 2))
+        world_vertices(i, position, rot, shape_ptr, shape_xy, out)
+        world.append(out)
     return {"touch": touch, "fa": -fb, "fb": fb, "ta": ta, "tb": tb, "amax": amax, "fnmax": fnmax, "ratio": ratio,
-            "fres": fres, "pos": position, "area": np.array(area), "raw": r}
+            "fres": fres, "pos": position, "area": np.array(area), "raw": r, "world": world}
 
 
 def loading(a):
@@ -172,6 +184,7 @@ def unit_polygons(draw):
     p = _drop_close(_ccw(np.asarray(p, dtype=float)))
     assume(len(p) >= 3)
     area = shoelace(p)[0]
+    assume(np.ptp(p, axis=0).max() > 1e-3)  # of size about 1 (placements scale them)
     assume(area > 1e-12 * np.ptp(p, axis=0).max() ** 2)
     return np.ascontiguousarray(p)
 
@@ -415,9 +428,10 @@ def test_touching_polygons_have_no_overlap_and_no_force(p0, data, exp2, at_verte
     p, q = np.ascontiguousarray(p0 * scale), np.ascontiguousarray(q0 * scale)
     assert np.array_equal(q * (1.0 / scale), q0)  # the scaling is exact
     assert separated(p, q) and separated(q, p)
-    assert clip(p, q)[0] == 0.0 and clip(q, p)[0] == 0.0
+    # clipping computes the crossings it makes (not exact): round-off area at most
+    assert clip(p, q)[0] <= _area_tol(p, q) and clip(q, p)[0] <= _area_tol(p, q)
     assert convex_distance(p, len(p), q, len(q)) == 0.0
-    r = contact(p, q, vel=((1.0, 0.0), (-1.0, 0.5)), omega=(1.0, 2.0), mu=0.3)
+    r = contact(p, q, vel=((1.0, 0.0), (-1.0, 0.5)), omega=(1.0, 2.0), mu=0.3, at_vertex=True)
     assert not r["touch"]
     assert np.all(np.isfinite(r["raw"][1:])) and r["raw"][1:] == (0.0,) * 8
 
@@ -478,14 +492,16 @@ def test_normal_force_follows_the_loading_curve_and_pushes_out_of_the_overlap(pa
     assume(_distinct_centroids(p, q))
     r = contact(p, q)  # no friction
     assume(r["touch"])
-    a, g, _ = clip(p, q)
+    a, g, _ = clip(*r["world"])
     fn = loading(a)
     slope = T * (A1 / L0 + 2.0 * A2 * a / L0 ** 3)
     assert np.hypot(*r["fa"]) == pytest.approx(fn, rel=1e-9, abs=slope * _area_tol(p, q))
     # the force on A forms an acute (or right) angle with the line from the overlap's
     # centroid to A's centroid (paper, before Eq. 10)
+    # (a nested A has its centroid at the overlap's: no direction to keep, below 1e-9 of the size)
     da = r["pos"][0] - g
-    assert r["fa"] @ da >= -1e-9 * fn * np.hypot(*da) - 1e3 * EPS * fn * np.abs(g).max()
+    if np.hypot(*da) > 1e-9 * _size(p, q):
+        assert r["fa"] @ da >= -1e-9 * fn * np.hypot(*da) - 1e3 * EPS * fn * np.abs(g).max()
     # the torque is that of the force at the overlap's centroid
     assert r["ta"] == pytest.approx(cross2(g - r["pos"][0], r["fa"]), rel=1e-6,
                                     abs=1e-9 * fn * _size(p, q) + 1e3 * EPS * fn * np.abs(g).max())
@@ -508,16 +524,17 @@ def test_friction_is_bounded_tangential_and_dissipative(pair, va, vb, wa, wb, mu
     fs = r["fa"] - fn_vec
     assert np.hypot(*fs) <= mu * fn * (1 + 1e-9)
     assert abs(fs @ fn_vec) <= 1e-9 * fn * fn
-    _, g, _ = clip(p, q)
+    _, g, _ = clip(*r["world"])
     pa, pb = r["pos"]
     ra, rb = g - pa, g - pb
     v_rel = (np.array(va) + wa * np.array([-ra[1], ra[0]])) - (np.array(vb) + wb * np.array([-rb[1], rb[0]]))
-    assert fs @ v_rel <= 1e-9 * np.hypot(*fs) * np.hypot(*v_rel)
+    # (fs is a difference of two forces of about fn: it carries their round-off)
+    assert fs @ v_rel <= (1e-9 * np.hypot(*fs) + 1e2 * EPS * fn) * np.hypot(*v_rel)
 
 
 def _chord(p, q):
     """Length of the chord P1P2 (farthest pair of boundary crossings), as pair_contact takes it."""
-    out = np.zeros((8, 2))
+    out = np.zeros((MAXV, 2))
     m = boundary_crossings(p, len(p), q, len(q), out)
     pts = out[:m]
     if m < 2:
@@ -603,7 +620,7 @@ def _raw_contact(shape_a, shape_b, pos_a, pos_b):
     return pair_contact(0, 1, 0.0, 0.0, 0.0, position, np.array([[1.0, 0.0], [1.0, 0.0]]), np.zeros((2, 2)),
                         np.zeros(2), np.array([np.hypot(*s.T).max() for s in shapes]),
                         np.array([shoelace(s)[0] for s in shapes]), np.array([0, len(shapes[0]), len(shapes[0]) + len(shapes[1])], dtype=np.int64),
-                        np.vstack(shapes), T, A1, A2, L0, KFAC, 0.0, np.zeros((4, MAXV, 2)), np.zeros((8, 2)))
+                        np.vstack(shapes), T, A1, A2, L0, KFAC, 0.0, np.zeros((4, MAXV, 2)), np.zeros((MAXV, 2)))
 
 
 def test_concentric_nested_polygons_get_a_finite_force():
@@ -650,3 +667,70 @@ def test_side_by_side_squares_at_any_angle_are_pushed_apart_along_their_common_n
                 f = r[fb] / np.hypot(*r[fb])
                 worst = max(worst, math.degrees(math.acos(max(-1.0, min(1.0, f @ e)))) - math.degrees(delta))
     assert worst < 1e-3, f"force direction off by up to {worst:.3g} degrees"
+
+
+# ----------------------------------------------------------------------------- found by the properties above
+
+def _loop_contact(pa, pb):
+    """The force on B from `compute_contact_forces`, the kernel of the candidate pairs."""
+    r = contact(pa, pb)
+    position = r["pos"]
+    shapes = [w - c for w, c in zip(r["world"], position)]
+    shape_ptr = np.array([0, len(pa), len(pa) + len(pb)], dtype=np.int64)
+    radius = np.array([np.hypot(*s.T).max() * (1 + 1e-12) for s in shapes])
+    force = np.zeros((1, 2))
+    compute_contact_forces(0, 1, np.array([0]), np.array([1]), np.zeros(1), np.zeros(2), np.zeros(1), np.zeros(1),
+                           position, np.array([[1.0, 0.0], [1.0, 0.0]]), np.zeros((2, 2)), np.zeros(2), radius,
+                           r["area"], shape_ptr, np.ascontiguousarray(np.vstack(shapes)), T, A1, A2, L0, KFAC, 0.0,
+                           force, np.zeros(1), np.zeros(1), np.zeros((4, MAXV, 2)), np.zeros(1, dtype=np.int8))
+    return force[0]
+
+
+def test_every_crossing_counts_for_the_chord():
+    """Two pentagons whose boundaries cross ten times: the chord is the farthest pair of all
+    ten (a buffer of eight once dropped two, and which two depended on the pair's order)."""
+    p = np.array([[0.54030231, 0.84147098], [-0.63332387, 0.77388686], [-0.93171798, -0.3631826],
+                  [0.05749049, -0.99834605], [0.96724906, -0.25382919]])
+    q = np.array([[1.125, 0.0], [0.43401699, 0.95105652], [-0.68401699, 0.58778525],
+                  [-0.68401699, -0.58778525], [0.43401699, -0.95105652]])
+    r, s = contact(p, q), contact(q, p)
+    out = np.zeros((MAXV, 2))
+    m = boundary_crossings(*(x for w in r["world"] for x in (w, len(w))), out)
+    assert m == 10
+    # and the loop over candidate pairs (its own crossing buffer) agrees
+    fb = _loop_contact(p, q)
+    assert fb == pytest.approx(r["fb"], rel=1e-12)
+    i, j = max(((i, j) for i in range(m) for j in range(i + 1, m)), key=lambda ij: np.hypot(*(out[ij[0]] - out[ij[1]])))
+    chord = out[i] - out[j]
+    assert abs(r["fa"] @ chord) <= 1e-12 * np.hypot(*r["fa"]) * np.hypot(*chord)
+    assert s["fb"] == pytest.approx(r["fa"], rel=1e-12) and s["fa"] == pytest.approx(r["fb"], rel=1e-12)
+
+
+def test_a_crossing_lost_at_a_vertex_on_an_edge_is_recovered():
+    """q's vertex lies on p's edge up to the round-off of the block frames: the two crossings
+    there can both be lost, leaving one; the vertex stands in for them, so the normal is
+    perpendicular to the chord and pushes A out of the overlap (it once fell back to the
+    centroid line, 97 degrees off)."""
+    p = np.array([[-31.6227766, 31.6227766], [31.6227766, 31.6227766], [0.0, 34.78505426]])
+    q = np.array([[-419.14227839, 187.57068608], [131.59718446, -255.92231733], [347.2560049, -157.22442899],
+                  [0.0, 31.6227766]])
+    r = contact(p, q)
+    out = np.zeros((MAXV, 2))
+    pw, qw = r["world"]
+    assert boundary_crossings(pw, 3, qw, 4, out) == 1  # the case itself: one crossing survives
+    chord = np.array([0.0, 31.6227766]) - out[0]
+    fa = r["fa"] / np.hypot(*r["fa"])
+    assert abs(fa @ chord) <= 1e-6 * np.hypot(*chord)
+    _, g, _ = clip(pw, qw)
+    assert fa @ (r["pos"][0] - g) > 0.3 * np.hypot(*(r["pos"][0] - g))
+
+
+def test_equally_long_chords_do_not_depend_on_the_pair_order():
+    """A square and the square turned by 90 degrees about another centre cross at eight points
+    with two farthest pairs equally far apart: the tie goes to the chord most nearly
+    perpendicular to the centroid line, whichever block is A."""
+    p = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+    q = np.array([[-0.39815702, -1.1070081], [1.3570081, -0.14815702], [0.39815702, 1.6070081],
+                  [-1.3570081, 0.64815702]])
+    r, s = contact(p, q), contact(q, p)
+    assert s["fb"] == pytest.approx(r["fa"], rel=1e-9) and s["fa"] == pytest.approx(r["fb"], rel=1e-9)
