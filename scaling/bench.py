@@ -7,6 +7,8 @@ blocks, compressed at the paper job's strain rate (pre-peak: no spring has faile
 the figure is the median over --repeats runs of --steps steps (JIT compiled beforehand).
 Paper job: `jobs/paper-compression-lubricated.toml` from the first step to complete
 failure (the run's own stop criterion), median of --paper-repeats runs, numba cache warm.
+History sample: `Simulation.sample` after a tallied step of the --blocks specimen (its exact
+sums), median of --repeats calls.
 Memory: peak resident set size of a process that builds and steps the --blocks specimen,
 divided by the block count, and the bytes of the state arrays per block.
 Results are printed and written to scaling/results/bench.json.
@@ -53,13 +55,22 @@ def bench_bonded(n_blocks: int, steps: int, repeats: int) -> dict:
         dt = time.perf_counter() - t
         rates.append(n_blocks * steps / dt)
         phases.append({k: v / steps for k, v in sim.timers.items()})
+    # one history sample (a tallied step, then `Simulation.sample`: the exact sums), as `run`
+    # takes every output.history_every steps
+    sim.step(tally=True)
+    samples = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        sim.sample()
+        samples.append(time.perf_counter() - t)
     failed = int(sim.model.ifaces.failed.any())
     mem = sim.memory()
     med = statistics.median(rates)
     mid = phases[rates.index(sorted(rates)[len(rates) // 2])]
     return {"n_blocks": n_blocks, "n_interfaces": int(sim.model.ifaces.n), "steps_per_run": steps,
             "repeats": repeats, "block_steps_per_s_median": med, "block_steps_per_s_all": rates,
-            "time_per_step_s_by_phase": mid, "setup_s": setup, "any_spring_failed": bool(failed),
+            "time_per_step_s_by_phase": mid, "sample_s_median": statistics.median(samples),
+            "sample_s_all": samples, "setup_s": setup, "any_spring_failed": bool(failed),
             "array_bytes_per_block": sum(mem.values()) / n_blocks,
             "array_bytes_per_block_by_part": {k: v / n_blocks for k, v in mem.items()},
             "peak_rss_bytes_per_block": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 / n_blocks}
@@ -99,7 +110,8 @@ def main(argv=None):
     b = res["bonded"]
     print(f"bonded regime, {b['n_blocks']} blocks: {b['block_steps_per_s_median'] / 1e6:.2f} M block-steps/s "
           f"(median of {a.repeats}), {b['peak_rss_bytes_per_block']:.0f} B peak RSS per block, "
-          f"{b['array_bytes_per_block']:.0f} B of arrays per block")
+          f"{b['array_bytes_per_block']:.0f} B of arrays per block; "
+          f"a history sample {b['sample_s_median'] * 1e3:.2f} ms")
     if a.paper_repeats:
         res["paper"] = bench_paper(a.paper_repeats)
         q = res["paper"]

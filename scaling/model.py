@@ -18,8 +18,9 @@ with n = N / P, nb = min(2, P - 1) neighbours and G = g (W / s)(H / s) ghosts pe
 neighbour (9 float64 each). The c_* are calibrated on a measured one-rank run (so the model
 reproduces it exactly), q_* and x_* are counts per block and per cut measured on generated
 specimens, c_pack and c_unpack come from a micro-benchmark of pdem's own pack/unpack.
-History sampling (an allgather of pickled partial sums every history_every steps) is
-reported separately. docs/performance.md explains the terms, calibration and check.
+History sampling (every history_every steps: each rank's exact fixed-point sums of about
+21 values per block, one MPI_Allreduce of 568 B per column, the rounding) is reported
+separately. docs/performance.md explains the terms, calibration and check.
 """
 
 from __future__ import annotations
@@ -41,10 +42,12 @@ GHOST_BYTES = 9 * 8
 GEOMETRY = {"ifaces_per_block": 2.99, "candidates_per_block": 0.44, "cross_ifaces": 2.11,
             "cross_candidates": 0.42, "ghost_fill": 1.0, "rmax_over_s": 1.22, "skin_over_s": 0.1}
 # pdem's pack and unpack of the halo buffers per ghost (the `kernels.halo` loops; 58 and
-# 46 ns with numpy's fancy indexing before), and the history allgather (bytes, and
-# unpickling + exact rounding per rank's contribution), measured on this machine
-# (`python -m scaling.model --pack`: medians over 500, 2,000 and 10,000 ghosts).
-HOST = {"pack_s": 9e-9, "unpack_s": 9e-9, "sample_bytes": 1421, "sample_per_rank_s": 57e-6}
+# 46 ns with numpy's fancy indexing before), and a history sample (the exact fixed-point
+# accumulation per value, values per block, the allreduce's bytes for the 19 columns and
+# their rounding), measured on this machine (`python -m scaling.model --pack`: medians over
+# 500, 2,000 and 10,000 ghosts, and over columns of 50,000 values).
+HOST = {"pack_s": 9e-9, "unpack_s": 9e-9, "sample_value_s": 6.5e-9, "sample_values_per_block": 21.0,
+        "sample_bytes": 19 * 71 * 8, "sample_round_s": 7e-5}
 # This machine's shared-memory Open MPI (`mpirun -n 2 python -m scaling.model --network`):
 # ping-pong latency, 4 MB bandwidth, and the rest of a 3-double MPI_Allreduce (3.5 us).
 LOCAL_NET = {"alpha": 0.7e-6, "beta": 3.0e9, "call": 2.8e-6}
@@ -116,9 +119,10 @@ def predict(blocks: float, ranks: int, cal: dict, net: dict = LOCAL_NET, aspect:
          "allreduce": math.ceil(math.log2(p)) * net["alpha"] + net["call"] if p > 1 else 0.0}
     t["step"] = sum(t.values())
     sample = 0.0
-    if history_every and p > 1:
-        per = (math.ceil(math.log2(p)) * net["alpha"] + (p - 1) * host["sample_bytes"] / net["beta"]
-               + p * host["sample_per_rank_s"])
+    if history_every:  # local sums, the allreduce (recursive doubling: log2 P rounds), the rounding
+        per = n * host["sample_values_per_block"] * host["sample_value_s"] + host["sample_round_s"]
+        if p > 1:
+            per += math.ceil(math.log2(p)) * (net["alpha"] + host["sample_bytes"] / net["beta"]) + net["call"]
         sample = per / history_every
     t["sampling"] = sample
     t["step_with_sampling"] = t["step"] + sample
@@ -318,13 +322,12 @@ def measure_geometry(sizes):
                           "rmax_over_s": b.radius.max() / s, "skin_over_s": sim.skin / s}), flush=True)
 
 
-def measure_host(n: int = 100000, ranks: int = 1024):
-    """HOST costs: pdem's ghost pack / unpack per ghost, and the history allgather's
-    unpickle + exact rounding per rank's contribution."""
-    import pickle
+def measure_host(n: int = 100000):
+    """HOST costs: pdem's ghost pack / unpack per ghost, and a history sample's exact
+    accumulation per value and the rounding of its 19 columns."""
     import time
     import numpy as np
-    from pdem.parallel.reduce import exact_partials
+    from pdem.parallel.reduce import accumulate, local_sums, to_float, N_SLOTS
     from pdem.kernels.halo import pack_ghosts, unpack_ghosts
     from pdem.parallel.strips import GHOST_WIDTH
     rng = np.random.default_rng(1)
@@ -341,15 +344,27 @@ def measure_host(n: int = 100000, ranks: int = 1024):
                     fn(buf, idx, *arr)
                 best = min(best, (time.perf_counter() - t) / 50 / g)
             out.setdefault(name, []).append(best)
-    local = [exact_partials(rng.standard_normal(10000)) for _ in range(19)]  # 19 history columns
-    blob = pickle.dumps(local, protocol=5)
-    t = time.perf_counter()
-    gathered = [pickle.loads(blob) for _ in range(ranks)]
-    [math.fsum(np.concatenate([x[i] for x in gathered])) for i in range(19)]
-    per_rank = (time.perf_counter() - t) / ranks
+
+    def best_of(fn, reps=5):
+        times = []
+        for _ in range(reps):
+            t = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t)
+        return statistics.median(times)
+
+    # a history column: energies of every block, with the zeros of the untouched ones
+    col = rng.standard_normal(50000) * 10.0 ** rng.integers(-6, 0, 50000)
+    col[rng.random(50000) < 0.5] = 0.0
+    row = np.zeros(N_SLOTS, dtype=np.int64)
+    accumulate(col, row)
+    per_value = best_of(lambda: accumulate(col, row)) / len(col)
+    rows = local_sums([col] * 19)
+    rounding = best_of(lambda: [to_float(r) for r in rows])
     print(json.dumps({"pack_s": statistics.median(out["pack_s"]), "unpack_s": statistics.median(out["unpack_s"]),
-                      "sample_bytes": len(blob), "sample_per_rank_s": per_rank, "ghost_counts": [500, 2000, 10000],
-                      "pack_all_s": out["pack_s"], "unpack_all_s": out["unpack_s"]}))
+                      "sample_value_s": per_value, "sample_bytes": rows.nbytes, "sample_round_s": rounding,
+                      "ghost_counts": [500, 2000, 10000], "pack_all_s": out["pack_s"],
+                      "unpack_all_s": out["unpack_s"]}))
 
 
 def main(argv=None):
@@ -371,7 +386,7 @@ def main(argv=None):
     p.add_argument("--check", action="store_true", help="predicted vs measured for scaling/results")
     p.add_argument("--network", action="store_true", help="measure alpha, beta (run under mpirun -n 2)")
     p.add_argument("--geometry", type=int, nargs="*", help="measure the GEOMETRY counts on specimens of these sizes")
-    p.add_argument("--pack", action="store_true", help="measure the HOST costs (pack/unpack, history allgather)")
+    p.add_argument("--pack", action="store_true", help="measure the HOST costs (pack/unpack, history sample)")
     a = p.parse_args(argv)
     if a.network:
         return measure_network()

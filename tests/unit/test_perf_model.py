@@ -34,3 +34,17 @@ def test_efficiency_falls_with_ranks_and_strips_stop_at_the_halo():
     assert all(a > b for a, b in zip(eff, eff[1:]))
     pmax = model.max_ranks(1e6)
     assert model.predict(1e6, pmax, cal)["feasible"] and not model.predict(1e6, pmax + 1, cal)["feasible"]
+
+
+def test_history_sampling_grows_with_log_p_at_fixed_blocks_per_rank():
+    # the fixed-point allreduce: one round of alpha + 10.8 kB / beta per doubling of P
+    cal, net = model.calibrate(POINT), {"alpha": 2e-6, "beta": 10e9, "call": 3e-6}
+    every = 50
+    sample = {p: model.predict(10000 * p, p, cal, net, history_every=every)["times"]["sampling"]
+              for p in (1, 2, 1024, 2048)}
+    local = 10000 * model.HOST["sample_values_per_block"] * model.HOST["sample_value_s"] + model.HOST["sample_round_s"]
+    assert sample[1] * every == pytest.approx(local, rel=1e-12)
+    one_round = (net["alpha"] + model.HOST["sample_bytes"] / net["beta"]) / every
+    assert sample[2] - sample[1] == pytest.approx(one_round + net["call"] / every, rel=1e-9)
+    assert sample[2048] - sample[1024] == pytest.approx(one_round, rel=1e-9)
+    assert model.HOST["sample_bytes"] == 19 * 71 * 8  # 19 history columns of N_SLOTS int64
