@@ -55,16 +55,17 @@ def bench_bonded(n_blocks: int, steps: int, repeats: int) -> dict:
         dt = time.perf_counter() - t
         rates.append(n_blocks * steps / dt)
         phases.append({k: v / steps for k, v in sim.timers.items()})
-    # one history sample (a tallied step, then `Simulation.sample`: the exact sums), as `run`
-    # takes every output.history_every steps
+    failed = int(sim.model.ifaces.failed.any())
+    mem = sim.memory()
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 / n_blocks
+    # then one history sample (a tallied step, then `Simulation.sample`: the exact sums), as
+    # `run` takes every output.history_every steps
     sim.step(tally=True)
     samples = []
     for _ in range(repeats):
         t = time.perf_counter()
         sim.sample()
         samples.append(time.perf_counter() - t)
-    failed = int(sim.model.ifaces.failed.any())
-    mem = sim.memory()
     med = statistics.median(rates)
     mid = phases[rates.index(sorted(rates)[len(rates) // 2])]
     return {"n_blocks": n_blocks, "n_interfaces": int(sim.model.ifaces.n), "steps_per_run": steps,
@@ -73,7 +74,7 @@ def bench_bonded(n_blocks: int, steps: int, repeats: int) -> dict:
             "sample_s_all": samples, "setup_s": setup, "any_spring_failed": bool(failed),
             "array_bytes_per_block": sum(mem.values()) / n_blocks,
             "array_bytes_per_block_by_part": {k: v / n_blocks for k, v in mem.items()},
-            "peak_rss_bytes_per_block": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 / n_blocks}
+            "peak_rss_bytes_per_block": rss}
 
 
 def bench_paper(repeats: int) -> dict:
