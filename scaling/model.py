@@ -345,7 +345,7 @@ def measure_host(n: int = 100000):
                 best = min(best, (time.perf_counter() - t) / 50 / g)
             out.setdefault(name, []).append(best)
 
-    def best_of(fn, reps=5):
+    def median_time(fn, reps=5):
         times = []
         for _ in range(reps):
             t = time.perf_counter()
@@ -358,9 +358,9 @@ def measure_host(n: int = 100000):
     col[rng.random(50000) < 0.5] = 0.0
     row = np.zeros(N_SLOTS, dtype=np.int64)
     accumulate(col, row)
-    per_value = best_of(lambda: accumulate(col, row)) / len(col)
+    per_value = median_time(lambda: accumulate(col, row)) / len(col)
     rows = local_sums([col] * 19)
-    rounding = best_of(lambda: [to_float(r) for r in rows])
+    rounding = median_time(lambda: [to_float(r) for r in rows])
     print(json.dumps({"pack_s": statistics.median(out["pack_s"]), "unpack_s": statistics.median(out["unpack_s"]),
                       "sample_value_s": per_value, "sample_bytes": rows.nbytes, "sample_round_s": rounding,
                       "ghost_counts": [500, 2000, 10000], "pack_all_s": out["pack_s"],
