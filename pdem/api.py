@@ -26,6 +26,7 @@ import numpy as np
 from . import __version__
 from .config import build_job, default_job, load_job  # noqa: F401  (re-exported)
 from .errors import InputError, SimulationError
+from .parallel import comm as mpi
 
 
 @dataclass
@@ -179,7 +180,7 @@ def _summary(sim, writer, error=None) -> dict:
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     top_iface = int(m.ifaces.gid.max()) if m.ifaces.n else -1
     local = (b.n_owned, mine, local_bytes, rss, sim.strips.bytes_per_step, top_iface)
-    per_rank = [local] if sim.comm is None else sim.comm.allgather(local)
+    per_rank = mpi.allgather(sim.comm, local)
     n = sim.n_global
     compute = np.array([sum(r[1][k] for k in ("interfaces", "contacts", "integration")) for r in per_rank])
     out = {
@@ -274,8 +275,7 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
                 problem = str(exc)
                 if previous is not None:  # the run does not start: its results stay as they were
                     os.replace(previous, old)
-        if comm is not None and comm.size > 1:
-            problem = comm.bcast(problem, root=0)
+        problem = mpi.bcast(mpi.normalise(comm), problem)
         if problem:
             raise InputError(problem)
     writer = ResultsWriter(out_dir, comm, job.output.writer) if out_dir is not None else None

@@ -18,6 +18,7 @@ import warnings
 
 from . import __version__
 from .errors import InputError, PdemError
+from .parallel import comm as mpi
 
 EPILOG = """exit status: 0 success (also after SIGTERM, SIGUSR1 or one Ctrl-C: stopped with a checkpoint),
 2 bad input (job file, mesh, options, checkpoint, an output folder that is not writable or too full),
@@ -63,14 +64,6 @@ def _parser() -> argparse.ArgumentParser:
     from .plot import add_parser as add_plot_parser
     add_plot_parser(sub)
     return p
-
-
-def _comm():
-    try:
-        from mpi4py import MPI
-    except ImportError:  # pragma: no cover - mpi4py is a dependency, but stay usable without it
-        return None
-    return MPI.COMM_WORLD
 
 
 class _Progress:
@@ -263,7 +256,7 @@ def main(argv=None) -> int:
     warnings.showwarning = lambda m, *_: (comm and comm.rank) or print(f"pdem: warning: {m}", file=sys.stderr)
     try:
         if args.command in ("run", "resume"):
-            comm = _comm()
+            comm = mpi.world()
             return cmd_run(args, comm)
         if args.command == "validate":
             return cmd_validate(args)
@@ -274,16 +267,14 @@ def main(argv=None) -> int:
             return cmd_plot(args)
         return cmd_info(args)
     except PdemError as exc:
-        rank = 0 if comm is None else comm.rank
-        several = comm is not None and comm.size > 1
+        rank, several = mpi.rank(comm), mpi.size(comm) > 1
         if getattr(exc, "abort_all", False):
             # an output that could not be written (disk full): met on this rank only, the
             # others may wait in a collective; and HDF5 may crash at exit on a file whose
             # close failed, so end here, past the interpreter's clean-up
             print(f"pdem: error: {f'rank {rank}: ' if several else ''}{exc}", file=sys.stderr, flush=True)
             sys.stdout.flush()
-            if several:
-                comm.Abort(exc.exit_status)
+            mpi.abort(comm, exc.exit_status)
             os._exit(exc.exit_status)
         if rank == 0 or not isinstance(exc, InputError):
             for line in str(exc).splitlines():
@@ -291,16 +282,15 @@ def main(argv=None) -> int:
         return exc.exit_status
     except KeyboardInterrupt:
         print("pdem: interrupted at once; checkpoint.h5, if any, is the last one written", file=sys.stderr, flush=True)
-        if comm is not None and comm.size > 1:
-            comm.Abort(130)
+        mpi.abort(comm, 130)
         return 130
     except Exception as exc:  # an internal error: end every rank, not just this one
-        if comm is not None and comm.size > 1:
+        if mpi.size(comm) > 1:
             import traceback
             traceback.print_exc()
             print(f"pdem: rank {comm.rank}: internal error: {exc}; aborting all ranks", file=sys.stderr)
             sys.stderr.flush()
-            comm.Abort(1)
+            mpi.abort(comm, 1)
         raise
 
 

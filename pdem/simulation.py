@@ -24,6 +24,7 @@ from .kernels.motion import advance_blocks, kinetic_energy
 from .kernels.springs import collect_failures, compute_interface_forces
 from .groups import history_fields as group_history_fields, tables as group_tables
 from .model import build_model, interface_adjacency
+from .parallel import comm as mpi
 from .parallel.reduce import exact_sums, global_max_array
 from .parallel.strips import Strips, balanced_cuts, choose_axis
 from .state import (BOTTOM, IFACE_ARRAYS, TOP, blocks_from_records, failed_count, ifaces_from_records, take_blocks,
@@ -45,9 +46,9 @@ class Simulation:
 
     def __init__(self, job, comm=None, writer=None, progress=None, assembly=None, checkpoint=None):
         self.job = job
-        self.comm = comm if (comm is not None and comm.size > 1) else None
-        self.rank = 0 if self.comm is None else self.comm.rank
-        self.size = 1 if self.comm is None else self.comm.size
+        self.comm = mpi.normalise(comm)
+        self.rank = mpi.rank(self.comm)
+        self.size = mpi.size(self.comm)
         self.writer = writer
         self.progress = progress
         self.timers = defaultdict(float)
@@ -269,14 +270,14 @@ class Simulation:
         self._busy_at_balance = busy
         b = self.model.blocks
         no = b.n_owned
-        allt = self.comm.allgather((spent, no))
+        allt = mpi.allgather(self.comm, (spent, no))
         times = np.array([t for t, _ in allt])
         self.imbalance = float(times.max() / max(times.mean(), 1e-300))
         if self.imbalance <= par.rebalance_threshold:
             return
         ax = self.strips.axis
         cost = spent / max(no, 1)
-        parts = self.comm.allgather((b.position[:no, ax].copy(), np.full(no, cost)))
+        parts = mpi.allgather(self.comm, (b.position[:no, ax].copy(), np.full(no, cost)))
         coord = np.concatenate([p[0] for p in parts])
         weight = np.concatenate([p[1] for p in parts])
         cuts = balanced_cuts(coord, weight, self.size)
@@ -525,8 +526,7 @@ class Simulation:
                     names = "a block and a platen"
                 msg = (f"step {self.step_count}: {names} overlap by {ratio:.0%} of a block's area (limit "
                        f"[solver] max_overlap = {limit}); the run is blowing up or loading too fast")
-            msgs = [msg] if self.comm is None else self.comm.allgather(msg)
-            raise SimulationError(next(x for x in msgs if x) if any(msgs) else f"step {self.step_count}: blow-up")
+            raise SimulationError(mpi.first_message(self.comm, msg) or f"step {self.step_count}: blow-up")
         # rebuilds happen at the start of the next step, so that this step's forces and
         # energies stay readable for sampling; 0.4 skin leaves a margin for that step
         if flags[2] > 0.4 * self.skin:
@@ -544,7 +544,7 @@ class Simulation:
         if global_max_array(self.comm, np.array([float(len(out))]))[0] == 0:
             return
         msg = ", ".join(f"{int(b.gid[i])} at ({p[i, 0]:.3g}, {p[i, 1]:.3g}) m" for i in out[:5])
-        msgs = [msg] if self.comm is None else self.comm.allgather(msg)
+        msgs = mpi.allgather(self.comm, msg)
         raise SimulationError(
             f"step {self.step_count}: block(s) {'; '.join(x for x in msgs if x)} left the domain "
             f"[{lo[0]:.3g}, {hi[0]:.3g}] x [{lo[1]:.3g}, {hi[1]:.3g}] m ([solver] domain_margin = "
@@ -762,7 +762,7 @@ class Simulation:
         ke = self.kinetic_energies()
         i = int(np.argmax(ke)) if no else -1
         mine = (float(ke[i]), int(b.gid[i])) if no else (-1.0, -1)
-        ke, gid = max([mine] if self.comm is None else self.comm.allgather(mine))
+        ke, gid = max(mpi.allgather(self.comm, mine))
         return f"block {gid} ({ke:.3g} J)"
 
     def stop_check(self, s) -> str:
@@ -781,7 +781,7 @@ class Simulation:
     def _gather(self, parts, root_only):
         if self.comm is None:
             return parts
-        allp = self.comm.gather(parts, root=0) if root_only else self.comm.allgather(parts)
+        allp = mpi.gather(self.comm, parts) if root_only else mpi.allgather(self.comm, parts)
         if allp is None:
             return None
         return tuple(np.concatenate([p[i] for p in allp]) for i in range(len(parts)))

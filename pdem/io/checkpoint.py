@@ -28,6 +28,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import InputError
+from ..parallel import comm as mpi
 from ..state import BLOCK_ARRAYS, IFACE_ARRAYS, take_blocks, take_ifaces
 
 FORMAT = 2  # 2: with the sha256 digest of the content
@@ -50,7 +51,7 @@ def write_checkpoint(sim, path: str):
     contacts = (sim.cand_key[own], sim.cand_amax[own], sim.cand_fnmax[own])
     events, _ = sim.gathered_events(0, root_only=True)
     parts = (blocks, ifaces, contacts)
-    allp = [parts] if sim.comm is None else sim.comm.gather(parts, root=0)
+    allp = mpi.gather(sim.comm, parts)
     if sim.rank == 0:
         import h5py
         tmp = path + ".part"
@@ -82,8 +83,7 @@ def write_checkpoint(sim, path: str):
         if pause > 0:
             time.sleep(pause)
         os.replace(tmp, path)
-    if sim.comm is not None:
-        sim.comm.Barrier()
+    mpi.barrier(sim.comm)
 
 
 def _remove(path):

@@ -25,6 +25,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import InputError
+from ..parallel import comm as mpi
 from ..parallel.rows import even_bounds, exclusive_prefix, root_bounds, route_rows, total
 from ..specimen.polygons import rotate
 from ..state import failed_count
@@ -242,8 +243,7 @@ class ResultsWriter:
         if not self.opened:
             self._open(sim)
         previous = self.previous if (self.previous and os.path.exists(self.previous)) else None
-        if self.comm is not None:
-            previous = self.comm.bcast(previous, root=0)
+        previous = mpi.bcast(self.comm, previous)
         if previous is None:
             self.flush(sim)
             return
@@ -283,8 +283,7 @@ class ResultsWriter:
         """Append new history rows and events (collective)."""
         events, self.events_start = sim.gathered_events(self.events_start, root_only=True)
         m = len(events["step"]) if events is not None else 0
-        if self.comm is not None:
-            m = self.comm.bcast(m, root=0)
+        m = mpi.bcast(self.comm, m)
         hist = sim.history
         n = len(hist["step"])
         if self.io and n > self.hist_written:
@@ -314,8 +313,7 @@ class ResultsWriter:
         if self.io:
             self.h5.close()
             self.h5 = None
-        if self.comm is not None:
-            self.comm.Barrier()
+        mpi.barrier(self.comm)
         if self.rank != 0:
             return
         os.replace(self.part, self.path)

@@ -17,6 +17,7 @@ import math
 import numpy as np
 
 from ..kernels.jit import kernel
+from .comm import allreduce_max, allreduce_sum
 
 LIMB_BITS = 32
 N_LIMBS = 68  # 2,176 bits: 2^-1074 .. 2^1024 (2,098 bits), a sign and 77 bits of carry room
@@ -104,20 +105,7 @@ def to_float(row: np.ndarray) -> float:
 def exact_sums(comm, columns) -> list[float]:
     """Correctly rounded global sums of several 1-D arrays: one MPI_Allreduce of
     len(columns) x N_SLOTS int64 (568 B per column, whatever the rank count)."""
-    local = local_sums(columns)
-    if comm is not None and comm.size > 1:
-        from mpi4py import MPI
-        total = np.empty_like(local)
-        comm.Allreduce(local, total, op=MPI.SUM)
-        local = total
-    return [to_float(row) for row in local]
+    return [to_float(row) for row in allreduce_sum(comm, local_sums(columns))]
 
 
-def global_max_array(comm, values: np.ndarray) -> np.ndarray:
-    """Element-wise maximum over ranks of a small float array (one collective)."""
-    if comm is None or comm.size == 1:
-        return values
-    from mpi4py import MPI
-    out = np.empty_like(values)
-    comm.Allreduce(values, out, op=MPI.MAX)
-    return out
+global_max_array = allreduce_max

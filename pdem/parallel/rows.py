@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .comm import alltoall, exscan, total  # noqa: F401  (total re-exported)
+
 
 def even_bounds(n: int, size: int) -> np.ndarray:
     """(size + 1,) range limits splitting ids 0..n-1 into near-equal contiguous ranges."""
@@ -45,23 +47,11 @@ def route_rows(comm, bounds: np.ndarray, ids: np.ndarray, *arrays):
         for r in range(comm.size):
             sel = order[cuts[r]:cuts[r + 1]]
             sends.append((ids[sel],) + tuple(a[sel] for a in arrays))
-        got = comm.alltoall(sends)
+        got = alltoall(comm, sends)
         ids = np.concatenate([g[0] for g in got])
         arrays = tuple(np.concatenate([g[i + 1] for g in got]) for i in range(len(arrays)))
     order = np.argsort(ids, kind="stable")
     return (ids[order],) + tuple(a[order] for a in arrays)
 
 
-def exclusive_prefix(comm, value: int) -> int:
-    """Sum of ``value`` over the ranks before this one (0 on rank 0)."""
-    if comm is None or comm.size == 1:
-        return 0
-    got = comm.exscan(int(value))
-    return 0 if got is None else int(got)
-
-
-def total(comm, value: int) -> int:
-    """Sum of an integer over all ranks."""
-    if comm is None or comm.size == 1:
-        return int(value)
-    return int(comm.allreduce(int(value)))
+exclusive_prefix = exscan
