@@ -1,4 +1,5 @@
-"""Simulation state as struct-of-arrays: blocks, interfaces, platens.
+"""Simulation state as struct-of-arrays: blocks, interfaces, contacts, platens; the crack
+event schema.
 
 Blocks are stored owned-first with ghosts appended (``n_owned``, ``n_ghost``); a single-rank
 run has no ghosts. ``gid`` is the block's global id (its cell index in the assembly), fixed
@@ -10,6 +11,9 @@ Interfaces join block A (``ia``) to block B (``ib``), or to platen k when ``ib =
 Their geometry is stored in the bodies' frames at angle 0: the spring rectangle's centre
 relative to each centroid (``rho_a``, ``rho_b``) and the shear direction ``tangent``; the
 normal is (-t_y, t_x), from A to B. ``failed`` is a bit mask of the failed springs.
+
+Contacts are the candidate pairs of blocks without an interface (the Verlet list), with
+their history (``amax``, ``fnmax``) and force slots, interior pairs (both blocks owned) first.
 """
 
 from __future__ import annotations
@@ -91,6 +95,30 @@ class Interfaces:
     @property
     def n(self) -> int:
         return len(self.gid)
+
+
+@dataclass
+class Contacts:
+    """Candidate pairs of blocks without an interface, rebuilt at every Verlet rebuild
+    (pdem/driver/detection.py); the first ``n_inner`` join two owned blocks."""
+
+    ia: np.ndarray  # (m,) int32 local index of block A (the lower gid)
+    ib: np.ndarray  # (m,) int32 local index of block B
+    key: np.ndarray  # (m,) int64 gid_a * n_global + gid_b, the pair's identity
+    amax: np.ndarray  # (m,) [m^2] A_max of the contact (history)
+    fnmax: np.ndarray  # (m,) [N] Fn_max of the contact (history)
+    gap: np.ndarray  # (m,) [m] separation bound at the rebuild
+    force: np.ndarray  # (m, 2) [N] force on B
+    ta: np.ndarray  # (m,) [N m] torque on A about its centroid
+    tb: np.ndarray  # (m,) [N m] torque on B
+    hint: np.ndarray  # (m,) int8 separating edges of the last evaluation (speed only)
+    adj_ptr: np.ndarray  # (n_owned+1,) int32 contact adjacency of the owned blocks (CSR)
+    adj_code: np.ndarray  # int32 entries 2 pair + side (0: block A), sorted by partner gid
+    n_inner: int = 0
+
+    @property
+    def n(self) -> int:
+        return len(self.key)
 
 
 @dataclass
@@ -182,6 +210,11 @@ BLOCK_ARRAYS = ("gid", "position", "angle", "rot", "velocity", "angular_velocity
                 "prescribed", "origin", "w_external")
 IFACE_ARRAYS = ("gid", "gid_a", "gid_b", "rho_a", "rho_b", "tangent", "length", "width", "kn", "ks", "breakable",
                 "failed", "mode", "fres", "fres_pending", "contact_amax", "contact_fnmax", "fracture_energy")
+# crack events (results.h5 events/, checkpoints): one row per failed spring (kind 0) and
+# per interface that has cracked through (kind 1, spring -1; mode 1 for shear, else 0)
+EVENT_KEYS = ("step", "time", "interface", "spring", "x", "y", "mode", "kind")
+EVENT_TYPES = {"step": np.int64, "time": np.float64, "interface": np.int64, "spring": np.int64,
+               "x": np.float64, "y": np.float64, "mode": np.int8, "kind": np.int8}
 # integer dtypes of the block records (every other array is float64)
 BLOCK_INT_DTYPES = {"gid": np.int64, "group": np.int32, "fixed": np.int8, "prescribed": np.int8}
 

@@ -31,12 +31,7 @@ from ..errors import InputError
 from ..parallel import comm as mpi
 from ..state import BLOCK_ARRAYS, IFACE_ARRAYS, take_blocks, take_ifaces
 
-FORMAT = 2  # 2: with the sha256 digest of the content
-SCALARS = ("step_count", "time", "peak_stress", "strain_at_peak", "step_at_peak", "e0", "next_frame_strain",
-           "framed_first_crack", "framed_peak_step", "control_speed")
-# scalars a checkpoint of the same format may lack (written before they existed): left out of
-# its digest, and restored with a default (`Simulation.restore`)
-OPTIONAL_SCALARS = ("control_speed",)
+FORMAT = 3  # 2: with the sha256 digest of the content; 3: the scalars of `Simulation.scalars`, all of them
 SAME_SECTIONS = ("specimen", "material", "contact")
 GROUPS = ("blocks", "interfaces", "contacts", "platens", "history", "events")
 
@@ -47,8 +42,9 @@ def write_checkpoint(sim, path: str):
     no = b.n_owned
     blocks = take_blocks(b, np.arange(no))
     ifaces = take_ifaces(f, np.nonzero(sim.canonical)[0])
-    own = (sim.cand_amax > 0) & (sim.ca < no)
-    contacts = (sim.cand_key[own], sim.cand_amax[own], sim.cand_fnmax[own])
+    c = sim.contacts
+    own = (c.amax > 0) & (c.ia < no)
+    contacts = (c.key[own], c.amax[own], c.fnmax[own])
     events, _ = sim.gathered_events(0, root_only=True)
     parts = (blocks, ifaces, contacts)
     allp = mpi.gather(sim.comm, parts)
@@ -97,10 +93,7 @@ def _content(sim, allp, events) -> dict:
     """What a checkpoint holds, from the parts ``allp`` gathered on rank 0, in the form
     `read_checkpoint` gives back (attrs, then one dict of arrays per group)."""
     attrs = {"format": FORMAT, "pdem_version": __version__, "config": sim.job.to_toml(), "n_ranks": sim.size}
-    for key in SCALARS:
-        val = getattr(sim, key)
-        attrs[key] = 0.0 if val is None else val
-    attrs["e0_set"] = sim.e0 is not None
+    attrs.update(sim.scalars())
     return {
         "attrs": attrs,
         "blocks": {key: np.concatenate([p[0][key] for p in allp])
@@ -124,9 +117,8 @@ def _digest(ck: dict) -> str:
     """SHA-256 of a checkpoint's content (every array, the scalars and the configuration)."""
     h = hashlib.sha256()
     attrs = ck["attrs"]
-    for key in ("format", "pdem_version", "config", "n_ranks", "e0_set") + SCALARS:
-        if key in OPTIONAL_SCALARS and key not in attrs:
-            continue
+    head = ("format", "pdem_version", "config", "n_ranks")
+    for key in head + tuple(sorted(k for k in attrs if k not in head and k != "sha256")):
         val = attrs.get(key)  # as written (Python values) or as read back (NumPy scalars)
         val = val if val is None or isinstance(val, str) else np.asarray(val).item()
         h.update(f"{key}={val!r};".encode())
@@ -151,9 +143,10 @@ def read_checkpoint(path: str) -> dict:
     try:
         with h5:
             fmt = h5.attrs.get("format")
+            if fmt is None:
+                raise InputError(f"{path}: not a pdem checkpoint (no format)")
             if fmt != FORMAT:
-                raise InputError(f"{path}: not a pdem checkpoint of format {FORMAT}"
-                                 + (f" (format {fmt})" if fmt is not None else ""))
+                raise InputError(f"{path}: format {fmt}, this pdem reads format {FORMAT}")
             if h5.attrs.get("pdem_version") != __version__:
                 raise InputError(f"{path}: written by pdem {h5.attrs.get('pdem_version')}, "
                                  f"this is pdem {__version__}")

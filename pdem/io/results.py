@@ -28,8 +28,7 @@ from ..errors import InputError
 from ..parallel import comm as mpi
 from ..parallel.rows import even_bounds, exclusive_prefix, root_bounds, route_rows, total
 from ..specimen.polygons import rotate
-from ..state import failed_count
-from ..simulation import EVENT_KEYS, EVENT_TYPES
+from ..state import EVENT_KEYS, EVENT_TYPES, failed_count
 from .xdmf import CELL_FIELDS, VECTOR_FIELDS, block_cell_fields, interface_cell_fields, topology_slabs, write_xdmf
 
 WRITERS = ("auto", "mpio", "serial")

@@ -21,7 +21,7 @@ import numpy as np
 
 from .geometry import (MAXV, boundary_crossings, clip_convex, convex_distance, polygon_area_centroid,
                        separating_axis, vertices_on_boundary, world_vertices)
-from .jit import inline_kernel, kernel
+from .jit import Bound, inline_kernel, kernel
 
 
 
@@ -231,6 +231,30 @@ def compute_crack_contacts(cracked, ia, ib, amax, fnmax, fres, fres_pending, pos
             fres[k] = 0.0
         fres_pending[k] = 0
     return n_touch, worst, worst_k
+
+
+def bind_contact_forces(blocks, contacts, moved, thickness, law, mu, work) -> Bound:
+    """The arguments of `compute_contact_forces` after (c0, c1); ``law`` is (a1, a2, l0, kfac)."""
+    b, c = blocks, contacts
+    a1, a2, l0, kfac = law
+    return Bound(dict(
+        ca=c.ia, cb=c.ib, gap=c.gap, moved=moved, amax=c.amax, fnmax=c.fnmax, position=b.position, rot=b.rot,
+        velocity=b.velocity, omega=b.angular_velocity, radius=b.radius, area=b.area, shape_ptr=b.shape_ptr,
+        shape_xy=b.shape_xy, thickness=thickness, a1=a1, a2=a2, l0=l0, kfac=kfac, mu=mu, out_force=c.force,
+        out_torque_a=c.ta, out_torque_b=c.tb, work=work, hints=c.hint))
+
+
+def bind_crack_contacts(blocks, ifaces, thickness, law, mu, out_force, out_torque_a, out_torque_b, work,
+                        hints) -> Bound:
+    """The arguments of `compute_crack_contacts` after ``cracked`` (which grows as interfaces crack)."""
+    b, f = blocks, ifaces
+    a1, a2, l0, kfac = law
+    return Bound(dict(
+        ia=f.ia, ib=f.ib, amax=f.contact_amax, fnmax=f.contact_fnmax, fres=f.fres, fres_pending=f.fres_pending,
+        position=b.position, rot=b.rot, velocity=b.velocity, omega=b.angular_velocity, radius=b.radius,
+        area=b.area, shape_ptr=b.shape_ptr, shape_xy=b.shape_xy, thickness=thickness, a1=a1, a2=a2, l0=l0,
+        kfac=kfac, mu=mu, out_force=out_force, out_torque_a=out_torque_a, out_torque_b=out_torque_b, work=work,
+        hints=hints))
 
 
 @kernel

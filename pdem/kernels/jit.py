@@ -36,6 +36,18 @@ def _cache_dir() -> str:
 numba.config.CACHE_DIR = _cache_dir()
 
 
+class Bound(tuple):
+    """A kernel's arguments that stay the same from one step to the next (the state's and the
+    scratch arrays, the parameters), in the order of its signature after the per-call ones,
+    with their ``names``. Built by the kernel's binder at localisation and at each rebuild,
+    when the arrays are replaced; a step passes ``*bound`` after the per-call arguments."""
+
+    def __new__(cls, args: dict):
+        self = super().__new__(cls, args.values())
+        self.names = tuple(args)
+        return self
+
+
 def kernel(fn):
     """Compile ``fn`` as a pdem kernel."""
     return numba.njit(**OPTIONS)(fn)

@@ -19,7 +19,7 @@ import math
 
 from .contacts import normal_force
 from .geometry import polygon_area_centroid, world_vertices
-from .jit import kernel
+from .jit import Bound, kernel
 
 
 @kernel
@@ -66,13 +66,13 @@ def platen_contact(i, k, position, rot, velocity, omega, area, shape_ptr, shape_
 
 
 @kernel
-def advance_blocks(n_owned, adj_ptr, adj_code, mode, pair_force, pair_ta, pair_tb, cadj_ptr, cadj_code, c_force,
-                   c_ta, c_tb, platens_on, bonded, platen_level, platen_vel, platen_vmid, amax_p, fnmax_p, platen_work,
+def advance_blocks(platen_vel, platen_vmid, pscale, first_step, tally_force, tally_torque, tally_platen,
+                   n_owned, adj_ptr, adj_code, mode, pair_force, pair_ta, pair_tb, cadj_ptr, cadj_code, c_force,
+                   c_ta, c_tb, platens_on, bonded, platen_level, amax_p, fnmax_p, platen_work,
                    area, shape_ptr, shape_xy, thickness, a1, a2, l0, kfac, platen_mu,
-                   fixed, prescribed, group, group_velocity, group_force, group_mass, pscale, w_external,
+                   fixed, prescribed, group, group_velocity, group_force, group_mass, w_external,
                    mass, inertia, radius, gx, gy, alpha, dt, position, angle, rot, velocity, omega, ref_position,
-                   ref_angle, moved, e_damping, w_gravity, w_contact, first_step, tally_force, tally_torque,
-                   tally_platen, work):
+                   ref_angle, moved, e_damping, w_gravity, w_contact, work):
     """One step for each owned block in turn: its platen contacts, the sum of its forces, its motion.
 
     Block i's platen contacts read only block i, and its forces only the pair slots computed
@@ -268,6 +268,28 @@ def advance_blocks(n_owned, adj_ptr, adj_code, mode, pair_force, pair_ta, pair_t
                 return math.nan, worst_p
             dmax = d
     return dmax, worst_p
+
+
+def bind_advance_blocks(blocks, ifaces, contacts, platens, adjacency, pair_force, pair_ta, pair_tb, bonded,
+                        group_tables, thickness, law, gravity, alpha, dt, ref_position, ref_angle, moved,
+                        work) -> Bound:
+    """The arguments of `advance_blocks` after the per-step ones (platen_vel, platen_vmid, pscale,
+    first_step and the tallies); ``adjacency`` is the interfaces' (ptr, code), ``group_tables``
+    (velocity, force, mass) of pdem/groups.py, ``law`` (a1, a2, l0, kfac)."""
+    b, f, c, pl = blocks, ifaces, contacts, platens
+    a1, a2, l0, kfac = law
+    group_velocity, group_force, group_mass = group_tables
+    return Bound(dict(
+        n_owned=b.n_owned, adj_ptr=adjacency[0], adj_code=adjacency[1], mode=f.mode, pair_force=pair_force,
+        pair_ta=pair_ta, pair_tb=pair_tb, cadj_ptr=c.adj_ptr, cadj_code=c.adj_code, c_force=c.force, c_ta=c.ta,
+        c_tb=c.tb, platens_on=pl.active, bonded=bonded, platen_level=pl.level, amax_p=b.amax_p,
+        fnmax_p=b.fnmax_p, platen_work=b.platen_work, area=b.area, shape_ptr=b.shape_ptr, shape_xy=b.shape_xy,
+        thickness=thickness, a1=a1, a2=a2, l0=l0, kfac=kfac, platen_mu=pl.friction, fixed=b.fixed,
+        prescribed=b.prescribed, group=b.group, group_velocity=group_velocity, group_force=group_force,
+        group_mass=group_mass, w_external=b.w_external, mass=b.mass, inertia=b.inertia, radius=b.radius,
+        gx=gravity[0], gy=gravity[1], alpha=alpha, dt=dt, position=b.position, angle=b.angle, rot=b.rot,
+        velocity=b.velocity, omega=b.angular_velocity, ref_position=ref_position, ref_angle=ref_angle,
+        moved=moved, e_damping=b.e_damping, w_gravity=b.w_gravity, w_contact=b.w_contact, work=work))
 
 
 @kernel

@@ -16,15 +16,15 @@ import math
 
 import numpy as np
 
-from .jit import kernel
+from .jit import Bound, kernel
 
 MODE_DAMAGED, MODE_TENSION, MODE_SHEAR = 1, 2, 3
 
 
 @kernel
-def compute_interface_forces(k0, k1, ia, ib, rho_a, rho_b, tangent, width, kn, ks, breakable, failed, mode, fres,
-                             fres_pending, position, rot, platen_level, platen_vmid, nsp, thickness,
-                             sig_t, cohesion, mu, dt, out_force, out_torque_a, out_torque_b, out_energy,
+def compute_interface_forces(k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho_b, tangent, width, kn, ks, breakable,
+                             failed, mode, fres, fres_pending, position, rot, platen_level, nsp, thickness,
+                             sig_t, cohesion, mu, dt, out_force, out_torque_a, out_torque_b,
                              platen_work, fracture_energy, new_failed, new_shear):
     """Forces of the interfaces k0 <= k < k1; returns the number of springs that failed in this call.
 
@@ -156,6 +156,19 @@ def compute_interface_forces(k0, k1, ia, ib, rho_a, rho_b, tangent, width, kn, k
         if b < 0:
             platen_work[a] -= fy * vpy * dt
     return n_new
+
+
+def bind_interface_forces(blocks, ifaces, platens, nsp, thickness, material, dt, out_force, out_torque_a,
+                          out_torque_b, new_failed, new_shear) -> Bound:
+    """The arguments of `compute_interface_forces` after (k0, k1, platen_vmid, out_energy)."""
+    b, f, mat = blocks, ifaces, material
+    return Bound(dict(
+        ia=f.ia, ib=f.ib, rho_a=f.rho_a, rho_b=f.rho_b, tangent=f.tangent, width=f.width, kn=f.kn, ks=f.ks,
+        breakable=f.breakable, failed=f.failed, mode=f.mode, fres=f.fres, fres_pending=f.fres_pending,
+        position=b.position, rot=b.rot, platen_level=platens.level, nsp=nsp, thickness=thickness,
+        sig_t=mat.tensile_strength, cohesion=mat.cohesion, mu=mat.friction, dt=dt, out_force=out_force,
+        out_torque_a=out_torque_a, out_torque_b=out_torque_b, platen_work=b.platen_work,
+        fracture_energy=f.fracture_energy, new_failed=new_failed, new_shear=new_shear))
 
 
 @kernel

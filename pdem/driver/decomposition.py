@@ -1,0 +1,140 @@
+"""The strip decomposition as the driver runs it: the first cut, each rank's local blocks
+(owned, then ghosts) and interfaces, their derived and scratch arrays (localisation), the
+migration of blocks to their owners at a Verlet rebuild, the re-cutting of the strips for
+load balance, and the check that every block is still inside the domain.
+
+The functions take the `Simulation` whose model and strips they change; the strips'
+protocol itself (ownership, ghosts, exchange, redistribution) is pdem/parallel/strips.py.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InputError, SimulationError
+from ..model import interface_adjacency
+from ..parallel import comm as mpi
+from ..parallel.strips import Strips, balanced_cuts, choose_axis
+from ..state import BOTTOM, IFACE_ARRAYS, TOP, blocks_from_records, ifaces_from_records, take_blocks, take_ifaces
+
+
+def decompose(sim) -> tuple:
+    """Cut the strips and keep this rank's blocks (owned, then ghosts) and interfaces; then
+    localise. Sets ``sim.strips``."""
+    m, job = sim.model, sim.job
+    b, f = m.blocks, m.ifaces
+    par = job.parallel
+    axis = choose_axis(m.width, m.height, par.axis)
+    halo = 2.0 * float(b.radius.max()) + sim.skin
+    deg = np.bincount(f.ia, minlength=b.n) + np.bincount(f.ib[f.ib >= 0], minlength=b.n)
+    cuts = balanced_cuts(b.position[:, axis], 1.0 + 0.5 * deg, sim.size)
+    sim.strips = Strips(sim.comm, axis, cuts, halo)
+    c = b.position[:, axis]
+    sim.strips.check_widths(job.source, float(c.min()), float(c.max()))
+    if sim.size > 1:
+        owner = sim.strips.owner_of(b.position[:, axis])
+        mine = np.nonzero(owner == sim.rank)[0]
+        ghost = [i for i in range(b.n) if owner[i] != sim.rank
+                 and sim.rank in sim.strips.ghost_targets(b.position[i, axis], int(owner[i]))]
+        nb = blocks_from_records([take_blocks(b, mine)], [take_blocks(b, ghost)])
+        is_owned = np.zeros(b.n, bool)
+        is_owned[mine] = True
+        keep = is_owned[f.ia] | ((f.ib >= 0) & is_owned[np.maximum(f.ib, 0)])
+        nf = ifaces_from_records([take_ifaces(f, np.nonzero(keep)[0])], nb.gid)
+        m.blocks, m.ifaces = nb, nf
+        sim.strips.plan_exchange(nb)
+    localize(sim)
+
+
+def localize(sim):
+    """Derived and scratch arrays of the local blocks and interfaces (set on ``sim``).
+
+    Interfaces are put in two runs: interior ones (both blocks owned, or a platen bond)
+    first, those with a ghost after, so the interior run can be computed while the ghost
+    update is in flight. A new candidate list must follow (`Simulation.rebuild_candidates`),
+    which also binds the kernels' arguments."""
+    b, f = sim.model.blocks, sim.model.ifaces
+    no = b.n_owned
+    inner = (f.ia < no) & (f.ib < no)
+    if not np.all(inner[:np.count_nonzero(inner)]):
+        perm = np.concatenate([np.nonzero(inner)[0], np.nonzero(~inner)[0]])
+        for name in IFACE_ARRAYS + ("ia", "ib"):
+            setattr(f, name, np.ascontiguousarray(getattr(f, name)[perm]))
+    sim.n_if_inner = int(np.count_nonzero(inner))
+    n, k = b.n, f.n
+    sim.pair_force = np.zeros((k, 2))
+    sim.pair_ta = np.zeros(k)
+    sim.pair_tb = np.zeros(k)
+    sim.new_failed = np.zeros(k, dtype=np.uint16)  # bit masks of this step's failures (N <= 16)
+    sim.new_shear = np.zeros(k, dtype=np.uint16)
+    sim.crack_hint = np.zeros(k, dtype=np.int8)  # separating edges of the crack contacts (speed only)
+    sim.moved = np.zeros(n)
+    sim.cracked = np.nonzero(f.mode >= 2)[0].astype(np.int64)
+    sim.bonded = np.zeros(n, dtype=np.int8)
+    sim.bonded[f.ia[f.ib < 0]] = 1
+    sim.adj = interface_adjacency(f.ia, f.ib, f.gid_a, f.gid_b, b.n_owned, sim.n_global)
+    canon = f.ia < b.n_owned
+    sim.platen_iface = [np.nonzero((f.ib == -1 - p) & canon)[0] for p in (BOTTOM, TOP)]
+    sim.set_tallies(sim.step_count == 0, zero=True)  # before the first step no force acts yet
+
+
+def migrate(sim) -> tuple:
+    """Move blocks to their owners (several ranks; collective) and localise. Returns the
+    history (key, amax, fnmax) of the touching contacts now on this rank, for the new list."""
+    b, f, c = sim.model.blocks, sim.model.ifaces, sim.contacts
+    touch = c.amax > 0
+    own = touch & (c.ia < b.n_owned)
+    ga, gb = b.gid[c.ia[own]], b.gid[c.ib[own]]
+    recs = (c.key[own], c.amax[own], c.fnmax[own], ga, gb)
+    nb, nf, hist = sim.strips.redistribute(b, f, recs)
+    sim.model.blocks, sim.model.ifaces = nb, nf
+    localize(sim)
+    return hist[0], hist[1], hist[2]
+
+
+def maybe_rebalance(sim):
+    """Re-cut the strips (the blocks move at the next rebuild) when the ranks' compute time since
+    the last check is imbalanced beyond the threshold (collective). Sets ``sim.imbalance``."""
+    par = sim.job.parallel
+    busy = sum(sim.timers[p] for p in ("interfaces", "contacts", "integration"))
+    spent = busy - sim.busy_at_balance
+    sim.busy_at_balance = busy
+    b = sim.model.blocks
+    no = b.n_owned
+    allt = mpi.allgather(sim.comm, (spent, no))
+    times = np.array([t for t, _ in allt])
+    sim.imbalance = float(times.max() / max(times.mean(), 1e-300))
+    if sim.imbalance <= par.rebalance_threshold:
+        return
+    ax = sim.strips.axis
+    cost = spent / max(no, 1)
+    parts = mpi.allgather(sim.comm, (b.position[:no, ax].copy(), np.full(no, cost)))
+    coord = np.concatenate([p[0] for p in parts])
+    weight = np.concatenate([p[1] for p in parts])
+    cuts = balanced_cuts(coord, weight, sim.size)
+    old = sim.strips.cuts
+    sim.strips.cuts = cuts
+    try:
+        sim.strips.check_widths(sim.job.source, float(coord.min()), float(coord.max()))
+    except InputError:
+        sim.strips.cuts = old
+        return
+    sim.rebalances += 1
+    sim.rebuild_pending = True
+
+
+def check_domain(comm, blocks, domain: np.ndarray, step: int, margin: float):
+    """Stop (on every rank) when an owned block has left ``domain`` (x0, y0, x1, y1) (collective);
+    ``margin`` is [solver] domain_margin, for the message."""
+    b = blocks
+    p = b.position[:b.n_owned]
+    lo, hi = domain[:2], domain[2:]
+    out = np.nonzero(~((p >= lo) & (p <= hi)).all(axis=1))[0]
+    if mpi.allreduce_max(comm, np.array([float(len(out))]))[0] == 0:
+        return
+    msg = ", ".join(f"{int(b.gid[i])} at ({p[i, 0]:.3g}, {p[i, 1]:.3g}) m" for i in out[:5])
+    msgs = mpi.allgather(comm, msg)
+    raise SimulationError(
+        f"step {step}: block(s) {'; '.join(x for x in msgs if x)} left the domain "
+        f"[{lo[0]:.3g}, {hi[0]:.3g}] x [{lo[1]:.3g}, {hi[1]:.3g}] m ([solver] domain_margin = "
+        f"{margin}): the run is blowing up or a fragment was thrown off")

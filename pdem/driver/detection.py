@@ -1,0 +1,85 @@
+"""Level 1 of contact detection: the candidate pairs (Verlet list) of blocks without an
+interface, rebuilt from a cell grid with a skin, their contact history carried over by key.
+
+The kernels (pdem/kernels/contacts.py) find the pairs and their gaps; this module turns
+them into a `Contacts` struct-of-arrays: pairs of two ghosts dropped (other ranks own them),
+pairs joined by an interface dropped (handled through it), interior pairs first, and the
+contact adjacency of the owned blocks sorted by partner gid (the canonical force order).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..kernels.contacts import build_candidates, candidate_gaps
+from ..state import Contacts
+
+
+def empty_history() -> tuple:
+    """(key, amax, fnmax) of no contact."""
+    return np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0)
+
+
+def rebuild_contacts(blocks, ifaces, history: tuple, skin: float, n_global: int, work: np.ndarray) -> Contacts:
+    """The candidate pairs of the local ``blocks`` within ``skin`` [m] of each other.
+
+    ``history`` is (key, amax, fnmax) of the pairs known so far (any order); a pair found
+    again keeps its A_max and Fn_max. ``work`` is the kernels' scratch (4, MAXV, 2)."""
+    b, f = blocks, ifaces
+    cap = max(64, 12 * b.n)
+    while True:
+        out_a = np.empty(cap, dtype=np.int64)
+        out_b = np.empty(cap, dtype=np.int64)
+        m = build_candidates(b.n, b.position, b.radius, b.gid, skin, out_a, out_b)
+        if m >= 0:
+            break
+        cap = -m
+    ca, cb = out_a[:m], out_b[:m]
+    keep = (ca < b.n_owned) | (cb < b.n_owned)  # pairs of two ghosts belong to other ranks
+    ca, cb = ca[keep].astype(np.int32), cb[keep].astype(np.int32)
+    ngl = n_global
+    key = b.gid[ca] * ngl + b.gid[cb]
+    order = np.argsort(key, kind="stable")
+    ca, cb, key = ca[order], cb[order], key[order]
+    bonded_pair = f.gid_b >= 0
+    hit = np.isin(key, f.gid_a[bonded_pair] * ngl + f.gid_b[bonded_pair])
+    # pairs joined by an interface are handled through it (springs, then its crack contact)
+    ca, cb, key = ca[~hit], cb[~hit], key[~hit]
+    m = len(key)
+    # carry contact history over from the previous list
+    old_key, old_amax, old_fnmax = history
+    amax = np.zeros(m)
+    fnmax = np.zeros(m)
+    if len(old_key):
+        okeys = np.argsort(old_key, kind="stable")
+        sorted_old = old_key[okeys]
+        p = np.minimum(np.searchsorted(sorted_old, key), len(sorted_old) - 1)
+        same = sorted_old[p] == key
+        amax[same] = old_amax[okeys[p[same]]]
+        fnmax[same] = old_fnmax[okeys[p[same]]]
+    # interior pairs (both blocks owned) first, as for the interfaces
+    inner = (ca < b.n_owned) & (cb < b.n_owned)
+    perm = np.concatenate([np.nonzero(inner)[0], np.nonzero(~inner)[0]])
+    ca, cb, key, amax, fnmax = ca[perm], cb[perm], key[perm], amax[perm], fnmax[perm]
+    gap = np.empty(m)
+    candidate_gaps(ca, cb, b.position, b.rot, b.shape_ptr, b.shape_xy, gap, work)
+    adj_ptr, adj_code = contact_adjacency(b, ca, cb)
+    return Contacts(ia=ca, ib=cb, key=key, amax=amax, fnmax=fnmax, gap=gap, force=np.zeros((m, 2)), ta=np.zeros(m),
+                    tb=np.zeros(m), hint=np.zeros(m, dtype=np.int8), adj_ptr=adj_ptr, adj_code=adj_code,
+                    n_inner=int(np.count_nonzero((ca < b.n_owned) & (cb < b.n_owned))))
+
+
+def contact_adjacency(b, ca, cb) -> tuple:
+    """(ptr, code) of the owned blocks' contacts, sorted by partner gid; code = 2 pair + side."""
+    m = len(ca)
+    blocks = np.concatenate([ca, cb])
+    pairs = np.concatenate([np.arange(m), np.arange(m)])
+    sides = np.concatenate([np.zeros(m, np.int8), np.ones(m, np.int8)])
+    partner = np.concatenate([b.gid[cb], b.gid[ca]])
+    keep = blocks < b.n_owned
+    blocks, pairs, sides, partner = blocks[keep], pairs[keep], sides[keep], partner[keep]
+    order = np.lexsort((partner, blocks))
+    ptr = np.zeros(b.n_owned + 1, dtype=np.int64)
+    np.add.at(ptr, blocks + 1, 1)
+    np.cumsum(ptr, out=ptr)
+    return ptr.astype(np.int32), (2 * pairs[order] + sides[order]).astype(np.int32)

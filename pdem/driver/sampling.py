@@ -1,0 +1,166 @@
+"""History rows: the global values of one step (exact sums over the ranks, so a row does not
+depend on the rank count), the columns of the [[groups]], the peak tracking and runaway check
+of each row, and the stop criteria (collective where noted)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import SimulationError
+from ..kernels.motion import kinetic_energy
+from ..parallel import comm as mpi
+from ..parallel.reduce import exact_sums
+from ..state import failed_count
+
+HISTORY_FIELDS = (
+    "step", "time", "platen_displacement", "strain", "stress", "force_top", "force_bottom", "shear_top",
+    "shear_bottom", "kinetic_energy", "elastic_energy", "dissipated_energy", "damping_energy",
+    "fracture_energy", "contact_energy", "platen_work", "gravity_work", "energy_error", "failed_springs",
+    "cracked_interfaces", "contacts", "platen_speed", "kinetic_ratio",
+)
+
+
+def kinetic_energies(blocks) -> np.ndarray:
+    """Kinetic energy of each owned block [J] (at the last half step)."""
+    b = blocks
+    ke = np.empty(b.n_owned)
+    kinetic_energy(b.n_owned, b.mass, b.inertia, b.velocity, b.angular_velocity, ke)
+    return ke
+
+
+def sample(sim) -> dict:
+    """The history row of ``sim`` (a `Simulation`) at its current step (collective): energies,
+    platen forces and work, failure counts, and the group columns. Reads the tallies of the
+    last step (`Simulation.set_tallies`); sets ``sim.e0`` at the first sample."""
+    m, job = sim.model, sim.job
+    b, f, pl = m.blocks, m.ifaces, m.platens
+    c = sim.contacts
+    no = b.n_owned
+    ke = kinetic_energies(b)
+    canon = sim.canonical
+    pf = sim.tallied("plat_force")
+    bond_fy = [-sim.pair_force[idx, 1] for idx in sim.platen_iface]
+    bond_fx = [-sim.pair_force[idx, 0] for idx in sim.platen_iface]
+    all_mask = (1 << sim.nsp) - 1
+    touching = float(np.count_nonzero((c.amax > 0) & (c.ia < no))
+                     + np.count_nonzero((f.contact_amax[sim.cracked] > 0) & canon[sim.cracked]))
+    bonded = sim.bonded[:no] == 1  # the platens' work on these went through their bonds
+    cols = [
+        ke, sim.pair_energy[canon], b.e_damping[:no], f.fracture_energy[canon],
+        b.w_contact[:no], b.platen_work[:no][~bonded], b.platen_work[:no][bonded],
+        b.w_gravity[:no], pf[:, 1], bond_fy[0], pf[:, 3], bond_fy[1],
+        pf[:, 0], bond_fx[0], pf[:, 2], bond_fx[1],
+        failed_count(f.failed[canon]).astype(float), (f.failed[canon] == all_mask).astype(float),
+        np.array([touching]),
+    ]
+    groups = m.groups
+    nb = len(cols)
+    if groups:
+        cols += group_columns(b, groups, job, sim.tallied("force"))
+    sums = exact_sums(sim.comm, cols)
+    (ke, e_el, e_damp, e_frac, w_c, w_pc, w_pb, w_g, fyb_c, fyb_b, fyt_c, fyt_b, fxb_c, fxb_b, fxt_c, fxt_b,
+     nfail, ncrack, ntouch) = sums[:nb]
+    platen_work = w_pc + w_pb
+    contact_energy = w_pc - w_c
+    dissipated = e_damp + e_frac + contact_energy
+    w_in = platen_work + w_g
+    extra = {}
+    if groups:
+        w_ext = sums[nb]
+        w_in = w_in + w_ext
+        extra["group_work"] = w_ext
+        for j, g in enumerate(groups):
+            fx, fy, ux, uy = sums[nb + 1 + 4 * j:nb + 5 + 4 * j]
+            extra.update({f"group_{g.name}_fx": fx, f"group_{g.name}_fy": fy,
+                          f"group_{g.name}_ux": ux / g.count, f"group_{g.name}_uy": uy / g.count})
+    if sim.e0 is None:  # energy present at the start (initial velocities)
+        sim.e0 = ke if sim.step_count == 0 else 0.0
+    scale = abs(platen_work) + abs(w_g) + sim.e0 + (abs(extra["group_work"]) if groups else 0.0)
+    err = (w_in + sim.e0 - ke - e_el - dissipated) / scale if scale > 0 else 0.0
+    force_bottom = (fyb_c + fyb_b)
+    force_top = -(fyt_c + fyt_b)
+    sign = m.load_sign if m.load_sign != 0 else 1.0
+    stress = sign * 0.5 * (force_bottom + force_top) / (m.width * job.specimen.thickness)
+    disp = pl.displacement * sign if pl.active else 0.0
+    return dict(step=sim.step_count, time=sim.time, platen_displacement=disp, strain=disp / m.height,
+                stress=stress, force_top=sign * force_top, force_bottom=sign * force_bottom,
+                shear_top=fxt_c + fxt_b, shear_bottom=fxb_c + fxb_b, kinetic_energy=ke, elastic_energy=e_el,
+                dissipated_energy=dissipated, damping_energy=e_damp, fracture_energy=e_frac,
+                contact_energy=contact_energy, platen_work=platen_work, gravity_work=w_g,
+                energy_error=err, failed_springs=nfail, cracked_interfaces=ncrack,
+                contacts=ntouch, platen_speed=sim.loading.speed_at(sim.time) if pl.active else 0.0,
+                kinetic_ratio=ke / e_el if e_el > 0 else 0.0, **extra)
+
+
+def group_columns(blocks, groups, job, force) -> list:
+    """Per-block columns of the group sums, for `exact_sums`: the work of the conditions, then per
+    group the reaction (fx, fy) and the displacement (ux, uy) summed over its owned blocks.
+
+    The reaction of a fixed or velocity group is the force its support exerts on the specimen,
+    -(bond + contact + gravity forces on its blocks) (quasi-static: the blocks' own inertia is
+    left out); that of a force group is the applied force. ``force`` is the tally of the total
+    force on each owned block."""
+    b = blocks
+    no = b.n_owned
+    grp = b.group[:no]
+    g = job.solver.gravity
+    cols = [b.w_external[:no]]
+    for j, info in enumerate(groups):
+        idx = np.nonzero(grp == j)[0]
+        if info.kind == "force":
+            share = b.mass[idx] / info.mass  # as the integrator splits the group's force
+            fx, fy = share * info.force[0], share * info.force[1]
+        else:  # a free component has no reaction
+            comp = job.groups[j].components
+            fx = -(force[idx, 0] + b.mass[idx] * g[0]) if "x" in comp else np.zeros(len(idx))
+            fy = -(force[idx, 1] + b.mass[idx] * g[1]) if "y" in comp else np.zeros(len(idx))
+        cols += [fx, fy, b.position[idx, 0] - b.origin[idx, 0], b.position[idx, 1] - b.origin[idx, 1]]
+    return cols
+
+
+def control_energies(sim) -> tuple:
+    """(kinetic, elastic) energy for the controller between history samples (collective; the
+    same exact sums as `sample` takes)."""
+    ke, e_el = exact_sums(sim.comm, [kinetic_energies(sim.model.blocks), sim.tallied("pair_energy")[sim.canonical]])
+    return ke, e_el
+
+
+def record(sim, history: dict, s: dict):
+    """Append row ``s`` to ``history``, track the peak stress, and stop a run whose kinetic energy
+    runs away (collective when it does)."""
+    for key in sim.history_fields:
+        history[key].append(s[key])
+    sim.last_sample = s
+    if s["stress"] > sim.peak_stress:
+        sim.peak_stress, sim.strain_at_peak, sim.step_at_peak = s["stress"], s["strain"], s["step"]
+    ref = max(s["platen_work"] + s["gravity_work"] + s.get("group_work", 0.0), 0.0) + s["elastic_energy"]
+    if s["kinetic_energy"] > 10.0 * ref and s["kinetic_energy"] > 1e-12 and s["step"] > 100:
+        raise SimulationError(f"step {s['step']}: kinetic energy {s['kinetic_energy']:.3g} J runs away "
+                              f"(ten times the work put in, {ref:.3g} J; fastest "
+                              f"{fastest_block(sim.comm, sim.model.blocks)}): the run is unstable")
+
+
+def fastest_block(comm, blocks) -> str:
+    """'block <gid> (<KE> J)' of the block with the largest kinetic energy (collective)."""
+    b = blocks
+    no = b.n_owned
+    ke = kinetic_energies(b)
+    i = int(np.argmax(ke)) if no else -1
+    mine = (float(ke[i]), int(b.gid[i])) if no else (-1.0, -1)
+    ke, gid = max(mpi.allgather(comm, mine))
+    return f"block {gid} ({ke:.3g} J)"
+
+
+def stop_reason(job, platens_active: bool, s: dict, step_count: int, peak_stress: float,
+                strain_at_peak: float) -> str:
+    """Why the run stops after row ``s`` ("max_steps", "max_strain", "softened"), or ""."""
+    load, sol = job.loading, job.solver
+    if step_count >= sol.max_steps:
+        return "max_steps"
+    if platens_active:
+        if s["strain"] >= load.max_strain:
+            return "max_strain"
+        if (load.stop_fraction > 0 and peak_stress > 0 and s["strain"] > strain_at_peak
+                and s["stress"] < load.stop_fraction * peak_stress):
+            return "softened"
+    return ""
