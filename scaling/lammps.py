@@ -262,7 +262,7 @@ def pdem_setup(n_blocks: int, warmup: int):
     f = m.ifaces
     deg = np.bincount(f.ia, minlength=m.blocks.n) + np.bincount(f.ib[f.ib >= 0], minlength=m.blocks.n)
     info = {"particles": int(m.blocks.n), "interfaces": int(m.ifaces.n), "springs_per_interface": sim.nsp,
-            "interfaces_per_block_mean": float(deg.mean()), "candidate_pairs_per_block": len(sim.ca) / m.blocks.n,
+            "interfaces_per_block_mean": float(deg.mean()), "candidate_pairs_per_block": sim.contacts.n / m.blocks.n,
             "time_step_s": m.dt, "damping_alpha_per_s": m.alpha, "skin_m": sim.skin, "mean_size_m": m.mean_size,
             "platen_speed_m_per_s": m.platen_speed, "strain_rate_per_s": sim.job.loading.strain_rate,
             "setup_and_warmup_s": time.perf_counter() - t0}

@@ -315,9 +315,9 @@ def measure_geometry(sizes):
         below = y < cut
         h = 2.0 * b.radius.max() + sim.skin
         across = m.width / s
-        print(json.dumps({"blocks": n, "ifaces_per_block": pair.sum() / n, "candidates_per_block": len(sim.ca) / n,
+        print(json.dumps({"blocks": n, "ifaces_per_block": pair.sum() / n, "candidates_per_block": sim.contacts.n / n,
                           "cross_ifaces": np.count_nonzero(pair & (below[f.ia] != below[np.maximum(f.ib, 0)])) / across,
-                          "cross_candidates": np.count_nonzero(below[sim.ca] != below[sim.cb]) / across,
+                          "cross_candidates": np.count_nonzero(below[sim.contacts.ia] != below[sim.contacts.ib]) / across,
                           "ghost_fill": np.count_nonzero(np.abs(y - cut) < h) / (2 * across * h / s),
                           "rmax_over_s": b.radius.max() / s, "skin_over_s": sim.skin / s}), flush=True)
 

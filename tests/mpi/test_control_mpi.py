@@ -34,10 +34,10 @@ def adaptive_pair():
 def test_adaptive_bitwise_on_any_rank_count(adaptive_pair):
     ser, par = adaptive_pair
     sha_ser, sha_par = ser.state_sha256(), par.state_sha256()
-    speeds = COMM.allgather(par.control_speed)
+    speeds = COMM.allgather(par.loading.speed)
     assert par.size == COMM.size
     assert sha_ser == sha_par
-    assert len(set(speeds)) == 1 and speeds[0] == ser.control_speed
+    assert len(set(speeds)) == 1 and speeds[0] == ser.loading.speed
     for key, values in ser.history.items():
         assert np.array_equal(np.asarray(values), np.asarray(par.history[key])), key
     v = np.asarray(par.history["platen_speed"])

@@ -14,6 +14,7 @@ import pytest
 from pdem.config import default_job
 from pdem.errors import InputError
 from pdem.io.checkpoint import _digest, read_checkpoint, write_checkpoint
+from pdem.driver.sampling import control_energies
 from pdem.simulation import Simulation
 
 SMALL = ["specimen.n_blocks=240", "specimen.width=0.09", "specimen.height=0.18", "loading.ramp_time=2e-5",
@@ -40,39 +41,39 @@ def test_constant_speed_column_and_ratio():
     assert np.allclose(v[~after], base * t[~after] / ramp)
     ke, el, r = hist(sim, "kinetic_energy"), hist(sim, "elastic_energy"), hist(sim, "kinetic_ratio")
     assert np.array_equal(r[el > 0], ke[el > 0] / el[el > 0]) and r[0] == 0.0
-    assert sim.control_speed == base
+    assert sim.loading.speed == base
 
 
 def test_control_law():
     sim = Simulation(job(*ADAPTIVE, "loading.target_ratio=1e-3", "loading.min_speed=0.002",
                          "loading.max_speed=0.1"))
     load, base = sim.job.loading, sim.model.platen_speed
-    assert sim.control_speed == base
-    sim.control(1e-9, 1.0)  # during the ramp: no change
-    assert sim.control_speed == base
+    assert sim.loading.speed == base
+    sim.loading.control(sim.time, 1e-9, 1.0)  # during the ramp: no change
+    assert sim.loading.speed == base
     sim.time = 2 * load.ramp_time
-    sim.control(1e-9, 1.0)  # R far below the target: bounded growth
-    assert sim.control_speed == base * load.speed_growth
-    sim.control_speed = base
-    sim.control(0.9e-3, 1.0)  # just below: sqrt(target / R)
-    assert sim.control_speed == pytest.approx(base * math.sqrt(1e-3 / 0.9e-3), rel=1e-15)
-    sim.control_speed = base
-    sim.control(1.0, 1.0)  # far above: cut
-    assert sim.control_speed == base * load.speed_cut
+    sim.loading.control(sim.time, 1e-9, 1.0)  # R far below the target: bounded growth
+    assert sim.loading.speed == base * load.speed_growth
+    sim.loading.speed = base
+    sim.loading.control(sim.time, 0.9e-3, 1.0)  # just below: sqrt(target / R)
+    assert sim.loading.speed == pytest.approx(base * math.sqrt(1e-3 / 0.9e-3), rel=1e-15)
+    sim.loading.speed = base
+    sim.loading.control(sim.time, 1.0, 1.0)  # far above: cut
+    assert sim.loading.speed == base * load.speed_cut
     for _ in range(20):
-        sim.control(1.0, 1.0)
-    assert sim.control_speed == 0.002  # min_speed
+        sim.loading.control(sim.time, 1.0, 1.0)
+    assert sim.loading.speed == 0.002  # min_speed
     for _ in range(100):
-        sim.control(0.0, 1.0)
-    assert sim.control_speed == 0.1  # max_speed
-    sim.control(1.0, 0.0)  # no elastic energy: no ratio, no change
-    assert sim.control_speed == 0.1
+        sim.loading.control(sim.time, 0.0, 1.0)
+    assert sim.loading.speed == 0.1  # max_speed
+    sim.loading.control(sim.time, 1.0, 0.0)  # no elastic energy: no ratio, no change
+    assert sim.loading.speed == 0.1
 
 
 def test_default_bounds():
     sim = Simulation(job(*ADAPTIVE))
     base = sim.model.platen_speed
-    assert sim.speed_bounds() == (base, 20.0 * base)
+    assert sim.loading.bounds() == (base, 20.0 * base)
 
 
 def test_adaptive_speeds_up_below_the_target():
@@ -105,7 +106,7 @@ def test_displacement_continuous():
         disp.append(pl.displacement)
         speed.append(pl.velocity[0] - pl.velocity[1])
         if sim.step_count % 40 == 0:
-            sim.control(*sim.control_energies())
+            sim.loading.control(sim.time, *control_energies(sim))
     inc = np.diff(disp)  # (differences of levels near 0.18 m: round-off about 1e-8 of an increment)
     assert np.allclose(inc, dt * np.array(speed), rtol=1e-6, atol=0)
     steps = np.arange(1, 801)
@@ -128,34 +129,36 @@ def test_restart_is_exact(tmp_path):
     full.run()
     first = Simulation(job(*over, "solver.max_steps=500"))
     first.run()
-    assert first.control_speed != first.model.platen_speed  # the controller has acted
+    assert first.loading.speed != first.model.platen_speed  # the controller has acted
     path = str(tmp_path / "checkpoint.h5")
     write_checkpoint(first, path)
     ck = read_checkpoint(path)
-    assert ck["attrs"]["control_speed"] == first.control_speed
+    assert ck["attrs"]["control_speed"] == first.loading.speed
     second = Simulation(job(*over, "solver.max_steps=1000"), checkpoint=ck)
-    assert second.control_speed == first.control_speed
+    assert second.loading.speed == first.loading.speed
     second.run()
     assert second.state_sha256() == full.state_sha256()
     for key in full.history_fields:
         assert np.array_equal(hist(second, key), hist(full, key)), key
 
 
-def test_restore_from_a_checkpoint_without_control(tmp_path):
-    """A checkpoint written before adaptive control: constant speed, derived history columns."""
+def test_checkpoints_of_another_format_or_without_control_are_refused(tmp_path):
+    """Checkpoints written before format 3 (which has every scalar, control_speed among them)
+    are refused with a clear error, not restored with defaults."""
+    import h5py
     sim = Simulation(job("solver.max_steps=300"))
     sim.run()
     path = str(tmp_path / "checkpoint.h5")
     write_checkpoint(sim, path)
     ck = read_checkpoint(path)
-    for key in ("platen_speed", "kinetic_ratio"):
-        del ck["history"][key]
     del ck["attrs"]["control_speed"]
-    ck["attrs"]["sha256"] = _digest(ck)  # the digest leaves the missing scalar out
-    again = Simulation(job("solver.max_steps=300"), checkpoint=ck)
-    assert again.control_speed == sim.model.platen_speed
-    for key in ("platen_speed", "kinetic_ratio"):
-        assert np.allclose(hist(again, key), hist(sim, key), rtol=1e-12, atol=0), key
+    ck["attrs"]["sha256"] = _digest(ck)
+    with pytest.raises(InputError, match="checkpoint: no control_speed"):
+        Simulation(job("solver.max_steps=300"), checkpoint=ck)
+    with h5py.File(path, "r+") as h5:
+        h5.attrs["format"] = 2
+    with pytest.raises(InputError, match=r"checkpoint.h5: format 2, this pdem reads format 3"):
+        read_checkpoint(path)
 
 
 def test_validation():
