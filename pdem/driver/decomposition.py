@@ -18,7 +18,7 @@ from ..parallel.strips import Strips, balanced_cuts, choose_axis
 from ..state import BOTTOM, IFACE_ARRAYS, TOP, blocks_from_records, ifaces_from_records, take_blocks, take_ifaces
 
 
-def decompose(sim) -> tuple:
+def decompose(sim):
     """Cut the strips and keep this rank's blocks (owned, then ghosts) and interfaces; then
     localise. Sets ``sim.strips``."""
     m, job = sim.model, sim.job
