@@ -12,12 +12,9 @@ Example::
 
 from __future__ import annotations
 
-import errno
 import json
 import os
-import re
 import resource
-import tempfile
 import time
 from dataclasses import dataclass
 
@@ -26,6 +23,8 @@ import numpy as np
 from . import __version__
 from .config import build_job, default_job, load_job  # noqa: F401  (re-exported)
 from .errors import InputError, SimulationError
+from .io import outdir
+from .io.outdir import prepare_output  # noqa: F401  (re-exported)
 from .parallel import comm as mpi
 
 
@@ -46,75 +45,6 @@ class OutputError(SimulationError):
     abort_all = True
 
 
-def _size(n: float) -> str:
-    for unit in ("B", "kB", "MB", "GB"):
-        if n < 1000 or unit == "GB":
-            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
-        n /= 1000
-    return ""  # pragma: no cover
-
-
-def prepare_output(out_dir: str, overwrite: bool, need_bytes: int = 0):
-    """Refuse to clobber results unless asked; check, by writing a probe file, that the
-    folder can be written, and that it has ``need_bytes`` free (counting the files an
-    overwrite replaces); remove what a killed run left half-written (``*.part``)."""
-    existing = [f for f in ("results.h5", "summary.json") if os.path.exists(os.path.join(out_dir, f))]
-    if existing and not overwrite:
-        raise InputError(f"{out_dir}: already holds {', '.join(existing)} (use --overwrite to replace)")
-    try:
-        os.makedirs(out_dir, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"{out_dir}: cannot create the output folder: {exc.strerror}") from None
-    try:
-        fd, probe = tempfile.mkstemp(prefix=".pdem-write-test-", dir=out_dir)
-        os.close(fd)
-        os.remove(probe)
-    except OSError as exc:
-        raise InputError(f"{out_dir}: the output folder is not writable: {exc.strerror}") from None
-    if need_bytes:
-        try:
-            st = os.statvfs(out_dir)
-            free = st.f_bavail * st.f_frsize + sum(os.path.getsize(os.path.join(out_dir, f)) for f in existing)
-        except OSError:
-            free = need_bytes  # cannot tell: do not refuse
-        if free < need_bytes:
-            raise InputError(f"{out_dir}: only {_size(free)} free on its disk; this run needs at least "
-                             f"{_size(need_bytes)} (a few frames and checkpoints)")
-    for f in existing + ["results.h5.part", "results.xdmf.part", "summary.json.part", "checkpoint.h5.part"]:
-        if os.path.exists(os.path.join(out_dir, f)):
-            os.remove(os.path.join(out_dir, f))
-
-
-def _remove(path: str):
-    try:
-        os.remove(path)
-    except OSError:
-        pass
-
-
-def _describe_output_error(exc: BaseException, out_dir: str, need_bytes: int) -> str | None:
-    """For an exception that is a failed file operation (an OSError, or an HDF5 error that
-    reports a system error), one line: the file and why ("disk full: " first if so)."""
-    text = str(exc)
-    code = re.search(r"errno = (\d+)", text)  # HDF5 names the file and the system error
-    if not isinstance(exc, OSError) and code is None and "file write failed" not in text:
-        return None
-    code = int(code.group(1)) if code else getattr(exc, "errno", None)
-    found = re.search(r"filename = '([^']*)'", text)
-    path = getattr(exc, "filename", None) or (found.group(1) if found else f"in {out_dir}")
-    found = re.search(r"error message = '([^']*)'", text)
-    reason = found.group(1) if found else (getattr(exc, "strerror", None) or text)
-    reason = re.sub(r"\s*\n\s*", " ", reason)
-    full = code in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
-    if not full and code is None:  # MPI-IO does not pass the system error on: look at the disk
-        try:
-            st = os.statvfs(out_dir)
-            full = st.f_bavail * st.f_frsize < max(need_bytes, 1 << 20)
-        except OSError:
-            pass
-    return f"{'disk full: ' if full else ''}cannot write {path}: {reason}"
-
-
 def _abandon_output(sim, writer, out_dir: str, message: str, output_failed: bool):
     """After an exception in the run or its output, on the rank(s) that met it: close
     what can be closed without the other ranks, remove half-written files, put back the
@@ -131,21 +61,8 @@ def _abandon_output(sim, writer, out_dir: str, message: str, output_failed: bool
         except Exception:  # noqa: BLE001 - the file is abandoned either way
             pass
         writer.h5 = None
-    for name in ("results.h5.part", "results.xdmf.part", "checkpoint.h5.part", "checkpoint-error.h5.part",
-                 "summary.json.part"):
-        path = os.path.join(out_dir, name)
-        if os.path.exists(path):
-            try:
-                os.truncate(path, 0)
-            except OSError:
-                pass
-            _remove(path)
-    results = os.path.join(out_dir, "results.h5")
-    if writer.previous and os.path.exists(writer.previous) and not os.path.exists(results):
-        try:
-            os.replace(writer.previous, results)
-        except OSError:
-            pass
+    outdir.discard_half_written(out_dir)
+    outdir.restore_previous(out_dir, writer.previous)
     summary = {}
     if sim.size == 1:
         try:
@@ -154,18 +71,14 @@ def _abandon_output(sim, writer, out_dir: str, message: str, output_failed: bool
             summary = {}
     summary.update({"pdem_version": __version__, "job": sim.job.source, "n_ranks": sim.size,
                     "steps": sim.step_count, "restarted_from_step": sim.start_step, "stop_reason": "error",
-                    "error": message, "results": "results.h5" if os.path.exists(results) else None,
-                    "checkpoint": "checkpoint.h5" if os.path.exists(os.path.join(out_dir, "checkpoint.h5"))
-                    else None})
-    if sim.rank != 0 and os.path.exists(os.path.join(out_dir, "summary.json")):
+                    "error": message, "results": outdir.present(out_dir, outdir.RESULTS),
+                    "checkpoint": outdir.present(out_dir, outdir.CHECKPOINT)})
+    if sim.rank != 0 and outdir.present(out_dir, outdir.SUMMARY):
         return  # rank 0's account (it met the error too) comes first
-    tmp = os.path.join(out_dir, f"summary.json.part{sim.rank}")
     try:
-        with open(tmp, "w") as fh:
-            json.dump(summary, fh, indent=2)
-        os.replace(tmp, os.path.join(out_dir, "summary.json"))
+        outdir.write_summary(out_dir, summary, part=f"{outdir.SUMMARY}{outdir.PART}{sim.rank}")
     except OSError:
-        _remove(tmp)
+        pass  # the part file is gone; the error itself is reported by the caller
 
 
 def _summary(sim, writer, error=None) -> dict:
@@ -264,17 +177,12 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
         problem = None
         if rank == 0:
             try:
-                old = os.path.join(out_dir, "results.h5")
-                if ck is not None and os.path.exists(old):
-                    previous = old + ".before-restart"
-                    os.replace(old, previous)
-                    if os.path.exists(os.path.join(out_dir, "summary.json")):
-                        os.remove(os.path.join(out_dir, "summary.json"))
-                prepare_output(out_dir, overwrite, need_bytes)
+                if ck is not None:
+                    previous = outdir.prepare_restart_output(out_dir, overwrite, need_bytes)
+                else:
+                    prepare_output(out_dir, overwrite, need_bytes)
             except InputError as exc:
                 problem = str(exc)
-                if previous is not None:  # the run does not start: its results stay as they were
-                    os.replace(previous, old)
         problem = mpi.bcast(mpi.normalise(comm), problem)
         if problem:
             raise InputError(problem)
@@ -284,7 +192,7 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
     sim = Simulation(job, comm=comm, writer=writer, progress=progress, checkpoint=ck,
                      assembly=assembly)
     sim.stop_requested = stop_requested
-    ckpt_path = os.path.join(out_dir, "checkpoint.h5") if out_dir is not None else None
+    ckpt_path = os.path.join(out_dir, outdir.CHECKPOINT) if out_dir is not None else None
     if ckpt_path:
         sim.checkpointer = lambda s: write_checkpoint(s, ckpt_path)
     error = None
@@ -301,7 +209,7 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
         # file is left behind, and a summary says what happened
         if writer is None:
             raise
-        message = _describe_output_error(exc, out_dir, need_bytes)
+        message = outdir.describe_output_error(exc, out_dir, need_bytes)
         if message:
             if sim.size > 1 and sim.rank != 0:
                 time.sleep(1.0)  # rank 0 speaks for the job (its abort ends this rank); else this one does
@@ -318,7 +226,6 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
 def _finish_output(sim, writer, out_dir, ckpt_path, error) -> dict:
     """The last frame, results.h5 moved into place, the final checkpoint, summary.json."""
     from .io.checkpoint import write_checkpoint
-    rank = sim.rank
     if writer is not None:
         if sim.last_sample is not None:
             writer.frame(sim, sim.last_sample)
@@ -327,13 +234,10 @@ def _finish_output(sim, writer, out_dir, ckpt_path, error) -> dict:
         if not error:
             write_checkpoint(sim, ckpt_path)
         else:  # the state at the failure, for inspection; checkpoint.h5 stays the last good one
-            write_checkpoint(sim, os.path.join(out_dir, "checkpoint-error.h5"))
-            summary["error_checkpoint"] = "checkpoint-error.h5"
-        if rank == 0:
-            tmp = os.path.join(out_dir, "summary.json.part")
-            with open(tmp, "w") as fh:
-                json.dump(summary, fh, indent=2)
-            os.replace(tmp, os.path.join(out_dir, "summary.json"))
+            write_checkpoint(sim, os.path.join(out_dir, outdir.ERROR_CHECKPOINT))
+            summary["error_checkpoint"] = outdir.ERROR_CHECKPOINT
+        if sim.rank == 0:
+            outdir.write_summary(out_dir, summary)
     else:
         summary = _summary(sim, None, error)
     return summary

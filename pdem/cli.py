@@ -1,4 +1,4 @@
-"""Command line: ``pdem run | resume | validate | info | export``.
+"""Command line: ``pdem run | resume | validate | info | export | plot``.
 
 This is the one place that starts MPI. A user mistake prints one line per problem and
 exits with status 2 (no traceback); a run that blows up exits with status 3 after writing
@@ -18,6 +18,7 @@ import warnings
 
 from . import __version__
 from .errors import InputError, PdemError
+from .io import outdir
 from .parallel import comm as mpi
 
 EPILOG = """exit status: 0 success (also after SIGTERM, SIGUSR1 or one Ctrl-C: stopped with a checkpoint),
@@ -96,7 +97,6 @@ class _Progress:
 
 _SIGNALLED = []
 _OUT = []  # the output folder of the run, for a second Ctrl-C
-PARTS = ("results.h5.part", "results.xdmf.part", "checkpoint.h5.part", "summary.json.part")
 
 
 def _stop_at_once(rank: int):
@@ -105,22 +105,13 @@ def _stop_at_once(rank: int):
     drops it). checkpoint.h5 is always complete: it is the last one written."""
     out = _OUT[0] if _OUT else None
     if out:
-        for name in PARTS:
-            path = os.path.join(out, name)
-            try:
-                os.truncate(path, 0)
-                os.remove(path)
-            except OSError:
-                pass
+        outdir.discard_half_written(out)
         if rank == 0:
-            has = {f: os.path.exists(os.path.join(out, f)) for f in ("results.h5", "checkpoint.h5")}
             s = {"pdem_version": __version__, "stop_reason": "error", "error": "interrupted at once (second Ctrl-C)",
-                 "results": "results.h5" if has["results.h5"] else None,
-                 "checkpoint": "checkpoint.h5" if has["checkpoint.h5"] else None}
+                 "results": outdir.present(out, outdir.RESULTS),
+                 "checkpoint": outdir.present(out, outdir.CHECKPOINT)}
             try:
-                with open(os.path.join(out, "summary.json.part"), "w") as fh:
-                    json.dump(s, fh, indent=2)
-                os.replace(os.path.join(out, "summary.json.part"), os.path.join(out, "summary.json"))
+                outdir.write_summary(out, s)
             except OSError:
                 pass
     print("pdem: interrupted at once; checkpoint.h5, if any, is the last one written", file=sys.stderr, flush=True)
@@ -167,7 +158,7 @@ def cmd_run(args, comm) -> int:
     rank = 0 if comm is None else comm.rank
     restart = getattr(args, "restart", None)
     if args.command == "resume":
-        restart = os.path.join(args.dir, "checkpoint.h5")
+        restart = os.path.join(args.dir, outdir.CHECKPOINT)
         if not os.path.exists(restart):
             raise InputError(f"{args.dir}: no checkpoint.h5 here to resume from")
         from .io.checkpoint import read_checkpoint
@@ -230,7 +221,7 @@ def cmd_export(args) -> int:
 
 
 def cmd_info(args) -> int:
-    path = os.path.join(args.dir, "summary.json")
+    path = os.path.join(args.dir, outdir.SUMMARY)
     if not os.path.exists(path):
         raise InputError(f"{args.dir}: no summary.json here (not a pdem output folder?)")
     with open(path) as fh:

@@ -1,13 +1,15 @@
 """checkpoint.h5: the whole state of a run, keyed by global id, to restart on any rank count.
 
-Written collectively: rank 0 builds the file in memory from what the others send, writes
-it to ``checkpoint.h5.part`` in one plain write (fsync'ed) and renames it, so a kill at any
-moment leaves the previous checkpoint readable, and a write that fails (disk full) is an
-OSError that removes the ``.part`` file and leaves the previous checkpoint as it was. It
-holds every persistent block and interface array (`state.BLOCK_ARRAYS`,
+Written collectively: rank 0 builds the file in memory from what the others send and
+writes it with `pdem.io.outdir.write_atomically` (``checkpoint.h5.part`` in one plain
+write, fsync'ed, then renamed), so a kill at any moment leaves the previous checkpoint
+readable, and a write that fails (disk full) is an OSError that removes the ``.part`` file
+and leaves the previous checkpoint as it was.
+
+It holds every persistent block and interface array (`state.BLOCK_ARRAYS`,
 `state.IFACE_ARRAYS`), the history of touching contacts, the platens, step, time, the
-run's peak so far, the platen speed of adaptive control, the history and the crack events, and
-the effective configuration.
+run's peak so far, the platen speed of adaptive control, the history and the crack
+events, and the effective configuration.
 The attribute ``sha256`` is a digest of all of that, made when it is written and checked
 when it is read: a checkpoint whose content does not match it (a corrupted file) is
 refused, as is one of another ``format`` or pdem version.
@@ -30,6 +32,7 @@ from .. import __version__
 from ..errors import InputError
 from ..parallel import comm as mpi
 from ..state import BLOCK_ARRAYS, IFACE_ARRAYS, take_blocks, take_ifaces
+from .outdir import write_atomically
 
 FORMAT = 2  # 2: with the sha256 digest of the content
 SCALARS = ("step_count", "time", "peak_stress", "strain_at_peak", "step_at_peak", "e0", "next_frame_strain",
@@ -54,7 +57,6 @@ def write_checkpoint(sim, path: str):
     allp = mpi.gather(sim.comm, parts)
     if sim.rank == 0:
         import h5py
-        tmp = path + ".part"
         # built in memory, then written with one plain write: a full disk is an OSError here,
         # and never leaves HDF5 holding a half-written file
         ck = _content(sim, allp, events)
@@ -68,29 +70,14 @@ def write_checkpoint(sim, path: str):
                     g[key] = val
             h5.flush()
             image = h5.id.get_file_image()
-        try:
-            with open(tmp, "wb") as fh:
-                fh.write(image)
-                fh.flush()
-                os.fsync(fh.fileno())
-        except OSError as exc:
-            _remove(tmp)
-            raise OSError(exc.errno, exc.strerror, tmp) from None
-        except BaseException:
-            _remove(tmp)
-            raise
-        pause = float(os.environ.get("PDEM_TEST_PAUSE_IN_CHECKPOINT") or 0)
-        if pause > 0:
-            time.sleep(pause)
-        os.replace(tmp, path)
+        write_atomically(path, image, before_rename=_test_pause)
     mpi.barrier(sim.comm)
 
 
-def _remove(path):
-    try:
-        os.remove(path)
-    except OSError:
-        pass
+def _test_pause():
+    pause = float(os.environ.get("PDEM_TEST_PAUSE_IN_CHECKPOINT") or 0)
+    if pause > 0:
+        time.sleep(pause)
 
 
 def _content(sim, allp, events) -> dict:

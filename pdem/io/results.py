@@ -30,9 +30,9 @@ from ..parallel.rows import even_bounds, exclusive_prefix, root_bounds, route_ro
 from ..specimen.polygons import rotate
 from ..state import failed_count
 from ..simulation import EVENT_KEYS, EVENT_TYPES
+from .outdir import RESULTS, XDMF, part_name
 from .xdmf import CELL_FIELDS, VECTOR_FIELDS, block_cell_fields, interface_cell_fields, topology_slabs, write_xdmf
 
-WRITERS = ("auto", "mpio", "serial")
 # Raw data goes as independent MPI-IO transfers (each rank its own slab) inside the
 # collective file: on 2 ranks at 100,000 blocks a frame took 0.66-0.87 s that way against
 # 1.0-1.2 s with collective transfers (python -m scaling.output). Set True to compare.
@@ -68,8 +68,8 @@ class ResultsWriter:
         self.io = self.collective or self.rank == 0  # this rank has the file open
         self.mode = (f"mpio (collective, {self.size} ranks)" if self.collective else
                      "serial (rank 0 writes)" if self.comm is None else "serial (gather to rank 0)")
-        self.path = os.path.join(out_dir, "results.h5")
-        self.part = self.path + ".part"
+        self.path = os.path.join(out_dir, RESULTS)
+        self.part = part_name(self.path)
         self.h5 = None
         self.opened = False
         self.n_frames = 0
@@ -317,7 +317,7 @@ class ResultsWriter:
         if self.rank != 0:
             return
         os.replace(self.part, self.path)
-        write_xdmf(os.path.join(os.path.dirname(self.path), "results.xdmf"), "results.h5", self.frame_names,
+        write_xdmf(os.path.join(os.path.dirname(self.path), XDMF), RESULTS, self.frame_names,
                    self.n + self.k, self.topo_len, self.m + 2 * self.k)
         if self.previous and os.path.exists(self.previous):
             os.remove(self.previous)

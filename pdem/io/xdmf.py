@@ -10,10 +10,11 @@ apply to a kind of cell hold -1 (ids, modes) or NaN.
 
 from __future__ import annotations
 
-import os
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
+
+from .outdir import write_atomically
 
 CELL_FIELDS = ("block_id", "rank", "angle", "angular_velocity", "speed", "damage", "interface_id",
                "interface_mode")
@@ -84,7 +85,4 @@ def write_xdmf(path_xdmf: str, h5_name: str, frames: list, n_cells: int, topo_le
             out.append('    </Attribute>')
         out.append('   </Grid>')
     out += ['  </Grid>', ' </Domain>', '</Xdmf>', '']
-    tmp = path_xdmf + ".part"
-    with open(tmp, "w") as fh:
-        fh.write("\n".join(out))
-    os.replace(tmp, path_xdmf)
+    write_atomically(path_xdmf, "\n".join(out))
