@@ -12,7 +12,6 @@ Example::
 
 from __future__ import annotations
 
-import json
 import os
 import resource
 import time
@@ -25,6 +24,7 @@ from .config import build_job, default_job, load_job  # noqa: F401  (re-exported
 from .errors import InputError, SimulationError
 from .io import outdir
 from .io.outdir import prepare_output  # noqa: F401  (re-exported)
+from .io.reader import Results, read_results  # noqa: F401  (re-exported)
 from .parallel import comm as mpi
 
 
@@ -241,33 +241,3 @@ def _finish_output(sim, writer, out_dir, ckpt_path, error) -> dict:
     else:
         summary = _summary(sim, None, error)
     return summary
-
-
-class Results:
-    """Read access to an output folder (results.h5 + summary.json)."""
-
-    def __init__(self, out_dir: str):
-        self.out_dir = out_dir
-        path = os.path.join(out_dir, "results.h5")
-        if not os.path.exists(path):
-            raise InputError(f"{out_dir}: no results.h5 here")
-        import h5py
-        with h5py.File(path, "r") as h5:
-            self.attrs = dict(h5.attrs)
-            self.history = {k: v[()] for k, v in h5["history"].items()}
-            self.events = {k: v[()] for k, v in h5["events"].items()}
-            self.frame_names = sorted(h5["frames"].keys())
-        sp = os.path.join(out_dir, "summary.json")
-        self.summary = json.load(open(sp)) if os.path.exists(sp) else {}
-
-    def frame(self, k: int) -> dict:
-        import h5py
-        with h5py.File(os.path.join(self.out_dir, "results.h5"), "r") as h5:
-            g = h5["frames"][self.frame_names[k]]
-            out = {key: v[()] for key, v in g.items() if isinstance(v, h5py.Dataset)}
-            out.update(dict(g.attrs))
-        return out
-
-
-def read_results(out_dir: str) -> Results:
-    return Results(out_dir)

@@ -18,6 +18,7 @@ import re
 import numpy as np
 
 from .errors import InputError
+from .io.reader import Results
 from .specimen.polygons import rotate
 
 FIGURES = ("stress-strain", "post-peak", "cracks", "displacement", "events")
@@ -139,33 +140,17 @@ def parse_list(text: str | None, kind, option: str) -> list:
 
 # ---------------------------------------------------------------- one run
 
-class Run:
-    """The parts of an output folder that the figures need (static data and frames read on demand)."""
+class Run(Results):
+    """An output folder as the figures see it (`pdem.io.reader.Results`, plus its legend
+    label, its job name and the peak); the history must not be empty."""
 
     def __init__(self, out_dir: str):
-        from . import api
+        super().__init__(out_dir)
         self.dir = out_dir
-        self.path = os.path.join(out_dir, "results.h5")
-        if not os.path.isdir(out_dir):
-            raise InputError(f"{out_dir}: no such folder")
-        try:
-            res = api.read_results(out_dir)
-            import h5py
-            with h5py.File(self.path, "r") as h5:
-                self.frame_names = sorted(h5["frames"])
-                attrs = [h5["frames"][k].attrs for k in self.frame_names]
-                self.frame_steps = np.array([a["step"] for a in attrs], dtype=float)
-                self.frame_strains = np.array([a["strain"] for a in attrs], dtype=float)
-        except InputError:
-            raise
-        except (OSError, KeyError) as exc:
-            raise InputError(f"{self.path}: not a readable pdem results file ({exc})") from None
-        self.history, self.events, self.summary = res.history, res.events, res.summary
-        self.job = os.path.splitext(os.path.basename(str(res.attrs.get("source", ""))))[0]
+        self.job = os.path.splitext(os.path.basename(str(self.attrs.get("source", ""))))[0]
         self.label = os.path.basename(os.path.normpath(os.path.abspath(out_dir)))
         if len(self.history.get("stress", ())) == 0:
             raise InputError(f"{out_dir}: the history in results.h5 is empty")
-        self._static = None
 
     @property
     def peak(self) -> int:
@@ -176,23 +161,13 @@ class Run:
         return float(self.history["step"][self.peak])
 
     def static(self):
-        """Blocks (shape_ptr, shape_xy) and interfaces (block_a, width, tangent, rho_a)."""
-        if self._static is None:
-            import h5py
-            with h5py.File(self.path, "r") as h5:
-                b = {k: h5["blocks"][k][()] for k in ("shape_ptr", "shape_xy")}
-                i = {k: h5["interfaces"][k][()] for k in ("block_a", "block_b", "width", "tangent", "rho_a")}
-            self._static = (b, i)
-        return self._static
+        """Blocks (shape_ptr, shape_xy) and interfaces (block_a, block_b, width, tangent, rho_a)."""
+        return (self.blocks(("shape_ptr", "shape_xy")),
+                self.interfaces(("block_a", "block_b", "width", "tangent", "rho_a")))
 
     def frame(self, k: int, fields=("position", "angle", "interface_mode")) -> dict:
         """Arrays of frame k (sorted by id) and its attributes step, time, strain, stress."""
-        import h5py
-        with h5py.File(self.path, "r") as h5:
-            g = h5["frames"][self.frame_names[k]]  # k may be negative, from the end
-            out = {f: g[f][()] for f in fields}
-            out.update({a: g.attrs[a] for a in ("step", "time", "strain", "stress")})
-        return out
+        return super().frame(k, fields)
 
 
 def unique_labels(runs: list[Run], labels: list[str] | None = None) -> list[str]:
