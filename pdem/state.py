@@ -26,9 +26,10 @@ from .specimen.tessellation import contact_shapes
 INTACT, DAMAGED, CRACKED_TENSION, CRACKED_SHEAR = 0, 1, 2, 3
 # platen indices
 BOTTOM, TOP = 0, 1
-# block conditions (field `prescribed`); fixed blocks have `fixed` = 1
-# (bits: 1 x velocity held, 2 y velocity held, both also hold the rotation; 4 external force)
-FREE, PRESCRIBED_X, PRESCRIBED_Y, PRESCRIBED_VELOCITY, EXTERNAL_FORCE = 0, 1, 2, 3, 4
+# block conditions (bits of field `prescribed`, 0 for a free block); fixed blocks have
+# `fixed` = 1 (bits: 1 x velocity held, 2 y velocity held, both also hold the rotation;
+# 4 external force)
+PRESCRIBED_X, PRESCRIBED_Y, EXTERNAL_FORCE = 1, 2, 4
 
 
 @dataclass

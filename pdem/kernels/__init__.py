@@ -1,2 +1,1 @@
-"""numba kernels over flat arrays: interface springs, contact detection and forces,
-integration, energies and exact reductions. Kernels know nothing of MPI."""
+"""numba kernels over flat arrays: interface springs, contact detection and forces, integration, energies, ghost buffers; no MPI."""

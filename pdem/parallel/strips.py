@@ -1,14 +1,17 @@
 """Strip decomposition: ownership, redistribution at rebuilds, and the per-step halo exchange.
 
 The specimen is cut into P strips along one axis (default: its longest dimension). At a
-rebuild (the same step on every rank: when some block has moved half a Verlet skin), the
-owner of every block is the strip that holds its centroid, and `redistribute` moves each
-block, with its accumulators, to its owner; it also sends a copy to every rank whose
-strip lies within the halo width H = 2 r_max + skin of the centroid (a ghost there). An
-interface travels with the blocks it joins: its canonical copy (on the owner of its
-lower-gid block A) goes to the owners of A and B; the same for the history of touching
-contacts. Between rebuilds no block moves more than skin / 2, so every pair that can
-interact has both blocks on each rank that owns one of them.
+rebuild (the same step on every rank: the driver, `pdem.simulation`, asks for one when
+some block has moved more than 0.4 skin since the last, and makes it at the start of the
+next step), the owner of every block is the strip that holds its centroid, and
+`redistribute` moves each block, with its accumulators, to its owner; it also sends a
+copy to every rank whose strip lies within the halo width H = 2 r_max + skin of the
+centroid (a ghost there). An interface travels with the blocks it joins: its canonical
+copy (on the owner of its lower-gid block A) goes to the owners of A and B; the same for
+the history of touching contacts. Between rebuilds a block moves 0.4 skin plus at most
+one step's motion, less than skin / 2 (the remaining 0.1 skin is the margin for that
+step), so every pair that can interact has both blocks on each rank that owns one of
+them.
 
 Pairs that cross a strip boundary are computed on both ranks from bitwise-identical
 copies (each rank applies only the force on its own block): no reverse message, and a

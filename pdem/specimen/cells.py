@@ -1,10 +1,18 @@
-"""numba kernels over cells in CSR form (``ptr``, ``xy``), used while building a specimen.
+"""Per-cell geometry over cells in CSR form (``ptr``, ``xy``), used while building a specimen.
 
-Each kernel does, bit for bit, what the numpy helper of `polygons.py` it stands for does to
-one polygon (the same float operations in the same order, numpy's pairwise summation
-included), so that a specimen does not depend on which of the two built it. They replace
-per-cell Python loops: a million cells take a second instead of minutes. The kernels here
-call only each other (numba checks a cached kernel against its own source file only).
+- `cell_properties` (numba): area, centroid and polar moment of every cell with 1 to
+  `PAIRWISE_MAX` vertices, as `polygons.properties`; longer cells are left to the caller
+  (`pdem.specimen.assembly` computes them with the numpy helper).
+- `clip_clean_regions` (numba): the Voronoi regions of the cells clipped to
+  [0, xmax] x [0, ymax] and cleaned (`polygons.clean`: counter-clockwise, no repeated or
+  collinear vertices), written as a new CSR; it reports the first empty or unbounded region.
+- `cells_convex` (vectorised numpy): `polygons.is_convex` of every cell.
+
+Each does, bit for bit, what the numpy helper of `polygons.py` it stands for does to one
+polygon (the same float operations in the same order, numpy's pairwise summation
+included, `_pairwise_sum`), so that a specimen does not depend on which of the two built
+it; they replace per-cell Python loops. The numba kernels are compiled with the options
+of `pdem.kernels.jit`, whose cache is keyed on this file's source too.
 """
 
 from __future__ import annotations
