@@ -1,0 +1,134 @@
+"""One table of the state's fields, and the codes stored in them.
+
+Each persistent per-block and per-interface array is a `Field`: its name (the same in the
+state, the kernels' arguments, checkpoint.h5 and, where it is written, results.h5), dtype,
+trailing shape, unit and meaning, and where results.h5 holds it (``static``: once, under
+/blocks or /interfaces; ``frame``: in every frame). The arrays that migrate with a block,
+the checkpoint's datasets, the writer's dataset names and docs/output.md's field table
+come from here. Derived and scratch arrays (Verlet references, force slots, tallies) are
+not fields: they are rebuilt locally.
+
+This module imports nothing of pdem, so every layer may use it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+# interface states (field `interface_mode`)
+INTACT, DAMAGED, CRACKED_TENSION, CRACKED_SHEAR = 0, 1, 2, 3
+CRACKED = CRACKED_TENSION  # interface_mode >= CRACKED: the interface is a crack
+MODE_NAMES = {INTACT: "intact", DAMAGED: "partly failed", CRACKED_TENSION: "cracked in tension",
+              CRACKED_SHEAR: "cracked in shear"}
+# platen indices (an interface's block_b is -1 - platen for a platen bond)
+BOTTOM, TOP = 0, 1
+# block conditions (field `prescribed`, bits): x velocity held, y velocity held (both also
+# hold the rotation), an external force
+FREE, PRESCRIBED_X, PRESCRIBED_Y, PRESCRIBED_VELOCITY, EXTERNAL_FORCE = 0, 1, 2, 3, 4
+# crack events: `kind` and `mode` columns
+EVENT_SPRING, EVENT_CRACK = 0, 1
+EVENT_TENSION, EVENT_SHEAR = 0, 1
+
+
+@dataclass(frozen=True)
+class Field:
+    name: str
+    dtype: type
+    shape: tuple  # trailing dimensions: () for (n,), (2,) for (n, 2)
+    unit: str
+    meaning: str
+    static: bool = False  # written once to results.h5 under /blocks or /interfaces
+    frame: bool = False  # written to every frame
+    dataset: str = ""  # its name in results.h5 where it differs from `name`
+
+    @property
+    def h5_name(self) -> str:
+        return self.dataset or self.name
+
+
+F8, I8, I32, I64 = np.float64, np.int8, np.int32, np.int64
+
+BLOCK_FIELDS = (
+    Field("block_id", I64, (), "", "global id, 0 .. n-1, fixed for the whole run", static=True, frame=True),
+    Field("position", F8, (2,), "m", "centroid", frame=True),
+    Field("angle", F8, (), "rad", "rotation from the initial orientation", frame=True),
+    Field("rot", F8, (2,), "", "(cos, sin) of angle, as the integrator computed it"),
+    Field("velocity", F8, (2,), "m/s", "centroid velocity at the last half step", frame=True),
+    Field("angular_velocity", F8, (), "rad/s", "at the last half step", frame=True),
+    Field("mass", F8, (), "kg", "of the whole cell (aggregate and paste)", static=True),
+    Field("inertia", F8, (), "kg m^2", "polar moment about the centroid", static=True),
+    Field("radius", F8, (), "m", "bounding circle about the centroid"),
+    Field("area", F8, (), "m^2", "cell area", static=True),
+    Field("fixed", I8, (), "", "1: held in place (also the blocks of a fixed = true group)", static=True),
+    Field("damping_energy", F8, (), "J", "energy lost to damping so far"),
+    Field("gravity_work", F8, (), "J", "work of gravity so far"),
+    Field("contact_work", F8, (), "J", "work of the contact forces on the block so far"),
+    Field("platen_work", F8, (), "J", "work of the platens on the block so far (its contacts, or its bond)"),
+    Field("platen_amax", F8, (2,), "m^2", "A_max of the contact with the bottom, top platen"),
+    Field("platen_fnmax", F8, (2,), "N", "Fn_max of that contact"),
+    Field("group", I32, (), "", "index of the block's [[groups]] table, -1 for none"),
+    Field("prescribed", I8, (), "", "bits: 1 x velocity, 2 y velocity prescribed, 4 external force"),
+    Field("initial_position", F8, (2,), "m", "centroid at t = 0", static=True),
+    Field("group_work", F8, (), "J", "work of the block's group condition so far"),
+)
+
+INTERFACE_FIELDS = (
+    Field("interface_id", I64, (), "", "global id, fixed for the whole run", static=True),
+    Field("block_a", I64, (), "", "block id of side A (the lower id)", static=True),
+    Field("block_b", I64, (), "", "block id of side B, or -1 - platen (-1 bottom, -2 top)", static=True),
+    Field("rho_a", F8, (2,), "m", "centre of the spring rectangle from A's centroid, A's frame at angle 0",
+          static=True),
+    Field("rho_b", F8, (2,), "m", "the same from B's centroid (or the platen's reference point)"),
+    Field("tangent", F8, (2,), "", "shear direction in A's frame at angle 0; the normal is (-t_y, t_x)",
+          static=True),
+    Field("length", F8, (), "m", "L, the paste gap", static=True),
+    Field("width", F8, (), "m", "W, the interface width", static=True),
+    Field("kn", F8, (), "N/m", "normal stiffness per spring", static=True),
+    Field("ks", F8, (), "N/m", "shear stiffness per spring", static=True),
+    Field("breakable", I8, (), "", "0 for a platen bond, which never fails"),
+    Field("failed", I32, (), "", "bit mask of the failed springs", frame=True, dataset="interface_failed"),
+    Field("interface_mode", I8, (), "", "0 intact, 1 partly failed, 2 cracked in tension, 3 cracked in shear",
+          frame=True),
+    Field("fres", F8, (), "N", "F_res: compressive force carried over to the contact at cracking"),
+    Field("fres_pending", I8, (), "", "1 until the first contact evaluation after cracking"),
+    Field("contact_amax", F8, (), "m^2", "A_max of the crack contact"),
+    Field("contact_fnmax", F8, (), "N", "Fn_max of the crack contact"),
+    Field("fracture_energy", F8, (), "J", "elastic energy released by its failed springs"),
+)
+
+EVENT_FIELDS = (
+    Field("step", I64, (), "", "step of the failure"),
+    Field("time", F8, (), "s", "time of the failure"),
+    Field("interface", I64, (), "", "interface id"),
+    Field("spring", I64, (), "", "spring index 0..N-1, or -1 for the crack of the whole interface"),
+    Field("x", F8, (), "m", "world x of the spring (or of the interface centre)"),
+    Field("y", F8, (), "m", "world y"),
+    Field("mode", I8, (), "", "0 tension, 1 shear"),
+    Field("kind", I8, (), "", "0 spring failure, 1 interface cracked"),
+)
+
+BLOCK_ARRAYS = tuple(f.name for f in BLOCK_FIELDS)
+IFACE_ARRAYS = tuple(f.name for f in INTERFACE_FIELDS)
+EVENT_KEYS = tuple(f.name for f in EVENT_FIELDS)
+EVENT_TYPES = {f.name: f.dtype for f in EVENT_FIELDS}
+BLOCK_DTYPES = {f.name: f.dtype for f in BLOCK_FIELDS}
+IFACE_DTYPES = {f.name: f.dtype for f in INTERFACE_FIELDS}
+BLOCK_SHAPES = {f.name: f.shape for f in BLOCK_FIELDS}
+IFACE_SHAPES = {f.name: f.shape for f in INTERFACE_FIELDS}
+
+
+def empty(fields, n: int = 0) -> dict:
+    """Zero-filled arrays of ``n`` rows for each field."""
+    return {f.name: np.zeros((n,) + f.shape, dtype=f.dtype) for f in fields}
+
+
+def markdown_table(fields, group: str) -> str:
+    """The rows of docs/output.md's table for the ``group`` (blocks, interfaces, frames, events)."""
+    rows = []
+    for f in fields:
+        shape = "(n" + "".join(f", {d}" for d in f.shape) + ")"
+        unit = f" [{f.unit}]" if f.unit else ""
+        rows.append(f"| `/{group}/{f.h5_name}` | {shape} {np.dtype(f.dtype).name} | {f.meaning}{unit} |")
+    return "\n".join(rows)
