@@ -21,6 +21,8 @@ ordered by gid on both sides.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..errors import InputError
@@ -52,6 +54,55 @@ def balanced_cuts(coord: np.ndarray, weight: np.ndarray, n: int) -> np.ndarray:
     return 0.5 * (c[idx] + c[idx + 1])
 
 
+def narrowest_if_too_narrow(cuts: np.ndarray, halo: float, lo: float, hi: float) -> float | None:
+    """None when every strip is at least ``halo`` wide, else the narrowest strip width [m].
+
+    ``cuts``: the n-1 cut positions of n strips (none: one strip, always wide enough);
+    ``lo``, ``hi``: the extent of the block centroids along the axis. Ghosts come from
+    the two neighbouring strips only, so a strip narrower than the halo would miss some."""
+    if len(cuts) == 0:
+        return None
+    widths = np.diff(np.concatenate([[lo], cuts, [hi]]))
+    return float(widths.min()) if widths.min() < halo else None
+
+
+@dataclass(frozen=True)
+class StripPlan:
+    """Where the strips of a model go on n ranks (before any block moves).
+
+    ``axis``: 0 (x) or 1 (y); ``halo``: the ghost width 2 r_max + skin [m]; ``coord``:
+    (n_blocks,) centroid coordinates along the axis [m]; ``weight``: (n_blocks,) the
+    estimated cost of each block; ``cuts``: (n_ranks - 1,) cut positions [m]."""
+
+    axis: int
+    halo: float
+    coord: np.ndarray
+    weight: np.ndarray
+    cuts: np.ndarray
+
+    def narrowest_if_too_narrow(self) -> float | None:
+        """None when the strips fit the halo, else the narrowest strip width [m]."""
+        return narrowest_if_too_narrow(self.cuts, self.halo, float(self.coord.min()), float(self.coord.max()))
+
+
+def block_weights(blocks, ifaces) -> np.ndarray:
+    """The estimated cost of each block: 1 + 0.5 per interface it has (its degree)."""
+    n = blocks.n
+    deg = np.bincount(ifaces.ia, minlength=n) + np.bincount(ifaces.ib[ifaces.ib >= 0], minlength=n)
+    return 1.0 + 0.5 * deg
+
+
+def plan_strips(model, job, n_ranks: int) -> StripPlan:
+    """The strips of ``model`` (all its blocks) on ``n_ranks`` ranks: the axis (the job's,
+    or the longest dimension), the halo width and cuts balanced by `block_weights`."""
+    b = model.blocks
+    axis = choose_axis(model.width, model.height, job.parallel.axis)
+    halo = 2.0 * float(b.radius.max()) + job.contact.skin * model.mean_size
+    coord = b.position[:, axis]
+    weight = block_weights(b, model.ifaces)
+    return StripPlan(axis, halo, coord, weight, balanced_cuts(coord, weight, n_ranks))
+
+
 class Strips:
     """Cut positions along one axis; strip r is [cuts[r-1], cuts[r]) (unbounded at the ends)."""
 
@@ -80,12 +131,11 @@ class Strips:
         ``lo``, ``hi``: the extent of the block centroids along the axis."""
         if self.size == 1:
             return
-        edges = np.concatenate([[lo], self.cuts, [hi]])
-        widths = np.diff(edges)
-        if widths.min() < self.halo:
+        narrowest = narrowest_if_too_narrow(self.cuts, self.halo, lo, hi)
+        if narrowest is not None:
             usable = max(1, int((hi - lo) / self.halo))
             raise InputError(f"{source}: {self.size} strips are too narrow for the halo width {self.halo:.3g} m "
-                             f"(narrowest strip {widths.min():.3g} m); use at most {usable} ranks for this specimen")
+                             f"(narrowest strip {narrowest:.3g} m); use at most {usable} ranks for this specimen")
 
     def ghost_targets(self, coord: float, owner: int):
         """Ranks (other than the owner) whose strip lies within the halo of a centroid."""
