@@ -246,6 +246,7 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
     from .io.checkpoint import check_compatible, read_checkpoint, write_checkpoint
     from .io.results import ResultsWriter
     from .simulation import Simulation
+    from .validate import check_model
 
     rank = 0 if comm is None else comm.rank
     ck = None
@@ -253,11 +254,9 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
         ck = read_checkpoint(restart)
         check_compatible(ck, job, restart)
     # before any output or step: the time step, and the strips at this rank count (every
-    # rank finds the same; a restart re-checks the strips on the restored positions). Only
-    # the assembly is kept, for the simulation to reuse.
-    from .checks import check_model
+    # rank finds the same; a restart re-checks the strips on the restored positions). The
+    # model checked is the model run.
     checked = check_model(job, ranks=1 if comm is None else comm.size, strips=ck is None)
-    assembly = checked.model.asm
     need_bytes = BYTES_NEEDED_PER_BLOCK * len(checked.model.blocks.gid)
     previous = None
     if out_dir is not None:
@@ -281,8 +280,7 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
     writer = ResultsWriter(out_dir, comm, job.output.writer) if out_dir is not None else None
     if writer is not None:
         writer.previous = previous
-    sim = Simulation(job, comm=comm, writer=writer, progress=progress, checkpoint=ck,
-                     assembly=assembly)
+    sim = Simulation(job, comm=comm, writer=writer, progress=progress, checkpoint=ck, model=checked.model)
     sim.stop_requested = stop_requested
     ckpt_path = os.path.join(out_dir, "checkpoint.h5") if out_dir is not None else None
     if ckpt_path:

@@ -198,7 +198,7 @@ def cmd_run(args, comm) -> int:
 
 
 def cmd_validate(args) -> int:
-    from .checks import check_model
+    from .validate import check_model
     from .config import load_job
     errors = [] if args.ranks is None or args.ranks >= 1 else [f"--ranks {args.ranks}: expected a positive integer"]
     try:

@@ -57,7 +57,10 @@ def interface_adjacency(ia, ib, gid_a, gid_b, n_owned, n_global):
 
 
 def build_model(job, assembly=None) -> Model:
-    """The initial model of a job; ``assembly`` replaces the job's specimen (tests, API)."""
+    """The initial model of a job; ``assembly`` replaces the job's specimen (tests, API).
+
+    A numeric time step is taken as it is, even above ``dt_critical``: a run checks it
+    first (`pdem.validate.check_model`, `build_checked_model`), with every other problem."""
     asm = make_assembly(job) if assembly is None else assembly
     spec, load, sol, mat, con = job.specimen, job.loading, job.solver, job.material, job.contact
     x0, y0, x1, y1 = asm.bounds
@@ -97,19 +100,14 @@ def build_model(job, assembly=None) -> Model:
             raise InputError(f"{job.source}: [solver] time_step = 'auto': this specimen has no bond and no contact "
                              "stiffness to take a stable step from; give time_step a value")
         dt = sol.safety_factor * dt_crit
-    else:
+    else:  # checked against dt_crit by pdem.validate, before a run
         dt = float(sol.time_step)
-        if dt > dt_crit:
-            raise InputError(f"{job.source}: [solver] time_step = {dt:g}: above the stable limit "
-                             f"{dt_crit:.3g} s of this specimen")
     if sol.damping == "auto":
         c = math.sqrt(mat.young_modulus / mat.density)
         length = height if active else max(height, width)
         alpha = 2.0 * sol.damping_ratio * math.pi * c / (2.0 * length)
-    else:
+    else:  # >= 0 (the schema)
         alpha = float(sol.damping)
-        if alpha < 0:
-            raise InputError(f"{job.source}: [solver] damping = {alpha:g}: must be >= 0 or 'auto'")
     speed = load.platen_velocity if load.platen_velocity > 0 else load.strain_rate * height
     sign = {"compression": 1.0, "tension": -1.0, "none": 0.0}[load.test]
     return Model(asm, blocks, ifaces, platens, dt, dt_crit, alpha, speed, sign, height, width, mean_size, groups)

@@ -23,12 +23,13 @@ from .kernels.geometry import MAXV
 from .kernels.motion import advance_blocks, kinetic_energy
 from .kernels.springs import collect_failures, compute_interface_forces
 from .groups import history_fields as group_history_fields, tables as group_tables
-from .model import build_model, interface_adjacency
+from .model import interface_adjacency
 from .parallel import comm as mpi
 from .parallel.reduce import exact_sums, global_max_array
 from .parallel.strips import Strips, balanced_cuts, choose_axis
 from .state import (BOTTOM, IFACE_ARRAYS, TOP, blocks_from_records, failed_count, ifaces_from_records, take_blocks,
                     take_ifaces)
+from .validate import build_checked_model
 
 HISTORY_FIELDS = (
     "step", "time", "platen_displacement", "strain", "stress", "force_top", "force_bottom", "shear_top",
@@ -44,7 +45,7 @@ EVENT_TYPES = {"step": np.int64, "time": np.float64, "interface": np.int64, "spr
 class Simulation:
     """A run of one job on a communicator (``comm=None`` or size 1: one strip)."""
 
-    def __init__(self, job, comm=None, writer=None, progress=None, assembly=None, checkpoint=None):
+    def __init__(self, job, comm=None, writer=None, progress=None, assembly=None, checkpoint=None, model=None):
         self.job = job
         self.comm = mpi.normalise(comm)
         self.rank = mpi.rank(self.comm)
@@ -53,7 +54,7 @@ class Simulation:
         self.progress = progress
         self.timers = defaultdict(float)
         t0 = time.perf_counter()
-        self.model = build_model(job, assembly)
+        self.model = model if model is not None else build_checked_model(job, assembly)
         m = self.model
         self.nsp = job.material.springs_per_interface
         self.step_count = 0

@@ -1,17 +1,17 @@
 """Job validation before any rank starts work: one line per problem, naming the file, the
-key, the value and what was expected (config.load_job, checks.cross_key_errors,
-checks.check_model, and the pre-run check of api.run)."""
+key, the value and what was expected (config.load_job, config.rules.cross_key_errors,
+validate.check_model, and the pre-run check of api.run)."""
 
 from types import SimpleNamespace
 
 import pytest
 
 from pdem import api
-from pdem.checks import check_model
 from pdem.config import build_job, load_job
 from pdem.errors import InputError
 from pdem.simulation import Simulation
 from pdem.specimen import make_assembly
+from pdem.validate import check_model
 
 SMALL = ["specimen.n_blocks=150", "specimen.width=0.075", "specimen.height=0.15"]
 
@@ -233,7 +233,7 @@ def test_too_many_ranks_names_the_usable_count(small):
 
 
 def test_usable_count_agrees_with_the_decomposition(small):
-    """The count checks.py reports is the one Simulation.decompose accepts (its own check,
+    """The count validate.py reports is the one Simulation.decompose accepts (its own check,
     run with a stand-in communicator that only has a size)."""
     job, asm = small
     usable = check_model(job, assembly=asm).usable_ranks

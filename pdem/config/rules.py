@@ -1,13 +1,9 @@
-"""Job checks beyond single keys, before any rank starts work.
+"""The rules between keys of a job, on the values that passed the schema.
 
-Two kinds, both reporting every problem at once, one line each, naming the file, the key,
-the value and what was expected (docs/jobs.md, "Validation"):
-
-- `cross_key_errors`: rules between keys of a job, on the values that passed the schema
-  (called by `config.build_job`; no geometry needed);
-- `check_model`: what needs the built specimen: a numeric time step against the stable
-  limit of this specimen, and the strip decomposition at a rank count against the halo
-  width. `pdem validate` calls it, and `api.run` before the first step.
+`cross_key_errors` is called by `build_job` (no geometry needed); it reports every problem
+at once, one line each, naming the file, the key, the value and what was expected
+(docs/jobs.md, "Validation"). The checks that need the built specimen (the stable time
+step, the strips at a rank count) are in `pdem.validate`.
 
 The rules are those the model needs (see docs/model.md); keys that are merely unused in a
 combination (say `platen_friction` with lubricated platens) are left alone.
@@ -15,12 +11,8 @@ combination (say `platen_friction` with lubricated platens) are left alone.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
-from dataclasses import dataclass
-
-from .errors import InputError
 
 CONTACT_PLATENS = ("lubricated", "frictional")
 
@@ -134,9 +126,10 @@ def outline_errors(spec: dict, where, ok) -> list[str]:
                 errors.append(f"{where('specimen', key)} = {_g(spec[key])}: a notched beam needs 0 < {key} < "
                               f"{full} = {_g(spec[full])}")
     if shape == "polygon" and ok("specimen.outline_points"):
+        # imported here: the config layer loads without numpy and the geometry layer
         import numpy as np
 
-        from .specimen.polygons import is_convex, signed_area
+        from ..specimen.polygons import is_convex, signed_area
         pts = np.array(spec["outline_points"], dtype=float).reshape(-1, 2)
         area = signed_area(pts) if len(pts) >= 3 else 0.0
         if len(pts) < 3 or area == 0.0:
@@ -155,96 +148,3 @@ def mesh_file_errors(name: str, base_dir: str, where: str) -> list[str]:
     if not os.path.isfile(path):
         return [f"{where} = {name!r}: no such mesh file ({path})"]
     return []
-
-
-# ------------------------------------------------------------------ checks on the built model
-
-@dataclass
-class ModelCheck:
-    """What `check_model` found: the model (built with a harmless time step when the job
-    gives one), the job's time step, and the largest rank count the strips fit."""
-
-    model: object
-    dt: float
-    usable_ranks: int
-    axis: str
-    halo: float
-
-
-def _strip_inputs(m, job):
-    """Axis, halo width, centroid coordinates and weights, as `Simulation.decompose` uses them."""
-    import numpy as np
-
-    from .parallel.strips import choose_axis
-    b, f = m.blocks, m.ifaces
-    axis = choose_axis(m.width, m.height, job.parallel.axis)
-    halo = 2.0 * float(b.radius.max()) + job.contact.skin * m.mean_size
-    deg = np.bincount(f.ia, minlength=b.n) + np.bincount(f.ib[f.ib >= 0], minlength=b.n)
-    return axis, halo, b.position[:, axis], 1.0 + 0.5 * deg
-
-
-def _narrowest_if_too_narrow(coord, weight, axis, halo, n):
-    """None when n strips fit the halo, else the narrowest strip width (the rule of
-    `Strips.check_widths`, applied to the cuts the decomposition would make)."""
-    from types import SimpleNamespace
-
-    import numpy as np
-
-    from .parallel.strips import Strips, balanced_cuts
-    cuts = balanced_cuts(coord, weight, n)
-    strips = Strips(SimpleNamespace(size=n, rank=0), axis, cuts, halo)
-    try:
-        strips.check_widths("", float(coord.min()), float(coord.max()))
-    except InputError:
-        return float(np.diff(np.concatenate([[coord.min()], cuts, [coord.max()]])).min())
-    return None
-
-
-def usable_ranks(coord, weight, axis, halo) -> int:
-    """The largest rank count whose strips fit the halo (n strips need n * halo of extent)."""
-    n = max(1, int((float(coord.max()) - float(coord.min())) / halo))
-    while n > 1 and _narrowest_if_too_narrow(coord, weight, axis, halo, n) is not None:
-        n -= 1
-    return n
-
-
-def check_model(job, ranks: int = 1, assembly=None, strips: bool = True) -> ModelCheck:
-    """Build the job's specimen and model, and check what needs them.
-
-    Raises `InputError` listing every problem: a numeric ``time_step`` above the stable
-    limit, and (``strips``) a rank count whose strips are narrower than the halo. Errors
-    of the specimen itself (an unreadable mesh, no block edge on a bonded platen face)
-    are raised as they are found.
-    """
-    from .model import build_model
-    from .specimen import make_assembly
-    if assembly is None:
-        if job.specimen.file:
-            missing = mesh_file_errors(job.specimen.file, job.base_dir, f"{job.source}: [specimen] file")
-            if missing:
-                raise InputError(missing)
-        assembly = make_assembly(job)
-    dt = job.solver.time_step
-    probe = job
-    if dt != "auto":  # build with a step that always passes, and compare here
-        probe = dataclasses.replace(job, solver=dataclasses.replace(job.solver, time_step=math.ulp(0.0)))
-    m = build_model(probe, assembly)
-    errors = []
-    if dt == "auto":
-        dt = m.dt
-    elif dt > m.dt_critical:
-        errors.append(f"{job.source}: [solver] time_step = {dt:g}: above the stable limit {m.dt_critical:.3g} s of "
-                      f"this specimen; expected <= {m.dt_critical:.3g} s (time_step = 'auto' gives "
-                      f"{job.solver.safety_factor * m.dt_critical:.3g} s)")
-    axis, halo, coord, weight = _strip_inputs(m, job)
-    name = "xy"[axis]
-    usable = usable_ranks(coord, weight, axis, halo)
-    if strips and ranks > 1:
-        narrowest = _narrowest_if_too_narrow(coord, weight, axis, halo, ranks)
-        if narrowest is not None:
-            errors.append(f"{job.source}: ranks = {ranks}: the strips along {name} would be narrower than the halo "
-                          f"width {halo:.3g} m (narrowest {narrowest:.3g} m); use at most {usable} "
-                          f"rank{'s' if usable > 1 else ''} for this specimen")
-    if errors:
-        raise InputError(errors)
-    return ModelCheck(m, float(dt), usable, name, halo)

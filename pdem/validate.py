@@ -1,0 +1,96 @@
+"""Checks on the built model, before any rank starts work (the driver's side of validation).
+
+What needs the built specimen, reported at once, one line per problem naming the file, the
+key, the value and what was expected (docs/jobs.md, "Validation"):
+
+- a numeric ``solver.time_step`` against the stable limit of this specimen;
+- the strip decomposition at a rank count against the halo width (`plan_strips`, the
+  plan `Simulation.decompose` cuts).
+
+`check_model` does both: `pdem validate` calls it, and `api.run` before the first step,
+then runs the model it checked. `build_checked_model` is the time-step part alone, for a
+`Simulation` that builds its own model. The rules between keys of the job file, which need
+no geometry, are in `pdem.config.rules`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .config import mesh_file_errors
+from .errors import InputError
+from .model import Model, build_model
+from .parallel.strips import balanced_cuts, narrowest_if_too_narrow, plan_strips
+from .specimen import make_assembly
+
+
+@dataclass
+class ModelCheck:
+    """What `check_model` found: the model (built from the job as it is, ready to run), its
+    time step, the largest rank count the strips fit, the strip axis and the halo width."""
+
+    model: Model
+    dt: float
+    usable_ranks: int
+    axis: str
+    halo: float
+
+
+def time_step_errors(job, model: Model) -> list[str]:
+    """A numeric ``time_step`` above the stable limit of the model (empty when 'auto')."""
+    dt, crit = job.solver.time_step, model.dt_critical
+    if dt == "auto" or dt <= crit:
+        return []
+    return [f"{job.source}: [solver] time_step = {dt:g}: above the stable limit {crit:.3g} s of this specimen; "
+            f"expected <= {crit:.3g} s (time_step = 'auto' gives {job.solver.safety_factor * crit:.3g} s)"]
+
+
+def build_checked_model(job, assembly=None) -> Model:
+    """`build_model`, refusing a numeric time step above the stable limit (`InputError`)."""
+    model = build_model(job, assembly)
+    errors = time_step_errors(job, model)
+    if errors:
+        raise InputError(errors)
+    return model
+
+
+def usable_ranks(coord, weight, halo: float) -> int:
+    """The largest rank count whose strips fit the halo (n strips need n * halo of extent).
+
+    ``coord``, ``weight``: the blocks' centroid coordinates along the strip axis [m] and
+    their weights (`plan_strips`); ``halo`` [m]."""
+    lo, hi = float(coord.min()), float(coord.max())
+    n = max(1, int((hi - lo) / halo))
+    while n > 1 and narrowest_if_too_narrow(balanced_cuts(coord, weight, n), halo, lo, hi) is not None:
+        n -= 1
+    return n
+
+
+def check_model(job, ranks: int = 1, assembly=None, strips: bool = True) -> ModelCheck:
+    """Build the job's specimen and model, and check what needs them.
+
+    Raises `InputError` listing every problem: a numeric ``time_step`` above the stable
+    limit, and (``strips``) a rank count whose strips are narrower than the halo. Errors
+    of the specimen itself (an unreadable mesh, no block edge on a bonded platen face)
+    are raised as they are found.
+    """
+    if assembly is None:
+        if job.specimen.file:
+            missing = mesh_file_errors(job.specimen.file, job.base_dir, f"{job.source}: [specimen] file")
+            if missing:
+                raise InputError(missing)
+        assembly = make_assembly(job)
+    m = build_model(job, assembly)
+    errors = time_step_errors(job, m)
+    plan = plan_strips(m, job, ranks if strips else 1)
+    name = "xy"[plan.axis]
+    usable = usable_ranks(plan.coord, plan.weight, plan.halo)
+    if strips and ranks > 1:
+        narrowest = plan.narrowest_if_too_narrow()
+        if narrowest is not None:
+            errors.append(f"{job.source}: ranks = {ranks}: the strips along {name} would be narrower than the halo "
+                          f"width {plan.halo:.3g} m (narrowest {narrowest:.3g} m); use at most {usable} "
+                          f"rank{'s' if usable > 1 else ''} for this specimen")
+    if errors:
+        raise InputError(errors)
+    return ModelCheck(m, float(m.dt), usable, name, plan.halo)
