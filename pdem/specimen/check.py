@@ -19,6 +19,9 @@ crosses, touches or folds back on itself; a non-convex cell; more than MAX_VERTI
 vertices; overlapping cells; facing edges of two cells with a gap wider than ``tol`` h
 but narrower than ``gap`` h; a cell so small that the time step would shrink more than
 MAX_DT_SHRINK times.
+
+The repairs are in `repair.py`, the helpers over the flat rings in `rings.py`; this module
+owns the order of the steps, the refusals and the report.
 """
 
 from __future__ import annotations
@@ -29,6 +32,9 @@ import math
 import numpy as np
 
 from ..errors import InputError
+from .repair import drop_collinear, snap_points, split_at_hanging_nodes
+from .rings import (box_pairs, cell_of, chunks, components, keep_cells, keep_slots, next_slot, padded,
+                    prev_slot, ring_areas, ring_members, unique_rows, unique_sorted, unshared)
 
 SNAP_TOL = 1e-4  # points / edges closer than this (x h) are made to coincide
 GAP_TOL = 1e-2  # facing edges closer than this (x h) but not touching are a mesh error
@@ -40,153 +46,6 @@ MAX_LINES = 20  # lines printed per kind of problem; the rest are counted
 
 class MeshWarning(UserWarning):
     """An imported mesh was repaired, or has cells that make the run slow."""
-
-
-# ----------------------------------------------------------------------------- flat rings
-
-def _unique(a):
-    """Sorted unique values (by sorting: numpy's hash-based np.unique is slow on 10^6 ints)."""
-    s = np.sort(a)
-    return s[np.r_[True, s[1:] != s[:-1]]] if len(s) else s
-
-
-def unique_rows(xy):
-    """Unique rows of a (m, 2) array and, for every row, the index of its unique row."""
-    order = np.lexsort((xy[:, 1], xy[:, 0]))
-    s = xy[order]
-    new = np.r_[True, np.any(s[1:] != s[:-1], axis=1)] if len(s) else np.zeros(0, dtype=bool)
-    inv = np.empty(len(xy), dtype=np.int64)
-    inv[order] = np.cumsum(new) - 1
-    return s[new], inv
-
-
-def _cell_of(ptr):
-    return np.repeat(np.arange(len(ptr) - 1), np.diff(ptr))
-
-
-def _next(ptr):
-    nxt = np.arange(1, ptr[-1] + 1)
-    nz = np.diff(ptr) > 0
-    nxt[ptr[1:][nz] - 1] = ptr[:-1][nz]
-    return nxt
-
-
-def _prev(ptr):
-    prv = np.arange(-1, ptr[-1] - 1)
-    nz = np.diff(ptr) > 0
-    prv[ptr[:-1][nz]] = ptr[1:][nz] - 1
-    return prv
-
-
-def _keep_slots(ptr, vid, keep):
-    """The rings without the slots where ``keep`` is False."""
-    counts = np.bincount(_cell_of(ptr)[keep], minlength=len(ptr) - 1)
-    new = np.zeros_like(ptr)
-    np.cumsum(counts, out=new[1:])
-    return new, vid[keep]
-
-
-def _keep_cells(ptr, vid, keep):
-    """The rings where ``keep`` (per ring) is True."""
-    new = np.zeros(int(keep.sum()) + 1, dtype=ptr.dtype)
-    np.cumsum(np.diff(ptr)[keep], out=new[1:])
-    return new, vid[keep[_cell_of(ptr)]]
-
-
-def _areas(ptr, vid, pts):
-    """Signed areas of the rings (shoelace about each ring's first vertex)."""
-    cell = _cell_of(ptr)
-    if len(cell) == 0:
-        return np.zeros(len(ptr) - 1)
-    first = np.minimum(ptr[:-1], len(vid) - 1)
-    q = pts[vid] - pts[vid[first]][cell]
-    qn = q[_next(ptr)]
-    cross = q[:, 0] * qn[:, 1] - qn[:, 0] * q[:, 1]
-    return 0.5 * np.bincount(cell, cross, minlength=len(ptr) - 1)
-
-
-def _edge_keys(ptr, vid, n_points):
-    a, b = vid, vid[_next(ptr)]
-    return np.minimum(a, b) * n_points + np.maximum(a, b)
-
-
-def _unshared(ptr, vid, n_points):
-    """Slots whose edge (slot -> next slot) belongs to one ring only."""
-    key = _edge_keys(ptr, vid, n_points)
-    _, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
-    return cnt[inv.reshape(-1)] == 1
-
-
-def _members(ptr, vid, n_points):
-    """Sorted unique keys cell * n_points + point of every (ring, vertex)."""
-    return _unique(_cell_of(ptr) * n_points + vid)
-
-
-def _components(n, pairs):
-    """Label of every node: the smallest node of its connected component."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-    _, lab = connected_components(g, directed=False)
-    _, first = np.unique(lab, return_index=True)
-    return first[lab]
-
-
-def _box_pairs(lo, hi):
-    """Pairs (i < j) of boxes that overlap (open intervals), found on a uniform grid."""
-    n = len(lo)
-    empty = np.zeros((0, 2), dtype=np.int64)
-    if n < 2:
-        return empty
-    size = float(np.median((hi - lo).max(axis=1)))
-    span = float((hi.max(axis=0) - lo.min(axis=0)).max())
-    cs = size if size > 0 else (span or 1.0)
-    g0 = np.floor((lo - lo.min(axis=0)) / cs).astype(np.int64)
-    g1 = np.maximum(np.floor((hi - lo.min(axis=0)) / cs).astype(np.int64), g0)
-    nx, ny = g1[:, 0] - g0[:, 0] + 1, g1[:, 1] - g0[:, 1] + 1
-    cnt = nx * ny
-    box = np.repeat(np.arange(n), cnt)
-    local = np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-    gx = g0[box, 0] + local // ny[box]
-    gy = g0[box, 1] + local % ny[box]
-    key = gx * (int(gy.max()) + 1) + gy
-    order = np.lexsort((box, key))
-    key, box = key[order], box[order]
-    found = []
-    for s in range(1, len(key)):
-        same = key[s:] == key[:-s]
-        if not same.any():
-            break
-        found.append(np.stack([box[:-s][same], box[s:][same]], axis=1))
-    if not found:
-        return empty
-    p = np.concatenate(found)
-    key = _unique(np.minimum(p[:, 0], p[:, 1]) * n + np.maximum(p[:, 0], p[:, 1]))
-    p = np.stack([key // n, key % n], axis=1)
-    p = p[p[:, 0] != p[:, 1]]
-    i, j = p[:, 0], p[:, 1]
-    hit = np.all((lo[i] < hi[j]) & (lo[j] < hi[i]), axis=1)
-    return p[hit]
-
-
-def _chunks(items, size, cost, budget=2_000_000):
-    """``items`` in groups of similar ``size``, each costing at most about ``budget``."""
-    order = np.argsort(size, kind="stable")
-    ranked = size[order]
-    start = 0
-    while start < len(order):
-        m = int(ranked[start])
-        top = np.searchsorted(ranked, 2 * m, side="right")  # padding at most doubles a ring
-        end = max(start + 1, min(top, start + budget // max(1, cost(2 * m))))
-        yield items[order[start:end]]
-        start = end
-
-
-def _padded(ptr, cells, m):
-    """Slot indices (k, m) of the rings ``cells``, the last slot repeated as padding."""
-    cnt = np.diff(ptr)[cells]
-    return ptr[cells][:, None] + np.minimum(np.arange(m), cnt[:, None] - 1)
-
 
 # ----------------------------------------------------------------------------- report
 
@@ -256,13 +115,13 @@ def check_and_repair(polygons, source="<mesh>", tol=SNAP_TOL, gap=GAP_TOL, small
     cid = np.arange(n)  # original index of each ring still in play
 
     # coordinates: finite, and at least three vertices
-    bad = np.bincount(_cell_of(ptr), ~np.all(np.isfinite(xy), axis=1), minlength=n) > 0
+    bad = np.bincount(cell_of(ptr), ~np.all(np.isfinite(xy), axis=1), minlength=n) > 0
     for c in np.nonzero(bad)[0]:
         rep.refuse("cells with non-finite coordinates", c, f"{rep.cell(c)} has a non-finite vertex coordinate")
     few = (counts < 3) & ~bad
     for c in np.nonzero(few)[0]:
         rep.refuse("degenerate cells", c, f"{rep.cell(c)} is degenerate (fewer than 3 vertices)")
-    ptr, vid = _keep_cells(ptr, np.arange(len(xy)), ~(bad | few))
+    ptr, vid = keep_cells(ptr, np.arange(len(xy)), ~(bad | few))
     cid = cid[~(bad | few)]
     xy = xy[vid]
     vid = np.arange(len(xy))
@@ -273,7 +132,7 @@ def check_and_repair(polygons, source="<mesh>", tol=SNAP_TOL, gap=GAP_TOL, small
     lo_all = xy.min(axis=0)
     rep.origin = lo_all
     extent = float((xy.max(axis=0) - lo_all).max())
-    med = float(np.median(np.abs(_areas(ptr, vid, xy - lo_all))))
+    med = float(np.median(np.abs(ring_areas(ptr, vid, xy - lo_all))))
     h = math.sqrt(med) if med > 0 else (extent / math.sqrt(len(cid)) or 1.0)
     snap = tol * h
     noise = min(1e-9 * (extent or h), 0.1 * snap)
@@ -284,53 +143,29 @@ def check_and_repair(polygons, source="<mesh>", tol=SNAP_TOL, gap=GAP_TOL, small
     from scipy.spatial import cKDTree
     twins = cKDTree(pts - lo_all).query_pairs(noise, output_type="ndarray")
     if len(twins):
-        vid = _components(len(pts), twins)[vid]
+        vid = components(len(pts), twins)[vid]
     npt = len(pts)
     local = pts - lo_all  # the geometric tests work near the origin
 
     # repeated consecutive vertices
-    dup = vid == vid[_next(ptr)]
+    dup = vid == vid[next_slot(ptr)]
     if dup.any():
-        ncell = len(_unique(_cell_of(ptr)[dup]))
+        ncell = len(unique_sorted(cell_of(ptr)[dup]))
         rep.warn(f"removed {int(dup.sum())} repeated consecutive vertices in {ncell} cells")
-        ptr, vid = _keep_slots(ptr, vid, ~dup)
-
-    # snap: points of different cells (on edges that no other cell shares) closer than tol h
-    free = _unshared(ptr, vid, npt)
-    cand = _unique(np.concatenate([vid[free], vid[_next(ptr)][free]]))
-    if len(cand) > 1:
-        near = cKDTree(local[cand]).query_pairs(snap, output_type="ndarray")
-        if len(near):
-            near = cand[near]
-            near = near[~_share_a_ring(ptr, vid, near, npt)]
-        if len(near):
-            lab = _components(npt, near)
-            moved = np.nonzero(lab != np.arange(npt))[0]
-            groups = _unique(lab[moved])
-            members = np.concatenate([groups, moved])
-            keys = lab[members]
-            mean = np.stack([np.bincount(keys, local[members, k], minlength=npt) for k in (0, 1)], axis=1)
-            num = np.bincount(keys, minlength=npt)
-            shift = float(np.max(np.hypot(*(local[members] - mean[keys] / num[keys][:, None]).T)))
-            local[groups] = mean[groups] / num[groups][:, None]
-            pts[groups] = local[groups] + lo_all
-            vid = lab[vid]
-            rep.warn(f"snapped {len(members)} points of neighbouring cells, up to {shift:.3g} apart (snap "
-                     f"tolerance {tol:g} of the block size {h:.3g}), into {len(groups)} shared points")
-            dup = vid == vid[_next(ptr)]
-            ptr, vid = _keep_slots(ptr, vid, ~dup)
+        ptr, vid = keep_slots(ptr, vid, ~dup)
+    ptr, vid = snap_points(ptr, vid, pts, local, npt, snap, tol, h, rep)
 
     few = np.diff(ptr) < 3
     for c in np.nonzero(few)[0]:
         rep.refuse("degenerate cells", cid[c], f"{rep.cell(cid[c])} is degenerate (fewer than 3 distinct vertices)")
-    ptr, vid = _keep_cells(ptr, vid, ~few)
+    ptr, vid = keep_cells(ptr, vid, ~few)
     cid = cid[~few]
 
     # orientation
-    area = _areas(ptr, vid, local)
+    area = ring_areas(ptr, vid, local)
     cw = area < 0
     if cw.any():
-        cell = _cell_of(ptr)
+        cell = cell_of(ptr)
         slot = np.arange(len(vid))
         flip = cw[cell]
         slot[flip] = (ptr[:-1] + ptr[1:] - 1)[cell[flip]] - slot[flip]
@@ -338,11 +173,11 @@ def check_and_repair(polygons, source="<mesh>", tol=SNAP_TOL, gap=GAP_TOL, small
         rep.warn(f"{int(cw.sum())} of {n} cells were clockwise; their vertices were reordered "
                  "counter-clockwise")
 
-    ptr, vid = _split_at_hanging_nodes(ptr, vid, pts, local, npt, snap, tol, rep)
-    ptr, vid = _drop_collinear(ptr, vid, local, npt, snap, rep)
+    ptr, vid = split_at_hanging_nodes(ptr, vid, pts, local, npt, snap, tol, rep)
+    ptr, vid = drop_collinear(ptr, vid, local, npt, snap, rep)
 
     keep = _classify(ptr, vid, local, cid, snap, h, rep)
-    ptr, vid = _keep_cells(ptr, vid, keep)
+    ptr, vid = keep_cells(ptr, vid, keep)
     cid = cid[keep]
 
     _overlaps(ptr, vid, local, cid, npt, snap, h, rep)
@@ -354,107 +189,13 @@ def check_and_repair(polygons, source="<mesh>", tol=SNAP_TOL, gap=GAP_TOL, small
     xy = pts[vid]
     return [xy[a:b] for a, b in itertools.pairwise(ptr)], rep.warnings
 
-
-def _share_a_ring(ptr, vid, pairs, npt):
-    """For point pairs (k, 2): True where both points are vertices of one ring."""
-    cell = _cell_of(ptr)
-    order = np.argsort(vid, kind="stable")
-    sv, sc = vid[order], cell[order]
-    start = np.searchsorted(sv, np.arange(npt))
-    deg = np.bincount(vid, minlength=npt)
-    keys = []
-    for side in (0, 1):
-        p = pairs[:, side]
-        k = np.repeat(np.arange(len(pairs)), deg[p])
-        at = np.repeat(start[p], deg[p]) + np.arange(deg[p].sum()) - np.repeat(np.cumsum(deg[p]) - deg[p], deg[p])
-        keys.append(_unique(k * (len(ptr) - 1) + sc[at]))
-    both = np.concatenate(keys)
-    u, cnt = np.unique(both, return_counts=True)
-    shared = np.zeros(len(pairs), dtype=bool)
-    shared[u[cnt > 1] // (len(ptr) - 1)] = True
-    return shared
-
-
-def _split_at_hanging_nodes(ptr, vid, pts, local, npt, snap, tol, rep):
-    """Insert a neighbour's corner into an edge it lies on (within snap), moving it onto it."""
-    free = np.nonzero(_unshared(ptr, vid, npt))[0]
-    if len(free) == 0:
-        return ptr, vid
-    nxt = _next(ptr)
-    a, b = vid[free], vid[nxt[free]]
-    cand = _unique(np.concatenate([a, b]))
-    pa, pb = local[a], local[b]
-    length = np.hypot(*(pb - pa).T)
-    from scipy.spatial import cKDTree
-    hits = cKDTree(local[cand]).query_ball_point(0.5 * (pa + pb), 0.5 * length + snap)
-    nhit = np.array([len(x) for x in hits], dtype=np.int64)
-    if nhit.sum() == 0:
-        return ptr, vid
-    e = np.repeat(np.arange(len(free)), nhit)
-    v = cand[np.concatenate([np.asarray(x, dtype=np.int64) for x in hits if len(x)])]
-    u = (pb - pa)[e] / length[e, None]
-    w = local[v] - pa[e]
-    t = np.einsum("ij,ij->i", w, u)
-    d = np.abs(u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0])
-    cell = _cell_of(ptr)[free[e]]
-    members = _members(ptr, vid, npt)
-    key = cell * npt + v
-    own = members[np.minimum(np.searchsorted(members, key), len(members) - 1)] == key
-    ok = (v != a[e]) & (v != b[e]) & ~own & (d <= snap) & (t > snap) & (t < length[e] - snap)
-    if not ok.any():
-        return ptr, vid
-    e, v, t, d = e[ok], v[ok], t[ok], d[ok]
-    # move each such corner onto the (nearest) edge it lies on
-    order = np.lexsort((d, v))
-    first = order[np.r_[True, v[order][1:] != v[order][:-1]]]
-    local[v[first]] = pa[e[first]] + t[first, None] * (pb - pa)[e[first]] / length[e[first], None]
-    pts[v[first]] = local[v[first]] + rep.origin
-    order = np.lexsort((t, free[e]))
-    counts = np.diff(ptr) + np.bincount(_cell_of(ptr)[free[e]], minlength=len(ptr) - 1)
-    vid = np.insert(vid, free[e][order] + 1, v[order])
-    ptr = np.zeros_like(ptr)
-    np.cumsum(counts, out=ptr[1:])
-    rep.warn(f"inserted {len(e)} hanging nodes (a neighbour's corner on the middle of a cell's edge, up to "
-             f"{float(d.max()):.3g} off it; snap tolerance {tol:g} of the block size) so that the cells share those "
-             "edges")
-    return ptr, vid
-
-
-def _drop_collinear(ptr, vid, local, npt, snap, rep):
-    """Drop vertices within snap of the straight line between their neighbours that no other
-    cell uses (a vertex that another cell uses is where a shared edge ends: kept)."""
-    cells_per_point = np.bincount(_members(ptr, vid, npt) % npt, minlength=npt)
-    removed, touched = 0, set()
-    for _ in range(64):
-        prv, nxt = _prev(ptr), _next(ptr)
-        a, b, c = local[vid[prv]], local[vid], local[vid[nxt]]
-        chord = c - a
-        l2 = np.einsum("ij,ij->i", chord, chord)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            t = np.einsum("ij,ij->i", b - a, chord) / l2
-            dist = np.abs(chord[:, 0] * (b - a)[:, 1] - chord[:, 1] * (b - a)[:, 0]) / np.sqrt(l2)
-        cell = _cell_of(ptr)
-        flag = ((cells_per_point[vid] == 1) & (l2 > 0) & (t > 0) & (t < 1) & (dist <= snap)
-                & (np.diff(ptr)[cell] > 3))
-        flag &= ~flag[prv]  # never two neighbours at once
-        if not flag.any():
-            break
-        removed += int(flag.sum())
-        touched.update(cell[flag].tolist())
-        ptr, vid = _keep_slots(ptr, vid, ~flag)
-    if removed:
-        rep.warn(f"removed {removed} collinear vertices (on the straight line between their neighbours) in "
-                 f"{len(touched)} cells")
-    return ptr, vid
-
-
 def _crossings(ptr, vid, local, cells, snap):
     """For rings ``cells``: {cell: (edge k, edge l, point, strict)} of the first pair of
     non-adjacent edges that cross (strict: each passes the other by more than snap) or touch."""
     out = {}
     m = int(np.diff(ptr)[cells].max())
-    idx = _padded(ptr, cells, m)
-    nxt = _next(ptr)
+    idx = padded(ptr, cells, m)
+    nxt = next_slot(ptr)
     p, q = local[vid[idx]], local[vid[nxt[idx]]]  # (k, m, 2) edge ends
     cnt = np.diff(ptr)[cells]
     k, l = np.triu_indices(m, 2)
@@ -482,7 +223,7 @@ def _crossings(ptr, vid, local, cells, snap):
 
 def _classify(ptr, vid, local, cid, snap, h, rep):
     """Refuse degenerate, self-intersecting, non-convex and too-many-vertex cells."""
-    prv, nxt = _prev(ptr), _next(ptr)
+    prv, nxt = prev_slot(ptr), next_slot(ptr)
     a, b, c = local[vid[prv]], local[vid], local[vid[nxt]]
     e1, e2 = b - a, c - b
     cross = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
@@ -493,12 +234,12 @@ def _classify(ptr, vid, local, cid, snap, h, rep):
     fold = (dot < 0) & (np.abs(cross) <= snap * np.maximum(l1, l2)) & (np.minimum(l1, l2) > snap)
     depth = np.where(fold, 0.0, -cross / np.maximum(chord, 1e-300))
     reflex = ~fold & (depth > snap)
-    cell = _cell_of(ptr)
+    cell = cell_of(ptr)
     n = len(ptr) - 1
     turning = np.bincount(cell, np.arctan2(cross, dot), minlength=n)
-    area = _areas(ptr, vid, local)
+    area = ring_areas(ptr, vid, local)
     counts = np.diff(ptr)
-    repeated = np.bincount(_members(ptr, vid, len(local)) // len(local), minlength=n) < counts
+    repeated = np.bincount(ring_members(ptr, vid, len(local)) // len(local), minlength=n) < counts
     has_fold = np.bincount(cell, fold, minlength=n) > 0
     has_reflex = np.bincount(cell, reflex, minlength=n) > 0
     winding = np.abs(turning - 2 * np.pi) > 1e-6
@@ -506,7 +247,7 @@ def _classify(ptr, vid, local, cid, snap, h, rep):
     tiny = 2.0 * area <= snap * perim  # no area, or thinner than snap
     suspect = np.nonzero(tiny | has_fold | has_reflex | winding | repeated)[0]
     crossing = {}
-    for chunk in _chunks(suspect, counts[suspect], lambda m: m * m):
+    for chunk in chunks(suspect, counts[suspect], lambda m: m * m):
         crossing.update(_crossings(ptr, vid, local, chunk, snap))
     keep = np.ones(n, dtype=bool)
     keep[suspect] = False
@@ -550,16 +291,16 @@ def _opposite_neighbours(ptr, vid, npt):
     """Keys i * n + j (i < j, sorted) of the rings that share an edge run in opposite
     directions: two convex cells on the two sides of their common edge cannot overlap."""
     n = len(ptr) - 1
-    nxt = vid[_next(ptr)]
+    nxt = vid[next_slot(ptr)]
     fwd = vid * npt + nxt
     order = np.argsort(fwd, kind="stable")
     sf = fwd[order]
     rev = nxt * npt + vid
     at = np.minimum(np.searchsorted(sf, rev), len(sf) - 1)
     hit = sf[at] == rev
-    cell = _cell_of(ptr)
+    cell = cell_of(ptr)
     i, j = cell[hit], cell[order[at[hit]]]
-    return _unique(np.minimum(i, j) * n + np.maximum(i, j))
+    return unique_sorted(np.minimum(i, j) * n + np.maximum(i, j))
 
 
 def _overlaps(ptr, vid, local, cid, npt, snap, h, rep):
@@ -571,7 +312,7 @@ def _overlaps(ptr, vid, local, cid, npt, snap, h, rep):
     p = local[vid]
     lo = np.stack([np.minimum.reduceat(p[:, k], ptr[:-1]) for k in (0, 1)], axis=1) + snap
     hi = np.stack([np.maximum.reduceat(p[:, k], ptr[:-1]) for k in (0, 1)], axis=1) - snap
-    pairs = _box_pairs(lo, hi)
+    pairs = box_pairs(lo, hi)
     if len(pairs):
         plain = _opposite_neighbours(ptr, vid, npt)
         key = pairs[:, 0] * n + pairs[:, 1]
@@ -579,17 +320,17 @@ def _overlaps(ptr, vid, local, cid, npt, snap, h, rep):
         pairs = pairs[~((plain[at] == key) if len(plain) else np.zeros(len(key), dtype=bool))]
     if len(pairs) == 0:
         return
-    e = p[_next(ptr)] - p
+    e = p[next_slot(ptr)] - p
     nrm = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.hypot(*e.T)[:, None]  # outward (CCW)
     off = np.einsum("ij,ij->i", nrm, p)
     counts = np.diff(ptr)
     size = np.maximum(counts[pairs[:, 0]], counts[pairs[:, 1]])
     depth = np.empty(len(pairs))
-    for chunk in _chunks(np.arange(len(pairs)), size, lambda m: 2 * m * m):
+    for chunk in chunks(np.arange(len(pairs)), size, lambda m: 2 * m * m):
         m = int(size[chunk].max())
         seps = []
         for a, b in ((0, 1), (1, 0)):
-            ia, ib = _padded(ptr, pairs[chunk, a], m), _padded(ptr, pairs[chunk, b], m)
+            ia, ib = padded(ptr, pairs[chunk, a], m), padded(ptr, pairs[chunk, b], m)
             s = np.einsum("pkd,pld->pkl", nrm[ia], p[ib]) - off[ia][:, :, None]
             seps.append(s.min(axis=2).max(axis=1))
         depth[chunk] = -np.maximum(seps[0], seps[1])
@@ -602,14 +343,14 @@ def _overlaps(ptr, vid, local, cid, npt, snap, h, rep):
 def _gaps(ptr, vid, local, cid, npt, snap, tol, gap, rep):
     """Refuse facing edges of two cells that nearly coincide (gap between snap and gap * h)
     but share no points: a mesh whose neighbours were meant to touch."""
-    free = np.nonzero(_unshared(ptr, vid, npt))[0]
+    free = np.nonzero(unshared(ptr, vid, npt))[0]
     if len(free) < 2:
         return
-    cell = _cell_of(ptr)[free]
-    size = np.sqrt(np.maximum(_areas(ptr, vid, local), 0.0))[cell]
-    pa, pb = local[vid[free]], local[vid[_next(ptr)[free]]]
+    cell = cell_of(ptr)[free]
+    size = np.sqrt(np.maximum(ring_areas(ptr, vid, local), 0.0))[cell]
+    pa, pb = local[vid[free]], local[vid[next_slot(ptr)[free]]]
     reach = (gap * size)[:, None]
-    pairs = _box_pairs(np.minimum(pa, pb) - reach, np.maximum(pa, pb) + reach)
+    pairs = box_pairs(np.minimum(pa, pb) - reach, np.maximum(pa, pb) + reach)
     pairs = pairs[cell[pairs[:, 0]] != cell[pairs[:, 1]]]
     if len(pairs) == 0:
         return
@@ -654,9 +395,9 @@ def _small_cells(ptr, vid, local, cid, small, rep):
     """
     if len(cid) == 0:
         return
-    area = _areas(ptr, vid, local)
-    e = local[vid[_next(ptr)]] - local[vid]
-    perim = np.bincount(_cell_of(ptr), np.hypot(*e.T), minlength=len(area))
+    area = ring_areas(ptr, vid, local)
+    e = local[vid[next_slot(ptr)]] - local[vid]
+    perim = np.bincount(cell_of(ptr), np.hypot(*e.T), minlength=len(area))
     r = 2.0 * area / perim
     shrink = np.median(r) / r
     ratio = area / np.median(area)

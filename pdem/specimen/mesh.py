@@ -19,7 +19,8 @@ import numpy as np
 
 from ..errors import InputError
 from .assembly import Assembly
-from .check import MeshWarning, check_and_repair, unique_rows
+from .check import MeshWarning, check_and_repair
+from .rings import unique_rows
 
 CELL_TYPES = ("triangle", "quad", "polygon")
 CORNERS = {"triangle": 3, "quad": 4}  # triangle6, quad9, ...: the corner nodes come first
