@@ -1,11 +1,14 @@
 """Job files: schema validation, error reporting, overrides and the effective-config round trip."""
 
 import dataclasses
+import os
+import subprocess
+import sys
 import tomllib
 
 import pytest
 
-from pdem.config import SCHEMA, build_job, default_job, dump_toml, load_job, parse_override
+from pdem.config import SCHEMA, build_job, default_job, dump_toml, load_job, parse_override, schema_markdown
 from pdem.errors import InputError
 
 SRC = "jobs/beam.toml"
@@ -205,3 +208,21 @@ def test_dump_toml_round_trips_the_effective_config():
 def test_dump_toml_of_defaults_parses_to_defaults():
     job = default_job()
     assert build_job(tomllib.loads(dump_toml(job.as_dict()))).as_dict() == job.as_dict()
+
+
+# ----------------------------------------------------------------------------- docs/jobs.md
+
+def test_jobs_md_reference_is_what_the_schema_generates():
+    """docs/jobs.md ends with the output of `python -m pdem.config --markdown` (after its marker)."""
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    marker = "<!-- everything below is the output of `python -m pdem.config --markdown` (tests/unit/test_config.py) -->\n"
+    with open(os.path.join(root, "docs", "jobs.md")) as fh:
+        text = fh.read()
+    assert text.count(marker) == 1
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")])))
+    out = subprocess.run([sys.executable, "-m", "pdem.config", "--markdown"], cwd=root, env=env,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout == schema_markdown() + "\n"
+    assert text.split(marker, 1)[1] == out.stdout, (
+        "docs/jobs.md is out of date: replace what follows its marker with `python -m pdem.config --markdown`")
