@@ -33,9 +33,9 @@ from .kernels.contacts import bind_contact_forces, bind_crack_contacts, compute_
 from .kernels.geometry import MAXV
 from .kernels.motion import advance_blocks, bind_advance_blocks
 from .kernels.springs import bind_interface_forces, compute_interface_forces
-from .model import build_model
 from .parallel import comm as mpi
 from .state import EVENT_KEYS, EVENT_TYPES, blocks_from_records, ifaces_from_records  # noqa: F401 (EVENT_TYPES)
+from .validate import build_checked_model
 
 __all__ = ["Simulation", "HISTORY_FIELDS", "EVENT_KEYS", "EVENT_TYPES"]
 
@@ -53,7 +53,7 @@ class Simulation:
         self.progress = progress
         self.timers = defaultdict(float)
         t0 = time.perf_counter()
-        self.model = model if model is not None else build_model(job, assembly)
+        self.model = model if model is not None else build_checked_model(job, assembly)
         m = self.model
         self.nsp = job.material.springs_per_interface
         self.step_count = 0

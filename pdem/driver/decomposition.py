@@ -14,7 +14,7 @@ import numpy as np
 from ..errors import InputError, SimulationError
 from ..model import interface_adjacency
 from ..parallel import comm as mpi
-from ..parallel.strips import Strips, balanced_cuts, choose_axis
+from ..parallel.strips import Strips, balanced_cuts, plan_strips
 from ..state import BOTTOM, IFACE_ARRAYS, TOP, blocks_from_records, ifaces_from_records, take_blocks, take_ifaces
 
 
@@ -23,14 +23,10 @@ def decompose(sim):
     localise. Sets ``sim.strips``."""
     m, job = sim.model, sim.job
     b, f = m.blocks, m.ifaces
-    par = job.parallel
-    axis = choose_axis(m.width, m.height, par.axis)
-    halo = 2.0 * float(b.radius.max()) + sim.skin
-    deg = np.bincount(f.ia, minlength=b.n) + np.bincount(f.ib[f.ib >= 0], minlength=b.n)
-    cuts = balanced_cuts(b.position[:, axis], 1.0 + 0.5 * deg, sim.size)
-    sim.strips = Strips(sim.comm, axis, cuts, halo)
-    c = b.position[:, axis]
-    sim.strips.check_widths(job.source, float(c.min()), float(c.max()))
+    plan = plan_strips(m, job, sim.size)
+    axis = plan.axis
+    sim.strips = Strips(sim.comm, axis, plan.cuts, plan.halo)
+    sim.strips.check_widths(job.source, float(plan.coord.min()), float(plan.coord.max()))
     if sim.size > 1:
         owner = sim.strips.owner_of(b.position[:, axis])
         mine = np.nonzero(owner == sim.rank)[0]
