@@ -1,0 +1,72 @@
+"""Time per step of this checkout against another one, in one paired run.
+
+    python -m scaling.compare --base ../pdem-old [--rounds 3] [--blocks 100000] [--steps 200]
+
+Runs `scaling.bench` alternately in the other checkout (``--base``, with its own
+``PYTHONPATH``) and in this one, ``--rounds`` times each, in alternating order, so that
+the machine's drift falls on both alike. Reports, for the bonded specimen of --blocks
+blocks and for the paper job (to complete failure), the median time per step of each
+checkout and their ratio (this / base). Results go to scaling/results/compare.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def bench(tree: str, blocks: int, steps: int, repeats: int) -> dict:
+    """One `scaling.bench` run in ``tree``: (bonded s/step, paper s/step)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = os.path.join(tmp, "bench.json")
+        env = dict(os.environ, PYTHONPATH=tree)
+        subprocess.run([sys.executable, "-m", "scaling.bench", "--blocks", str(blocks), "--steps", str(steps),
+                        "--repeats", str(repeats), "--paper-repeats", "1", "--out", out],
+                       cwd=tree, env=env, check=True, stdout=subprocess.DEVNULL)
+        with open(out) as fh:
+            r = json.load(fh)
+    return {"bonded_s_per_step": blocks / r["bonded"]["block_steps_per_s_median"],
+            "paper_s_per_step": r["paper"]["run_wall_s_median"] / r["paper"]["steps"],
+            "paper_steps": r["paper"]["steps"]}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--base", required=True, help="the other checkout (its root folder)")
+    p.add_argument("--rounds", type=int, default=3)
+    p.add_argument("--blocks", type=int, default=100000)
+    p.add_argument("--steps", type=int, default=200)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--out", default=os.path.join(ROOT, "scaling", "results", "compare.json"))
+    a = p.parse_args(argv)
+    base = os.path.abspath(a.base)
+    runs = {"base": [], "this": []}
+    for r in range(a.rounds):
+        order = (("base", base), ("this", ROOT)) if r % 2 == 0 else (("this", ROOT), ("base", base))
+        for name, tree in order:
+            runs[name].append(bench(tree, a.blocks, a.steps, a.repeats))
+            x = runs[name][-1]
+            print(f"round {r + 1} {name}: bonded {x['bonded_s_per_step'] * 1e3:.2f} ms/step, "
+                  f"paper {x['paper_s_per_step'] * 1e6:.1f} us/step", flush=True)
+    res = {"date": time.strftime("%Y-%m-%d %H:%M:%S"), "base": base, "blocks": a.blocks, "rounds": a.rounds,
+           "runs": runs}
+    for key in ("bonded_s_per_step", "paper_s_per_step"):
+        med = {name: statistics.median(x[key] for x in runs[name]) for name in runs}
+        res[key] = {**med, "ratio": med["this"] / med["base"]}
+        print(f"{key}: base {med['base']:.4g}, this {med['this']:.4g}, this/base {med['this'] / med['base']:.3f}")
+    os.makedirs(os.path.dirname(a.out), exist_ok=True)
+    with open(a.out, "w") as fh:
+        json.dump(res, fh, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
