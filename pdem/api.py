@@ -91,7 +91,7 @@ def _summary(sim, writer, error=None) -> dict:
     phases = ("setup", "ghosts", "interfaces", "contacts", "detection", "migration", "integration", "output")
     mine = {k: float(sim.timers.get(k, 0.0)) for k in phases}
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-    top_iface = int(m.ifaces.gid.max()) if m.ifaces.n else -1
+    top_iface = int(m.ifaces.interface_id.max()) if m.ifaces.n else -1
     local = (b.n_owned, mine, local_bytes, rss, sim.strips.bytes_per_step, top_iface)
     per_rank = mpi.allgather(sim.comm, local)
     n = sim.n_global
@@ -170,7 +170,7 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
     # rank finds the same; a restart re-checks the strips on the restored positions). The
     # model checked is the model run.
     checked = check_model(job, ranks=1 if comm is None else comm.size, strips=ck is None)
-    need_bytes = BYTES_NEEDED_PER_BLOCK * len(checked.model.blocks.gid)
+    need_bytes = BYTES_NEEDED_PER_BLOCK * len(checked.model.blocks.block_id)
     previous = None
     if out_dir is not None:
         problem = None

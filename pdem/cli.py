@@ -200,7 +200,7 @@ def cmd_validate(args) -> int:
         raise InputError(errors)
     c = check_model(job, ranks=args.ranks or 1)
     m = c.model
-    print(f"{args.job}: ok: {len(m.blocks.gid)} blocks, {m.ifaces.n} interfaces, time step {c.dt:.3g} s "
+    print(f"{args.job}: ok: {len(m.blocks.block_id)} blocks, {m.ifaces.n} interfaces, time step {c.dt:.3g} s "
           f"(critical {m.dt_critical:.3g} s), damping {m.alpha:.3g} 1/s, strips along {c.axis} for up to "
           f"{c.usable_ranks} ranks")
     return 0

@@ -5,7 +5,8 @@ state, the kernels' arguments, checkpoint.h5 and, where it is written, results.h
 trailing shape, unit and meaning, and where results.h5 holds it (``static``: once, under
 /blocks or /interfaces; ``frame``: in every frame). The arrays that migrate with a block,
 the checkpoint's datasets, the writer's dataset names and docs/output.md's field table
-come from here. Derived and scratch arrays (Verlet references, force slots, tallies) are
+come from here; so do the codes stored in some of them (interface modes, platens, block
+conditions, event kinds). Derived and scratch arrays (Verlet references, force slots, tallies) are
 not fields: they are rebuilt locally.
 
 This module imports nothing of pdem, so every layer may use it.
@@ -117,6 +118,11 @@ BLOCK_DTYPES = {f.name: f.dtype for f in BLOCK_FIELDS}
 IFACE_DTYPES = {f.name: f.dtype for f in INTERFACE_FIELDS}
 BLOCK_SHAPES = {f.name: f.shape for f in BLOCK_FIELDS}
 IFACE_SHAPES = {f.name: f.shape for f in INTERFACE_FIELDS}
+# what results.h5 holds of them: once (/blocks, /interfaces) and in every frame (/frames/<k>)
+BLOCK_STATIC = tuple(f for f in BLOCK_FIELDS if f.static)
+IFACE_STATIC = tuple(f for f in INTERFACE_FIELDS if f.static)
+BLOCK_FRAME = tuple(f for f in BLOCK_FIELDS if f.frame)
+IFACE_FRAME = tuple(f for f in INTERFACE_FIELDS if f.frame)
 
 
 def empty(fields, n: int = 0) -> dict:
@@ -124,11 +130,25 @@ def empty(fields, n: int = 0) -> dict:
     return {f.name: np.zeros((n,) + f.shape, dtype=f.dtype) for f in fields}
 
 
-def markdown_table(fields, group: str) -> str:
-    """The rows of docs/output.md's table for the ``group`` (blocks, interfaces, frames, events)."""
+# docs/output.md's tables of the results.h5 datasets: the rows between
+# ``<!-- fields:<section> -->`` and ``<!-- /fields -->`` are `markdown_table(section)`
+# (tests/unit/test_fields.py checks them)
+DOC_SECTIONS = {
+    "blocks": ("/blocks/", (("n", BLOCK_STATIC),)),
+    "interfaces": ("/interfaces/", (("k", IFACE_STATIC),)),
+    "frames": ("/frames/<k>/", (("n", BLOCK_FRAME), ("k", IFACE_FRAME))),
+    "events": ("/events/", (("e", EVENT_FIELDS),)),
+}
+
+
+def markdown_table(section: str) -> str:
+    """The rows of docs/output.md's table of the results.h5 datasets of ``section``
+    (blocks, interfaces, frames, events): path, shape and type, meaning [unit]."""
+    prefix, parts = DOC_SECTIONS[section]
     rows = []
-    for f in fields:
-        shape = "(n" + "".join(f", {d}" for d in f.shape) + ")"
-        unit = f" [{f.unit}]" if f.unit else ""
-        rows.append(f"| `/{group}/{f.h5_name}` | {shape} {np.dtype(f.dtype).name} | {f.meaning}{unit} |")
+    for n, fields in parts:
+        for f in fields:
+            shape = f"({n}" + "".join(f", {d}" for d in f.shape) + ("" if f.shape else ",") + ")"
+            unit = f" [{f.unit}]" if f.unit else ""
+            rows.append(f"| `{prefix}{f.h5_name}` | {shape} {np.dtype(f.dtype).name} | {f.meaning}{unit} |")
     return "\n".join(rows)

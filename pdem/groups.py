@@ -12,7 +12,7 @@ to ``near``) and gives them one condition:
 - ``force``: a constant external force, split over the blocks in proportion to their mass
   (``prescribed`` = EXTERNAL_FORCE; block i carries ``mass_i / group mass * force``).
 
-The per-block arrays (``group``, ``prescribed``, ``fixed``, ``origin``, ``w_external``) are
+The per-block arrays (``group``, ``prescribed``, ``fixed``, ``initial_position``, ``group_work``) are
 part of `state.BLOCK_ARRAYS`, so they migrate with the blocks and are checkpointed; the
 velocity and force of a group are kept once, in its `GroupInfo` (`tables` gives the
 integrator's per-group arrays). The reaction of a group (the force its support exerts on the specimen,

@@ -36,7 +36,7 @@ class Model:
     groups: tuple = ()  # GroupInfo of the job's [[groups]] (pdem/groups.py)
 
 
-def interface_adjacency(ia, ib, gid_a, gid_b, n_owned, n_global):
+def interface_adjacency(ia, ib, block_a, block_b, n_owned, n_global):
     """CSR (ptr, code) of every owned block's interfaces, sorted by partner gid; an entry's
     code is 2 k + side for interface k (side 0: the block is its A, 1: its B), int32.
 
@@ -46,7 +46,7 @@ def interface_adjacency(ia, ib, gid_a, gid_b, n_owned, n_global):
     blocks = np.concatenate([ia, ib])
     pairs = np.concatenate([k, k])
     sides = np.concatenate([np.zeros(len(k), np.int8), np.ones(len(k), np.int8)])
-    partner = np.concatenate([np.where(gid_b >= 0, gid_b, n_global - 1 - gid_b), gid_a])
+    partner = np.concatenate([np.where(block_b >= 0, block_b, n_global - 1 - block_b), block_a])
     keep = (blocks >= 0) & (blocks < n_owned)
     blocks, pairs, sides, partner = blocks[keep], pairs[keep], sides[keep], partner[keep]
     order = np.lexsort((partner, blocks))

@@ -18,17 +18,19 @@ import re
 import numpy as np
 
 from .errors import InputError
+from .fields import (CRACKED_SHEAR, CRACKED_TENSION, DAMAGED, EVENT_CRACK, EVENT_SHEAR, EVENT_SPRING, EVENT_TENSION,
+                     INTACT, MODE_NAMES)
 from .io.reader import Results
 from .specimen.polygons import rotate
 
 FIGURES = ("stress-strain", "post-peak", "cracks", "displacement", "events")
 FORMATS = ("png", "pdf", "svg")
 
-# interface modes in the frames (pdem/state.py: INTACT, DAMAGED, CRACKED_TENSION, CRACKED_SHEAR)
-MODE_STYLE = {  # mode: (label, colour)
-    1: ("partly failed", "#f2a93b"),
-    2: ("cracked in tension", "#d62728"),
-    3: ("cracked in shear", "#1f5fbf"),
+# interface modes in the frames (pdem/fields.py: interface_mode)
+MODE_STYLE = {  # interface_mode: (label, colour)
+    DAMAGED: (MODE_NAMES[DAMAGED], "#f2a93b"),
+    CRACKED_TENSION: (MODE_NAMES[CRACKED_TENSION], "#d62728"),
+    CRACKED_SHEAR: (MODE_NAMES[CRACKED_SHEAR], "#1f5fbf"),
 }
 BLOCK_FACE, BLOCK_EDGE = "#ececec", "#b4b4b4"
 
@@ -290,11 +292,12 @@ def figure_cracks(run, label, k):
     handles = []
     for m, (name, colour) in MODE_STYLE.items():
         sel = mode == m
-        lw = crack_lw * (0.7 if m == 1 else 1.0)
+        lw = crack_lw * (0.7 if m == DAMAGED else 1.0)
         ax.add_collection(LineCollection(seg[sel], colors=colour, linewidths=lw, capstyle="round",
                                          rasterized=big, zorder=2 + m))
         handles.append(Line2D([], [], color=colour, linewidth=2.0, label=f"{name} ({int(sel.sum())})"))
-    handles.append(Line2D([], [], color="none", label=f"intact ({int((mode == 0).sum())}, not drawn)"))
+    n_intact = int((mode == INTACT).sum())
+    handles.append(Line2D([], [], color="none", label=f"{MODE_NAMES[INTACT]} ({n_intact}, not drawn)"))
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False, fontsize=9,
               title="interfaces", title_fontsize=9, alignment="left", borderaxespad=0.0)
     return fig
@@ -348,12 +351,13 @@ def figure_events(run, label):
     width = _nice_width(hi - lo)
     edges = np.arange(lo, hi + width, width)
     kind, mode = ev.get("kind", np.zeros(0)), ev.get("mode", np.zeros(0))
-    crack_t = np.histogram(e_ev[(kind == 1) & (mode == 0)], edges)[0]
-    crack_s = np.histogram(e_ev[(kind == 1) & (mode == 1)], edges)[0]
-    springs = np.histogram(e_ev[kind == 0], edges)[0]
+    crack_t = np.histogram(e_ev[(kind == EVENT_CRACK) & (mode == EVENT_TENSION)], edges)[0]
+    crack_s = np.histogram(e_ev[(kind == EVENT_CRACK) & (mode == EVENT_SHEAR)], edges)[0]
+    springs = np.histogram(e_ev[kind == EVENT_SPRING], edges)[0]
     x, w = edges[:-1] * 1e3, width * 1e3
-    ax.bar(x, crack_t, width=w, align="edge", color=MODE_STYLE[2][1], label=f"cracks in tension ({crack_t.sum()})")
-    ax.bar(x, crack_s, width=w, align="edge", bottom=crack_t, color=MODE_STYLE[3][1],
+    ax.bar(x, crack_t, width=w, align="edge", color=MODE_STYLE[CRACKED_TENSION][1],
+           label=f"cracks in tension ({crack_t.sum()})")
+    ax.bar(x, crack_s, width=w, align="edge", bottom=crack_t, color=MODE_STYLE[CRACKED_SHEAR][1],
            label=f"cracks in shear ({crack_s.sum()})")
     ax.stairs(springs, edges * 1e3, color="#555555", linewidth=1.0, label=f"spring failures ({springs.sum()})")
     ax.set_xlabel("strain [10$^{-3}$]")

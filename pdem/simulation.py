@@ -68,7 +68,7 @@ class Simulation:
         self.rebalances = 0
         self.busy_at_balance = 0.0
         self.n_touch = 0
-        self.n_global = len(m.blocks.gid)
+        self.n_global = len(m.blocks.block_id)
         self.e0 = None
         self.rebuild_pending = False
         self.next_frame_strain = job.output.frame_strain
@@ -112,7 +112,7 @@ class Simulation:
             raise InputError(f"checkpoint: no {', '.join(missing)} (not a checkpoint of this pdem)")
         m = self.model
         m.blocks = blocks_from_records([dict(ck["blocks"])], [])
-        m.ifaces = ifaces_from_records([dict(ck["interfaces"])], m.blocks.gid)
+        m.ifaces = ifaces_from_records([dict(ck["interfaces"])], m.blocks.block_id)
         m.platens.level[:] = ck["platens"]["level"]
         m.platens.velocity[:] = ck["platens"]["velocity"]
         self.step_count, self.step_at_peak = int(a["step_count"]), int(a["step_at_peak"])
@@ -315,14 +315,15 @@ class Simulation:
                 idx = np.nonzero(~np.isfinite(b.position[:b.n_owned]).all(axis=1)
                                  | ~np.isfinite(b.angle[:b.n_owned]))[0]
                 msg = (f"step {self.step_count}: the state of block(s) "
-                       f"{', '.join(str(int(b.gid[i])) for i in idx[:10])} is no longer finite "
+                       f"{', '.join(str(int(b.block_id[i])) for i in idx[:10])} is no longer finite "
                        f"(time step {self.model.dt:.3g} s too large?)")
             elif ratio > limit and ratio == flags[1]:
                 if worst >= worst_p and worst_c >= 0:
-                    names = f"blocks {int(b.gid[c.ia[worst_c]])} and {int(b.gid[c.ib[worst_c]])}"
+                    names = f"blocks {int(b.block_id[c.ia[worst_c]])} and {int(b.block_id[c.ib[worst_c]])}"
                 elif worst >= worst_p:
                     k = -1 - worst_c
-                    names = f"blocks {int(f.gid_a[k])} and {int(f.gid_b[k])} (cracked interface {int(f.gid[k])})"
+                    names = (f"blocks {int(f.block_a[k])} and {int(f.block_b[k])} "
+                             f"(cracked interface {int(f.interface_id[k])})")
                 else:
                     names = "a block and a platen"
                 msg = (f"step {self.step_count}: {names} overlap by {ratio:.0%} of a block's area (limit "

@@ -1,13 +1,16 @@
-"""Simulation state as struct-of-arrays: blocks, interfaces, contacts, platens; the crack
-event schema.
+"""Simulation state as struct-of-arrays: blocks, interfaces, contacts, platens, and the
+records that move them between ranks and into checkpoints. The persistent fields, their
+dtypes and the codes stored in them are those of the table in pdem/fields.py (re-exported
+here).
 
 Blocks are stored owned-first with ghosts appended (``n_owned``, ``n_ghost``); a single-rank
-run has no ghosts. ``gid`` is the block's global id (its cell index in the assembly), fixed
-for the whole run; pairs are keyed by global ids and always oriented lower gid first.
+run has no ghosts. ``block_id`` is the block's global id (gid, its cell index in the
+assembly), fixed for the whole run; pairs are keyed by global ids and always oriented
+lower gid first.
 Shapes are vertex offsets from the centroid in the block frame (angle 0), in CSR form.
 
 Interfaces join block A (``ia``) to block B (``ib``), or to platen k when ``ib = -1 - k``
-(local indices, int32; the global ids ``gid_a``, ``gid_b`` are int64).
+(local indices, int32; the global ids ``block_a``, ``block_b`` are int64).
 Their geometry is stored in the bodies' frames at angle 0: the spring rectangle's centre
 relative to each centroid (``rho_a``, ``rho_b``) and the shear direction ``tangent``; the
 normal is (-t_y, t_x), from A to B. ``failed`` is a bit mask of the failed springs.
@@ -23,22 +26,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
+from .fields import BLOCK_ARRAYS, BLOCK_DTYPES, BLOCK_FIELDS, INTERFACE_FIELDS, empty
+# re-exported: the modules that import the codes and the schema from the state
+from .fields import (BOTTOM, CRACKED, CRACKED_SHEAR, CRACKED_TENSION, DAMAGED, EVENT_KEYS,  # noqa: F401
+                     EVENT_TYPES, EXTERNAL_FORCE, IFACE_ARRAYS, INTACT, PRESCRIBED_X, PRESCRIBED_Y, TOP)
 from .specimen.interfaces import block_pair_geometry, platen_geometry
 from .specimen.tessellation import contact_shapes
 
-# interface states (field `mode`, also written to frames)
-INTACT, DAMAGED, CRACKED_TENSION, CRACKED_SHEAR = 0, 1, 2, 3
-# platen indices
-BOTTOM, TOP = 0, 1
-# block conditions (bits of field `prescribed`, 0 for a free block); fixed blocks have
-# `fixed` = 1 (bits: 1 x velocity held, 2 y velocity held, both also hold the rotation;
-# 4 external force)
-PRESCRIBED_X, PRESCRIBED_Y, EXTERNAL_FORCE = 1, 2, 4
-
-
 @dataclass
 class Blocks:
-    gid: np.ndarray  # (n,) int64
+    block_id: np.ndarray  # (n,) int64 global id
     position: np.ndarray  # (n, 2) [m], centroid
     angle: np.ndarray  # (n,) [rad]
     rot: np.ndarray  # (n, 2) (cos, sin) of angle, as computed by the integrator
@@ -51,17 +48,17 @@ class Blocks:
     fixed: np.ndarray  # (n,) int8
     shape_ptr: np.ndarray  # (n+1,) int64
     shape_xy: np.ndarray  # (m, 2) [m]
-    e_damping: np.ndarray  # (n,) [J] energy lost to damping so far
-    w_gravity: np.ndarray  # (n,) [J] work of gravity so far
-    w_contact: np.ndarray  # (n,) [J] work of contact forces on the block so far
+    damping_energy: np.ndarray  # (n,) [J] energy lost to damping so far
+    gravity_work: np.ndarray  # (n,) [J] work of gravity so far
+    contact_work: np.ndarray  # (n,) [J] work of contact forces on the block so far
     platen_work: np.ndarray  # (n,) [J] work of the platens on the block so far (its contacts, or its bond)
-    amax_p: np.ndarray  # (n, 2) [m^2] A_max of the contact with the bottom / top platen
-    fnmax_p: np.ndarray  # (n, 2) [N] Fn_max of that contact
+    platen_amax: np.ndarray  # (n, 2) [m^2] A_max of the contact with the bottom / top platen
+    platen_fnmax: np.ndarray  # (n, 2) [N] Fn_max of that contact
     group: np.ndarray  # (n,) int32 index of the block's [[groups]] table, -1 for none
     prescribed: np.ndarray  # (n,) int8 bits: PRESCRIBED_X, PRESCRIBED_Y (moved kinematically), EXTERNAL_FORCE
     # (the prescribed velocity and force are the group's, pdem/groups.py: GroupInfo)
-    origin: np.ndarray  # (n, 2) [m] initial centroid (group displacements)
-    w_external: np.ndarray  # (n,) [J] work of the group condition on the block so far
+    initial_position: np.ndarray  # (n, 2) [m] initial centroid (group displacements)
+    group_work: np.ndarray  # (n,) [J] work of the group condition on the block so far
     n_owned: int
     n_ghost: int = 0
 
@@ -72,11 +69,11 @@ class Blocks:
 
 @dataclass
 class Interfaces:
-    gid: np.ndarray  # (k,) int64
+    interface_id: np.ndarray  # (k,) int64 global id
     ia: np.ndarray  # (k,) int32 local index of block A
     ib: np.ndarray  # (k,) int32 local index of block B, or -1 - platen
-    gid_a: np.ndarray
-    gid_b: np.ndarray  # -1 - platen for platen bonds
+    block_a: np.ndarray  # (k,) int64 global id of block A
+    block_b: np.ndarray  # (k,) int64 global id of block B, -1 - platen for platen bonds
     rho_a: np.ndarray  # (k, 2) [m]
     rho_b: np.ndarray  # (k, 2) [m]
     tangent: np.ndarray  # (k, 2)
@@ -86,7 +83,7 @@ class Interfaces:
     ks: np.ndarray  # (k,) [N/m] per spring
     breakable: np.ndarray  # (k,) int8
     failed: np.ndarray  # (k,) int32 bit mask of failed springs
-    mode: np.ndarray  # (k,) int8: INTACT, DAMAGED, CRACKED_TENSION, CRACKED_SHEAR
+    interface_mode: np.ndarray  # (k,) int8: INTACT, DAMAGED, CRACKED_TENSION, CRACKED_SHEAR
     fres: np.ndarray  # (k,) [N] compressive force carried over to the contact at cracking
     fres_pending: np.ndarray  # (k,) int8: 1 until the first contact evaluation after cracking
     contact_amax: np.ndarray  # (k,) [m^2] A_max of the contact of a cracked interface
@@ -95,7 +92,7 @@ class Interfaces:
 
     @property
     def n(self) -> int:
-        return len(self.gid)
+        return len(self.interface_id)
 
 
 @dataclass
@@ -105,7 +102,7 @@ class Contacts:
 
     ia: np.ndarray  # (m,) int32 local index of block A (the lower gid)
     ib: np.ndarray  # (m,) int32 local index of block B
-    key: np.ndarray  # (m,) int64 gid_a * n_global + gid_b, the pair's identity
+    key: np.ndarray  # (m,) int64 block_a * n_global + block_b, the pair's identity
     amax: np.ndarray  # (m,) [m^2] A_max of the contact (history)
     fnmax: np.ndarray  # (m,) [N] Fn_max of the contact (history)
     gap: np.ndarray  # (m,) [m] separation bound at the rebuild
@@ -149,14 +146,14 @@ def build_blocks(asm, job) -> Blocks:
     radius = np.zeros(n)
     np.maximum.at(radius, owner, np.hypot(shape_xy[:, 0], shape_xy[:, 1]))
     return Blocks(
-        gid=np.arange(n, dtype=np.int64), position=asm.centroid.copy(), angle=np.zeros(n),
+        block_id=np.arange(n, dtype=np.int64), position=asm.centroid.copy(), angle=np.zeros(n),
         rot=np.column_stack([np.ones(n), np.zeros(n)]),
         velocity=np.zeros((n, 2)), angular_velocity=np.zeros(n),
         mass=rho * t * asm.area, inertia=rho * t * asm.polar_moment, radius=radius, area=asm.area.copy(),
         fixed=asm.fixed.astype(np.int8).copy(), shape_ptr=shape_ptr, shape_xy=shape_xy,
-        e_damping=np.zeros(n), w_gravity=np.zeros(n), w_contact=np.zeros(n), platen_work=np.zeros(n),
-        amax_p=np.zeros((n, 2)), fnmax_p=np.zeros((n, 2)), group=-np.ones(n, dtype=np.int32),
-        prescribed=np.zeros(n, dtype=np.int8), origin=asm.centroid.copy(), w_external=np.zeros(n), n_owned=n)
+        damping_energy=np.zeros(n), gravity_work=np.zeros(n), contact_work=np.zeros(n), platen_work=np.zeros(n),
+        platen_amax=np.zeros((n, 2)), platen_fnmax=np.zeros((n, 2)), group=-np.ones(n, dtype=np.int32),
+        prescribed=np.zeros(n, dtype=np.int8), initial_position=asm.centroid.copy(), group_work=np.zeros(n), n_owned=n)
 
 
 def build_interfaces(asm, job, platen_edges=None) -> Interfaces:
@@ -195,29 +192,19 @@ def build_interfaces(asm, job, platen_edges=None) -> Interfaces:
     kn = e * width * t / (length * nsp)
     ks = g * width * t / (length * nsp)
     return Interfaces(
-        gid=np.arange(k, dtype=np.int64), ia=ia_all.astype(np.int32), ib=ib_all.astype(np.int32),
-        gid_a=ia_all.astype(np.int64), gid_b=ib_all.astype(np.int64),
+        interface_id=np.arange(k, dtype=np.int64), ia=ia_all.astype(np.int32), ib=ib_all.astype(np.int32),
+        block_a=ia_all.astype(np.int64), block_b=ib_all.astype(np.int64),
         rho_a=cat(2), rho_b=cat(3), tangent=geo_cat["tangent"], length=length, width=width, kn=kn, ks=ks,
-        breakable=cat(5), failed=np.zeros(k, dtype=np.int32), mode=np.zeros(k, dtype=np.int8),
+        breakable=cat(5), failed=np.zeros(k, dtype=np.int32), interface_mode=np.zeros(k, dtype=np.int8),
         fres=np.zeros(k), fres_pending=np.zeros(k, dtype=np.int8), contact_amax=np.zeros(k),
         contact_fnmax=np.zeros(k), fracture_energy=np.zeros(k))
 
 
 # ---------------------------------------------------------------------- records
-# Persistent per-block and per-interface arrays: what migrates with a block, what a
-# checkpoint holds. Everything else is derived or scratch and rebuilt locally.
-BLOCK_ARRAYS = ("gid", "position", "angle", "rot", "velocity", "angular_velocity", "mass", "inertia", "radius", "area",
-                "fixed", "e_damping", "w_gravity", "w_contact", "platen_work", "amax_p", "fnmax_p", "group",
-                "prescribed", "origin", "w_external")
-IFACE_ARRAYS = ("gid", "gid_a", "gid_b", "rho_a", "rho_b", "tangent", "length", "width", "kn", "ks", "breakable",
-                "failed", "mode", "fres", "fres_pending", "contact_amax", "contact_fnmax", "fracture_energy")
-# crack events (results.h5 events/, checkpoints): one row per failed spring (kind 0) and
-# per interface that has cracked through (kind 1, spring -1; mode 1 for shear, else 0)
-EVENT_KEYS = ("step", "time", "interface", "spring", "x", "y", "mode", "kind")
-EVENT_TYPES = {"step": np.int64, "time": np.float64, "interface": np.int64, "spring": np.int64,
-               "x": np.float64, "y": np.float64, "mode": np.int8, "kind": np.int8}
-# integer dtypes of the block records (every other array is float64)
-BLOCK_INT_DTYPES = {"gid": np.int64, "group": np.int32, "fixed": np.int8, "prescribed": np.int8}
+# The persistent per-block and per-interface arrays (what migrates with a block, what a
+# checkpoint holds), their dtypes and shapes, and the crack event schema are those of the
+# table in pdem/fields.py: BLOCK_ARRAYS, IFACE_ARRAYS, EVENT_KEYS, EVENT_TYPES. Everything
+# else is derived or scratch and rebuilt locally.
 
 
 def failed_count(failed: np.ndarray) -> np.ndarray:
@@ -249,26 +236,25 @@ def blocks_from_records(owned: list, ghosts: list) -> Blocks:
     parts = []
     counts = []
     for group in (owned, ghosts):
-        recs = [r for r in group if len(r["gid"])]
+        recs = [r for r in group if len(r["block_id"])]
         if recs:
             cat = {k: np.concatenate([r[k] for r in recs]) for k in BLOCK_ARRAYS + ("shape_count",)}
             shapes = [np.split(r["shape_xy"], np.cumsum(r["shape_count"])[:-1]) for r in recs]
             shapes = [s for group_shapes in shapes for s in group_shapes]
-            order = np.argsort(cat["gid"], kind="stable")
+            order = np.argsort(cat["block_id"], kind="stable")
             cat = {k: v[order] for k, v in cat.items()}
             cat["shape_xy"] = [shapes[i] for i in order]
         else:
             cat = None
         parts.append(cat)
-        counts.append(0 if cat is None else len(cat["gid"]))
+        counts.append(0 if cat is None else len(cat["block_id"]))
     live = [p for p in parts if p is not None]
     if not live:
-        arrs = {k: np.zeros((0, 2) if k in ("position", "rot", "velocity", "amax_p", "fnmax_p", "origin") else 0,
-                            dtype=BLOCK_INT_DTYPES.get(k, float)) for k in BLOCK_ARRAYS}
+        arrs = empty(BLOCK_FIELDS)
         ptr = np.zeros(1, dtype=np.int64)
         xy = np.zeros((0, 2))
     else:
-        arrs = {k: np.concatenate([p[k] for p in live]).astype(BLOCK_INT_DTYPES.get(k, float), copy=False)
+        arrs = {k: np.concatenate([p[k] for p in live]).astype(BLOCK_DTYPES[k], copy=False)
                 for k in BLOCK_ARRAYS}
         cnt = np.concatenate([p["shape_count"] for p in live])
         ptr = np.zeros(len(cnt) + 1, dtype=np.int64)
@@ -288,20 +274,17 @@ def ifaces_from_records(recs: list, local_gid: np.ndarray) -> Interfaces:
     ``local_gid`` are the gids of the local blocks in local order (owned sorted, then ghosts
     sorted).
     """
-    recs = [r for r in recs if len(r["gid"])]
+    recs = [r for r in recs if len(r["interface_id"])]
     if recs:
         cat = {k: np.concatenate([r[k] for r in recs]) for k in IFACE_ARRAYS}
-        _, first = np.unique(cat["gid"], return_index=True)
+        _, first = np.unique(cat["interface_id"], return_index=True)
         cat = {k: np.ascontiguousarray(v[first]) for k, v in cat.items()}
     else:
-        cat = {k: np.zeros((0, 2) if k in ("rho_a", "rho_b", "tangent") else 0,
-                           dtype=np.int64 if k in ("gid", "gid_a", "gid_b") else
-                           np.int8 if k in ("breakable", "mode", "fres_pending") else
-                           np.int32 if k == "failed" else float) for k in IFACE_ARRAYS}
-    ib = cat["gid_b"].copy()
+        cat = empty(INTERFACE_FIELDS)
+    ib = cat["block_b"].copy()
     to_block = ib >= 0  # platen bonds keep -1 - platen; only block partners are looked up
     ib[to_block] = local_index(local_gid, ib[to_block])
-    return Interfaces(ia=local_index(local_gid, cat["gid_a"]).astype(np.int32), ib=ib.astype(np.int32), **cat)
+    return Interfaces(ia=local_index(local_gid, cat["block_a"]).astype(np.int32), ib=ib.astype(np.int32), **cat)
 
 
 def local_index(local_gid: np.ndarray, gids: np.ndarray) -> np.ndarray:

@@ -41,7 +41,7 @@ def crack_everything(sim):
     f = sim.model.ifaces
     breakable = f.breakable.astype(bool)
     f.failed[breakable] = (1 << sim.nsp) - 1
-    f.mode[breakable] = 2
+    f.interface_mode[breakable] = 2
     sim.localize()
     sim.rebuild_candidates()
 

@@ -15,6 +15,7 @@ from ..errors import InputError, SimulationError
 from ..model import interface_adjacency
 from ..parallel import comm as mpi
 from ..parallel.strips import Strips, balanced_cuts, plan_strips
+from ..fields import CRACKED
 from ..state import BOTTOM, IFACE_ARRAYS, TOP, blocks_from_records, ifaces_from_records, take_blocks, take_ifaces
 
 
@@ -36,7 +37,7 @@ def decompose(sim):
         is_owned = np.zeros(b.n, bool)
         is_owned[mine] = True
         keep = is_owned[f.ia] | ((f.ib >= 0) & is_owned[np.maximum(f.ib, 0)])
-        nf = ifaces_from_records([take_ifaces(f, np.nonzero(keep)[0])], nb.gid)
+        nf = ifaces_from_records([take_ifaces(f, np.nonzero(keep)[0])], nb.block_id)
         m.blocks, m.ifaces = nb, nf
         sim.strips.plan_exchange(nb)
     localize(sim)
@@ -65,10 +66,10 @@ def localize(sim):
     sim.new_shear = np.zeros(k, dtype=np.uint16)
     sim.crack_hint = np.zeros(k, dtype=np.int8)  # separating edges of the crack contacts (speed only)
     sim.moved = np.zeros(n)
-    sim.cracked = np.nonzero(f.mode >= 2)[0].astype(np.int64)
+    sim.cracked = np.nonzero(f.interface_mode >= CRACKED)[0].astype(np.int64)
     sim.bonded = np.zeros(n, dtype=np.int8)
     sim.bonded[f.ia[f.ib < 0]] = 1
-    sim.adj = interface_adjacency(f.ia, f.ib, f.gid_a, f.gid_b, b.n_owned, sim.n_global)
+    sim.adj = interface_adjacency(f.ia, f.ib, f.block_a, f.block_b, b.n_owned, sim.n_global)
     canon = f.ia < b.n_owned
     sim.platen_iface = [np.nonzero((f.ib == -1 - p) & canon)[0] for p in (BOTTOM, TOP)]
     sim.set_tallies(sim.step_count == 0, zero=True)  # before the first step no force acts yet
@@ -80,7 +81,7 @@ def migrate(sim) -> tuple:
     b, f, c = sim.model.blocks, sim.model.ifaces, sim.contacts
     touch = c.amax > 0
     own = touch & (c.ia < b.n_owned)
-    ga, gb = b.gid[c.ia[own]], b.gid[c.ib[own]]
+    ga, gb = b.block_id[c.ia[own]], b.block_id[c.ib[own]]
     recs = (c.key[own], c.amax[own], c.fnmax[own], ga, gb)
     nb, nf, hist = sim.strips.redistribute(b, f, recs)
     sim.model.blocks, sim.model.ifaces = nb, nf
@@ -128,7 +129,7 @@ def check_domain(comm, blocks, domain: np.ndarray, step: int, margin: float):
     out = np.nonzero(~((p >= lo) & (p <= hi)).all(axis=1))[0]
     if mpi.allreduce_max(comm, np.array([float(len(out))]))[0] == 0:
         return
-    msg = ", ".join(f"{int(b.gid[i])} at ({p[i, 0]:.3g}, {p[i, 1]:.3g}) m" for i in out[:5])
+    msg = ", ".join(f"{int(b.block_id[i])} at ({p[i, 0]:.3g}, {p[i, 1]:.3g}) m" for i in out[:5])
     msgs = mpi.allgather(comm, msg)
     raise SimulationError(
         f"step {step}: block(s) {'; '.join(x for x in msgs if x)} left the domain "

@@ -30,7 +30,7 @@ def rebuild_contacts(blocks, ifaces, history: tuple, skin: float, n_global: int,
     while True:
         out_a = np.empty(cap, dtype=np.int64)
         out_b = np.empty(cap, dtype=np.int64)
-        m = build_candidates(b.n, b.position, b.radius, b.gid, skin, out_a, out_b)
+        m = build_candidates(b.n, b.position, b.radius, b.block_id, skin, out_a, out_b)
         if m >= 0:
             break
         cap = -m
@@ -38,11 +38,11 @@ def rebuild_contacts(blocks, ifaces, history: tuple, skin: float, n_global: int,
     keep = (ca < b.n_owned) | (cb < b.n_owned)  # pairs of two ghosts belong to other ranks
     ca, cb = ca[keep].astype(np.int32), cb[keep].astype(np.int32)
     ngl = n_global
-    key = b.gid[ca] * ngl + b.gid[cb]
+    key = b.block_id[ca] * ngl + b.block_id[cb]
     order = np.argsort(key, kind="stable")
     ca, cb, key = ca[order], cb[order], key[order]
-    bonded_pair = f.gid_b >= 0
-    hit = np.isin(key, f.gid_a[bonded_pair] * ngl + f.gid_b[bonded_pair])
+    bonded_pair = f.block_b >= 0
+    hit = np.isin(key, f.block_a[bonded_pair] * ngl + f.block_b[bonded_pair])
     # pairs joined by an interface are handled through it (springs, then its crack contact)
     ca, cb, key = ca[~hit], cb[~hit], key[~hit]
     m = len(key)
@@ -75,7 +75,7 @@ def contact_adjacency(b, ca, cb) -> tuple:
     blocks = np.concatenate([ca, cb])
     pairs = np.concatenate([np.arange(m), np.arange(m)])
     sides = np.concatenate([np.zeros(m, np.int8), np.ones(m, np.int8)])
-    partner = np.concatenate([b.gid[cb], b.gid[ca]])
+    partner = np.concatenate([b.block_id[cb], b.block_id[ca]])
     keep = blocks < b.n_owned
     blocks, pairs, sides, partner = blocks[keep], pairs[keep], sides[keep], partner[keep]
     order = np.lexsort((partner, blocks))

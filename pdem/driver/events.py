@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 
+from ..fields import CRACKED_SHEAR, EVENT_CRACK, EVENT_SHEAR, EVENT_SPRING, EVENT_TENSION
 from ..kernels.springs import collect_failures
 from ..state import EVENT_KEYS
 
@@ -31,8 +32,9 @@ def record_failures(events: dict, blocks, ifaces, new_failed, new_shear, nsp: in
     for j in range(cnt):
         if f.ia[it[j]] >= no:
             continue
-        for key, val in zip(EVENT_KEYS, (step, t, int(f.gid[it[j]]), int(sp[j]), xy[j, 0], xy[j, 1],
-                                         int(sh[j]), 0)):
+        mode = EVENT_SHEAR if sh[j] else EVENT_TENSION
+        for key, val in zip(EVENT_KEYS, (step, t, int(f.interface_id[it[j]]), int(sp[j]), xy[j, 0], xy[j, 1],
+                                         mode, EVENT_SPRING)):
             ev[key].append(val)
     for k in cracked:
         a = f.ia[k]
@@ -41,6 +43,7 @@ def record_failures(events: dict, blocks, ifaces, new_failed, new_shear, nsp: in
         c, s = math.cos(b.angle[a]), math.sin(b.angle[a])
         x = b.position[a, 0] + c * f.rho_a[k, 0] - s * f.rho_a[k, 1]
         y = b.position[a, 1] + s * f.rho_a[k, 0] + c * f.rho_a[k, 1]
-        for key, val in zip(EVENT_KEYS, (step, t, int(f.gid[k]), -1, x, y, 1 if f.mode[k] == 3 else 0, 1)):
+        mode = EVENT_SHEAR if f.interface_mode[k] == CRACKED_SHEAR else EVENT_TENSION
+        for key, val in zip(EVENT_KEYS, (step, t, int(f.interface_id[k]), -1, x, y, mode, EVENT_CRACK)):
             ev[key].append(val)
     return cracked

@@ -27,7 +27,7 @@ def gathered_state(comm, blocks, root_only=False):
     Collective; with ``root_only`` only rank 0 gets the arrays (others get None)."""
     b = blocks
     no = b.n_owned
-    parts = gather_arrays(comm, (b.gid[:no], b.position[:no], b.angle[:no], b.velocity[:no],
+    parts = gather_arrays(comm, (b.block_id[:no], b.position[:no], b.angle[:no], b.velocity[:no],
                                  b.angular_velocity[:no]), root_only)
     if parts is None:
         return None

@@ -46,9 +46,9 @@ def sample(sim) -> dict:
                      + np.count_nonzero((f.contact_amax[sim.cracked] > 0) & canon[sim.cracked]))
     bonded = sim.bonded[:no] == 1  # the platens' work on these went through their bonds
     cols = [
-        ke, sim.pair_energy[canon], b.e_damping[:no], f.fracture_energy[canon],
-        b.w_contact[:no], b.platen_work[:no][~bonded], b.platen_work[:no][bonded],
-        b.w_gravity[:no], pf[:, 1], bond_fy[0], pf[:, 3], bond_fy[1],
+        ke, sim.pair_energy[canon], b.damping_energy[:no], f.fracture_energy[canon],
+        b.contact_work[:no], b.platen_work[:no][~bonded], b.platen_work[:no][bonded],
+        b.gravity_work[:no], pf[:, 1], bond_fy[0], pf[:, 3], bond_fy[1],
         pf[:, 0], bond_fx[0], pf[:, 2], bond_fx[1],
         failed_count(f.failed[canon]).astype(float), (f.failed[canon] == all_mask).astype(float),
         np.array([touching]),
@@ -104,7 +104,7 @@ def group_columns(blocks, groups, job, force) -> list:
     no = b.n_owned
     grp = b.group[:no]
     g = job.solver.gravity
-    cols = [b.w_external[:no]]
+    cols = [b.group_work[:no]]
     for j, info in enumerate(groups):
         idx = np.nonzero(grp == j)[0]
         if info.kind == "force":
@@ -114,7 +114,8 @@ def group_columns(blocks, groups, job, force) -> list:
             comp = job.groups[j].components
             fx = -(force[idx, 0] + b.mass[idx] * g[0]) if "x" in comp else np.zeros(len(idx))
             fy = -(force[idx, 1] + b.mass[idx] * g[1]) if "y" in comp else np.zeros(len(idx))
-        cols += [fx, fy, b.position[idx, 0] - b.origin[idx, 0], b.position[idx, 1] - b.origin[idx, 1]]
+        p, p0 = b.position, b.initial_position
+        cols += [fx, fy, p[idx, 0] - p0[idx, 0], p[idx, 1] - p0[idx, 1]]
     return cols
 
 
@@ -146,7 +147,7 @@ def fastest_block(comm, blocks) -> str:
     no = b.n_owned
     ke = kinetic_energies(b)
     i = int(np.argmax(ke)) if no else -1
-    mine = (float(ke[i]), int(b.gid[i])) if no else (-1.0, -1)
+    mine = (float(ke[i]), int(b.block_id[i])) if no else (-1.0, -1)
     ke, gid = max(mpi.allgather(comm, mine))
     return f"block {gid} ({ke:.3g} J)"
 

@@ -6,8 +6,8 @@ write, fsync'ed, then renamed), so a kill at any moment leaves the previous chec
 readable, and a write that fails (disk full) is an OSError that removes the ``.part`` file
 and leaves the previous checkpoint as it was.
 
-It holds every persistent block and interface array (`state.BLOCK_ARRAYS`,
-`state.IFACE_ARRAYS`), the history of touching contacts, the platens, step, time, the
+It holds every persistent block and interface array under its field name
+(`pdem.fields.BLOCK_ARRAYS`, `pdem.fields.IFACE_ARRAYS`), the history of touching contacts, the platens, step, time, the
 run's peak so far, the platen speed of adaptive control, the history and the crack
 events, and the effective configuration.
 The attribute ``sha256`` is a digest of all of that, made when it is written and checked
@@ -31,10 +31,12 @@ import numpy as np
 from .. import __version__
 from ..errors import InputError
 from ..parallel import comm as mpi
-from ..state import BLOCK_ARRAYS, IFACE_ARRAYS, take_blocks, take_ifaces
+from ..fields import BLOCK_ARRAYS, IFACE_ARRAYS
+from ..state import take_blocks, take_ifaces
 from .outdir import write_atomically
 
-FORMAT = 3  # 2: with the sha256 digest of the content; 3: the scalars of `Simulation.scalars`, all of them
+FORMAT = 4  # 2: with the sha256 digest of the content; 3: the scalars of `Simulation.scalars`, all of them;
+# 4: the arrays under the names of pdem/fields.py (block_id, interface_id, block_a, ...)
 SAME_SECTIONS = ("specimen", "material", "contact")
 GROUPS = ("blocks", "interfaces", "contacts", "platens", "history", "events")
 

@@ -1,5 +1,8 @@
 """results.h5: history, crack events and frames (layout in docs/output.md).
 
+Which fields it holds, and under which dataset names, is the table of pdem/fields.py
+(``static``: once, under /blocks and /interfaces; ``frame``: in every frame).
+
 Two writers share one code path and produce the same file content:
 
 - collective (``mpio``): when h5py is built with MPI and the run has several ranks, all
@@ -28,7 +31,8 @@ from ..errors import InputError
 from ..parallel import comm as mpi
 from ..parallel.rows import even_bounds, exclusive_prefix, root_bounds, route_rows, total
 from ..specimen.polygons import rotate
-from ..state import EVENT_KEYS, EVENT_TYPES, failed_count
+from ..fields import BLOCK_FRAME, BLOCK_STATIC, EVENT_KEYS, EVENT_TYPES, IFACE_FRAME, IFACE_STATIC
+from ..state import failed_count
 from .outdir import RESULTS, XDMF, part_name
 from .xdmf import CELL_FIELDS, VECTOR_FIELDS, block_cell_fields, interface_cell_fields, topology_slabs, write_xdmf
 
@@ -135,13 +139,15 @@ class ResultsWriter:
         self.bb, self.fb = self._bounds(self.n), self._bounds(self.k)
         lo, hi = self.bb[self.rank], self.bb[self.rank + 1]
         ilo, ihi = self.fb[self.rank], self.fb[self.rank + 1]
-        # static block rows and their vertices (owned blocks' shapes are contiguous)
+        # static block rows and their vertices (owned blocks' shapes are contiguous); the
+        # rows at t = 0 are those of now (a restart copies them from the earlier file)
         counts = np.diff(b.shape_ptr[:no + 1])
-        gid, mass, inertia, area, fixed, pos0 = route_rows(
-            self.comm, self.bb, b.gid[:no], b.mass[:no], b.inertia[:no], b.area[:no], b.fixed[:no],
-            b.position[:no])
-        _, shape = route_rows(self.comm, self.bb, np.repeat(b.gid[:no], counts), b.shape_xy[:b.shape_ptr[no]])
-        vid = route_rows(self.comm, self.bb, np.repeat(b.gid[:no], counts))[0]
+        source = dict(initial_position=b.position)
+        rows = route_rows(self.comm, self.bb, *(source.get(fl.name, getattr(b, fl.name))[:no] for fl in BLOCK_STATIC))
+        self.static_blocks = dict(zip((fl.name for fl in BLOCK_STATIC), rows))
+        gid = self.static_blocks["block_id"]
+        _, shape = route_rows(self.comm, self.bb, np.repeat(b.block_id[:no], counts), b.shape_xy[:b.shape_ptr[no]])
+        vid = route_rows(self.comm, self.bb, np.repeat(b.block_id[:no], counts))[0]
         if not np.array_equal(gid, np.arange(lo, hi)):
             raise RuntimeError(f"results writer: block ids of rank {self.rank} are not {lo}..{hi - 1}")
         my_counts = np.bincount(vid - lo, minlength=hi - lo) if hi > lo else np.zeros(0, dtype=np.int64)
@@ -149,9 +155,9 @@ class ResultsWriter:
         self.m = total(self.comm, len(shape))
         self.my_ptr = np.concatenate([[0], np.cumsum(my_counts)]).astype(np.int64)
         self.my_shape = shape
-        iid, ga, gb, length, width, kn, ks, rho_a, tangent = route_rows(
-            self.comm, self.fb, f.gid[c], f.gid_a[c], f.gid_b[c], f.length[c], f.width[c], f.kn[c], f.ks[c],
-            f.rho_a[c], f.tangent[c])
+        rows = route_rows(self.comm, self.fb, *(getattr(f, fl.name)[c] for fl in IFACE_STATIC))
+        static_ifaces = dict(zip((fl.name for fl in IFACE_STATIC), rows))
+        iid = static_ifaces["interface_id"]
         if not np.array_equal(iid, np.arange(ilo, ihi)):
             raise RuntimeError(f"results writer: interface ids of rank {self.rank} are not {ilo}..{ihi - 1}")
         self.my_iid = iid
@@ -165,17 +171,16 @@ class ResultsWriter:
                          ("damping_alpha", m.alpha), ("springs_per_interface", sim.nsp)):
             self._attr(h5, key, val)
         g = h5.create_group("blocks") if self.io else None
-        self._put(g, "block_id", lo, gid, self.n, np.int64)
-        ptr = self.voff + self.my_ptr
-        self._put(g, "shape_ptr", lo if lo == 0 else lo + 1, ptr if lo == 0 else ptr[1:], self.n + 1, np.int64)
-        self._put(g, "shape_xy", self.voff, shape.reshape(-1, 2), self.m, np.float64)
-        for name, val in (("mass", mass), ("inertia", inertia), ("area", area), ("fixed", fixed),
-                          ("initial_position", pos0)):
-            self._put(g, name, lo, val, self.n)
+        for fl in BLOCK_STATIC:
+            self._put(g, fl.h5_name, lo, self.static_blocks[fl.name], self.n, fl.dtype)
+            if fl.name == "block_id":  # the CSR vertices of the blocks, after their ids
+                ptr = self.voff + self.my_ptr
+                self._put(g, "shape_ptr", lo if lo == 0 else lo + 1, ptr if lo == 0 else ptr[1:], self.n + 1,
+                          np.int64)
+                self._put(g, "shape_xy", self.voff, shape.reshape(-1, 2), self.m, np.float64)
         g = h5.create_group("interfaces") if self.io else None
-        for name, val in (("interface_id", iid), ("block_a", ga), ("block_b", gb), ("length", length),
-                          ("width", width), ("kn", kn), ("ks", ks), ("rho_a", rho_a), ("tangent", tangent)):
-            self._put(g, name, ilo, val, self.k)
+        for fl in IFACE_STATIC:
+            self._put(g, fl.h5_name, ilo, static_ifaces[fl.name], self.k, fl.dtype)
         hist = h5.create_group("history") if self.io else None
         for key in sim.history_fields:
             self._dataset(hist, key, (0,), np.float64, chunk=1024)
@@ -200,22 +205,26 @@ class ResultsWriter:
         no, c = b.n_owned, sim.canonical
         lo, ilo = self.bb[self.rank], self.fb[self.rank]
         damage = _block_damage(b, f, sim.nsp)
-        gid, pos, ang, vel, om, rank, dmg = route_rows(
-            self.comm, self.bb, b.gid[:no], b.position[:no], b.angle[:no], b.velocity[:no],
-            b.angular_velocity[:no], np.full(no, self.rank, dtype=np.int64), damage)
+        # the frame fields of the table (block_id first: the rows' key), then what only the
+        # XDMF cells need
+        *rows, rank, dmg = route_rows(self.comm, self.bb, *(getattr(b, fl.name)[:no] for fl in BLOCK_FRAME),
+                                      np.full(no, self.rank, dtype=np.int64), damage)
+        fb = dict(zip((fl.name for fl in BLOCK_FRAME), rows))
+        gid, pos, ang, vel, om = (fb[key] for key in ("block_id", "position", "angle", "velocity",
+                                                      "angular_velocity"))
         ends = _interface_line_ends(b, f, c)
-        iid, mode, failed, line = route_rows(self.comm, self.fb, f.gid[c], f.mode[c], f.failed[c], ends)
+        iid, *rows, line = route_rows(self.comm, self.fb, f.interface_id[c],
+                                      *(getattr(f, fl.name)[c] for fl in IFACE_FRAME), ends)
+        fi = dict(zip((fl.name for fl in IFACE_FRAME), rows))
+        mode, failed = fi["interface_mode"], fi["failed"]
         name = f"{self.n_frames:05d}"
         g = self.h5["frames"].create_group(name) if self.io else None
         for key in ("step", "time", "strain", "stress"):
             self._attr(g, key, sample[key])
-        self._put(g, "block_id", lo, gid, self.n, np.int64)
-        self._put(g, "position", lo, pos, self.n, np.float64)
-        self._put(g, "angle", lo, ang, self.n, np.float64)
-        self._put(g, "velocity", lo, vel, self.n, np.float64)
-        self._put(g, "angular_velocity", lo, om, self.n, np.float64)
-        self._put(g, "interface_mode", ilo, mode, self.k, np.int8)
-        self._put(g, "interface_failed", ilo, failed, self.k, np.int32)
+        for fl in BLOCK_FRAME:
+            self._put(g, fl.h5_name, lo, fb[fl.name], self.n, fl.dtype)
+        for fl in IFACE_FRAME:
+            self._put(g, fl.h5_name, ilo, fi[fl.name], self.k, fl.dtype)
         x = g.create_group("xdmf") if self.io else None
         counts = np.diff(self.my_ptr)
         owner = np.repeat(np.arange(len(gid)), counts)

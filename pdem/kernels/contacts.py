@@ -5,7 +5,9 @@ Detection has three levels: a cell grid with a Verlet skin gives candidate pairs
 the separating-axis test reject pairs that cannot touch (level 2); the exact intersection
 of the two convex polygons gives the overlap (level 3).
 
-Force law, with A the overlap area, t the thickness and l0 the reference length:
+Force law, with A the overlap area, t the thickness and l0 the reference length
+(``reference_length``), K the unloading factor (``unloading_factor``) and mu_k the
+friction (``contact_friction``, ``platen_friction``):
 loading (A >= A_max)  Fn = F_res + t (a1 A / l0 + a2 A^2 / l0^3)           (Eq. 11)
 unloading             Fn = Fn_max - K (A_max - A) dFn/dA|A_max, Fn >= 0    (Eq. 12)
 shear                 Fs = -mu_k Fn (U_rel . U_s) U_s                      (Eqs. 9, 13)
@@ -26,40 +28,44 @@ from .jit import Bound, inline_kernel, kernel
 
 
 @kernel
-def loading_force(area, fres, thickness, a1, a2, l0):
+def loading_force(area, fres, thickness, a1, a2, reference_length):
+    l0 = reference_length
     return fres + thickness * (a1 * area / l0 + a2 * area * area / (l0 * l0 * l0))
 
 
 @kernel
-def normal_force(area, amax, fnmax, fres, thickness, a1, a2, l0, kfac):
+def normal_force(area, amax, fnmax, fres, thickness, a1, a2, reference_length, unloading_factor):
     """Normal force [N] and the updated (amax, fnmax) of the loading/unloading law."""
     if area >= amax:
-        fn = loading_force(area, fres, thickness, a1, a2, l0)
+        fn = loading_force(area, fres, thickness, a1, a2, reference_length)
         return fn, area, fn
+    l0 = reference_length
     slope = thickness * (a1 / l0 + 2.0 * a2 * amax / (l0 * l0 * l0))
-    fn = fnmax - kfac * (amax - area) * slope
+    fn = fnmax - unloading_factor * (amax - area) * slope
     if fn < 0.0:
         fn = 0.0
     return fn, amax, fnmax
 
 
 @kernel
-def pair_contact(a, b, amax, fnmax, fres, position, rot, velocity, omega, radius, area, shape_ptr, shape_xy,
-                 thickness, a1, a2, l0, kfac, mu, work, cross):
+def pair_contact(a, b, amax, fnmax, fres, position, rot, velocity, angular_velocity, radius, area, shape_ptr, shape_xy,
+                 thickness, a1, a2, reference_length, unloading_factor, contact_friction, work, cross):
     """Contact of blocks a and b (a has the lower gid).
 
     Returns (touching, fx_on_b, fy_on_b, torque_a, torque_b, amax, fnmax, overlap/min area,
     fres_used). ``fres`` < 0 means "carry the springs' compression -fres over at this first
     touch"; the returned fres_used is the value to keep.
     """
-    r = hinted_contact(a, b, amax, fnmax, fres, position, rot, velocity, omega, radius, area, shape_ptr,
-                       shape_xy, thickness, a1, a2, l0, kfac, mu, work, cross, -1)
+    r = hinted_contact(a, b, amax, fnmax, fres, position, rot, velocity, angular_velocity, radius, area, shape_ptr,
+                       shape_xy, thickness, a1, a2, reference_length, unloading_factor, contact_friction, work, cross,
+                       -1)
     return r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8]
 
 
 @inline_kernel
-def hinted_contact(a, b, amax, fnmax, fres, position, rot, velocity, omega, radius, area, shape_ptr, shape_xy,
-                   thickness, a1, a2, l0, kfac, mu, work, cross, hint):
+def hinted_contact(a, b, amax, fnmax, fres, position, rot, velocity, angular_velocity, radius, area, shape_ptr,
+                   shape_xy, thickness, a1, a2, reference_length, unloading_factor, contact_friction, work, cross,
+                   hint):
     """`pair_contact` with the pair's separating-edge ``hint`` (`geometry.separating_axis`);
     returns its values and the new hint. Inlined into the loops over pairs."""
     pa = work[0]
@@ -83,8 +89,8 @@ def hinted_contact(a, b, amax, fnmax, fres, position, rot, velocity, omega, radi
     ratio = ar / min(area[a], area[b])
     if fres < 0.0:
         # carry the springs' compression over without a jump in force
-        fres = max(0.0, -fres - loading_force(ar, 0.0, thickness, a1, a2, l0))
-    fn, amax, fnmax = normal_force(ar, amax, fnmax, fres, thickness, a1, a2, l0, kfac)
+        fres = max(0.0, -fres - loading_force(ar, 0.0, thickness, a1, a2, reference_length))
+    fn, amax, fnmax = normal_force(ar, amax, fnmax, fres, thickness, a1, a2, reference_length, unloading_factor)
     # chord P1P2 between the boundary crossings (farthest pair); else the centroid line
     nc = boundary_crossings(pa, na, pb, nb, cross)
     if nc & 1:  # a crossing lost to round-off at a vertex lying on the other's edge
@@ -140,24 +146,24 @@ def hinted_contact(a, b, amax, fnmax, fres, position, rot, velocity, omega, radi
     ray = gy - position[a, 1]
     rbx = gx - position[b, 0]
     rby = gy - position[b, 1]
-    vrx = (velocity[a, 0] - omega[a] * ray) - (velocity[b, 0] - omega[b] * rby)
-    vry = (velocity[a, 1] + omega[a] * rax) - (velocity[b, 1] + omega[b] * rbx)
+    vrx = (velocity[a, 0] - angular_velocity[a] * ray) - (velocity[b, 0] - angular_velocity[b] * rby)
+    vry = (velocity[a, 1] + angular_velocity[a] * rax) - (velocity[b, 1] + angular_velocity[b] * rbx)
     vr = math.sqrt(vrx * vrx + vry * vry)
     fsx = 0.0
     fsy = 0.0
-    if vr > 0.0 and mu > 0.0:
+    if vr > 0.0 and contact_friction > 0.0:
         proj = (vrx * usx + vry * usy) / vr
-        fsx = -mu * fn * proj * usx
-        fsy = -mu * fn * proj * usy
+        fsx = -contact_friction * fn * proj * usx
+        fsy = -contact_friction * fn * proj * usy
     fax = fn * nx + fsx
     fay = fn * ny + fsy
     return (True, -fax, -fay, rax * fay - ray * fax, -(rbx * fay - rby * fax), amax, fnmax, ratio, fres, hint)
 
 
 @kernel
-def compute_contact_forces(c0, c1, ca, cb, gap, moved, amax, fnmax, position, rot, velocity, omega, radius, area,
-                           shape_ptr, shape_xy, thickness, a1, a2, l0, kfac, mu, out_force, out_torque_a,
-                           out_torque_b, work, hints):
+def compute_contact_forces(c0, c1, ca, cb, gap, moved, amax, fnmax, position, rot, velocity, angular_velocity, radius,
+                           area, shape_ptr, shape_xy, thickness, a1, a2, reference_length, unloading_factor,
+                           contact_friction, out_force, out_torque_a, out_torque_b, work, hints):
     """Contacts of the candidate pairs c0 <= c < c1 (blocks without an interface). out_force[c] is the force
     on B [N]. Returns (touching pairs, largest overlap / smaller block area, its pair index).
 
@@ -179,8 +185,8 @@ def compute_contact_forces(c0, c1, ca, cb, gap, moved, amax, fnmax, position, ro
             fnmax[c] = 0.0
             continue
         touch, fx, fy, ta, tb, am, fm, ratio, _, hints[c] = hinted_contact(
-            ca[c], cb[c], amax[c], fnmax[c], 0.0, position, rot, velocity, omega, radius, area, shape_ptr,
-            shape_xy, thickness, a1, a2, l0, kfac, mu, work, cross, hints[c])
+            ca[c], cb[c], amax[c], fnmax[c], 0.0, position, rot, velocity, angular_velocity, radius, area, shape_ptr,
+            shape_xy, thickness, a1, a2, reference_length, unloading_factor, contact_friction, work, cross, hints[c])
         out_force[c, 0] = fx
         out_force[c, 1] = fy
         out_torque_a[c] = ta
@@ -196,9 +202,9 @@ def compute_contact_forces(c0, c1, ca, cb, gap, moved, amax, fnmax, position, ro
 
 
 @kernel
-def compute_crack_contacts(cracked, ia, ib, amax, fnmax, fres, fres_pending, position, rot, velocity, omega,
-                           radius, area, shape_ptr, shape_xy, thickness, a1, a2, l0, kfac, mu, out_force,
-                           out_torque_a, out_torque_b, work, hints):
+def compute_crack_contacts(cracked, ia, ib, amax, fnmax, fres, fres_pending, position, rot, velocity, angular_velocity,
+                           radius, area, shape_ptr, shape_xy, thickness, a1, a2, reference_length, unloading_factor,
+                           contact_friction, out_force, out_torque_a, out_torque_b, work, hints):
     """Contacts of cracked interfaces, written into the interfaces' own force slots.
 
     F_res (the springs' compression at cracking) enters the loading law and is released
@@ -213,8 +219,8 @@ def compute_crack_contacts(cracked, ia, ib, amax, fnmax, fres, fres_pending, pos
         k = cracked[j]
         f0 = -fres[k] if fres_pending[k] else fres[k]
         touch, fx, fy, ta, tb, am, fm, ratio, fr, hints[k] = hinted_contact(
-            ia[k], ib[k], amax[k], fnmax[k], f0, position, rot, velocity, omega, radius, area, shape_ptr,
-            shape_xy, thickness, a1, a2, l0, kfac, mu, work, cross, hints[k])
+            ia[k], ib[k], amax[k], fnmax[k], f0, position, rot, velocity, angular_velocity, radius, area, shape_ptr,
+            shape_xy, thickness, a1, a2, reference_length, unloading_factor, contact_friction, work, cross, hints[k])
         out_force[k, 0] = fx
         out_force[k, 1] = fy
         out_torque_a[k] = ta
@@ -233,32 +239,34 @@ def compute_crack_contacts(cracked, ia, ib, amax, fnmax, fres, fres_pending, pos
     return n_touch, worst, worst_k
 
 
-def bind_contact_forces(blocks, contacts, moved, thickness, law, mu, work) -> Bound:
-    """The arguments of `compute_contact_forces` after (c0, c1); ``law`` is (a1, a2, l0, kfac)."""
+def bind_contact_forces(blocks, contacts, moved, thickness, law, contact_friction, work) -> Bound:
+    """The arguments of `compute_contact_forces` after (c0, c1); ``law`` is (a1, a2,
+    reference_length, unloading_factor)."""
     b, c = blocks, contacts
-    a1, a2, l0, kfac = law
+    a1, a2, reference_length, unloading_factor = law
     return Bound(dict(
         ca=c.ia, cb=c.ib, gap=c.gap, moved=moved, amax=c.amax, fnmax=c.fnmax, position=b.position, rot=b.rot,
-        velocity=b.velocity, omega=b.angular_velocity, radius=b.radius, area=b.area, shape_ptr=b.shape_ptr,
-        shape_xy=b.shape_xy, thickness=thickness, a1=a1, a2=a2, l0=l0, kfac=kfac, mu=mu, out_force=c.force,
-        out_torque_a=c.ta, out_torque_b=c.tb, work=work, hints=c.hint))
+        velocity=b.velocity, angular_velocity=b.angular_velocity, radius=b.radius, area=b.area, shape_ptr=b.shape_ptr,
+        shape_xy=b.shape_xy, thickness=thickness, a1=a1, a2=a2, reference_length=reference_length,
+        unloading_factor=unloading_factor, contact_friction=contact_friction, out_force=c.force, out_torque_a=c.ta,
+        out_torque_b=c.tb, work=work, hints=c.hint))
 
 
-def bind_crack_contacts(blocks, ifaces, thickness, law, mu, out_force, out_torque_a, out_torque_b, work,
+def bind_crack_contacts(blocks, ifaces, thickness, law, contact_friction, out_force, out_torque_a, out_torque_b, work,
                         hints) -> Bound:
     """The arguments of `compute_crack_contacts` after ``cracked`` (which grows as interfaces crack)."""
     b, f = blocks, ifaces
-    a1, a2, l0, kfac = law
+    a1, a2, reference_length, unloading_factor = law
     return Bound(dict(
         ia=f.ia, ib=f.ib, amax=f.contact_amax, fnmax=f.contact_fnmax, fres=f.fres, fres_pending=f.fres_pending,
-        position=b.position, rot=b.rot, velocity=b.velocity, omega=b.angular_velocity, radius=b.radius,
-        area=b.area, shape_ptr=b.shape_ptr, shape_xy=b.shape_xy, thickness=thickness, a1=a1, a2=a2, l0=l0,
-        kfac=kfac, mu=mu, out_force=out_force, out_torque_a=out_torque_a, out_torque_b=out_torque_b, work=work,
-        hints=hints))
+        position=b.position, rot=b.rot, velocity=b.velocity, angular_velocity=b.angular_velocity, radius=b.radius,
+        area=b.area, shape_ptr=b.shape_ptr, shape_xy=b.shape_xy, thickness=thickness, a1=a1, a2=a2,
+        reference_length=reference_length, unloading_factor=unloading_factor, contact_friction=contact_friction,
+        out_force=out_force, out_torque_a=out_torque_a, out_torque_b=out_torque_b, work=work, hints=hints))
 
 
 @kernel
-def build_candidates(n_local, position, radius, gid, skin, out_a, out_b):
+def build_candidates(n_local, position, radius, block_id, skin, out_a, out_b):
     """Level 1: pairs (lower gid first) whose bounding circles, grown by the skin, overlap.
 
     Blocks are binned on a grid of cell size 2 max(radius) + skin. Returns the pair count,
@@ -303,7 +311,7 @@ def build_candidates(n_local, position, radius, gid, skin, out_a, out_b):
             for jy in range(max(cy[i] - 1, 0), min(cy[i] + 2, ny)):
                 j = head[jx * ny + jy]
                 while j >= 0:
-                    if gid[j] > gid[i]:
+                    if block_id[j] > block_id[i]:
                         dx = position[j, 0] - position[i, 0]
                         dy = position[j, 1] - position[i, 1]
                         rr = radius[i] + radius[j] + skin

@@ -6,7 +6,8 @@ zero gives inf/nan that the driver's checks catch, never an exception inside a k
 
 numba invalidates a cached kernel only when its own source file changes, not when a
 kernel it calls from another file does. pdem therefore keeps its cache in a folder named
-after a hash of all kernel sources (``$NUMBA_CACHE_DIR`` or ``~/.cache/pdem/numba``, then
+after a hash of all kernel sources and of pdem/fields.py, whose integer codes the kernels
+compile in as constants (``$NUMBA_CACHE_DIR`` or ``~/.cache/pdem/numba``, then
 ``<hash>/``), so an edited or upgraded kernel is never served stale.
 """
 
@@ -21,7 +22,7 @@ OPTIONS = dict(cache=True, nogil=True, fastmath=False, error_model="numpy", boun
 _PKG = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 _SOURCES = sorted(glob.glob(os.path.join(_PKG, "kernels", "*.py"))
                   + [os.path.join(_PKG, "specimen", name) for name in ("seeds.py", "cells.py")]
-                  + [os.path.join(_PKG, "parallel", "reduce.py")])
+                  + [os.path.join(_PKG, "parallel", "reduce.py"), os.path.join(_PKG, "fields.py")])
 
 
 def _cache_dir() -> str:

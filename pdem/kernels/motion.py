@@ -17,17 +17,19 @@ round-off.
 
 import math
 
+from ..fields import CRACKED
 from .contacts import normal_force
 from .geometry import polygon_area_centroid, world_vertices
 from .jit import Bound, kernel
 
 
 @kernel
-def platen_contact(i, k, position, rot, velocity, omega, area, shape_ptr, shape_xy, platen_level, platen_vel,
-                   amax_p, fnmax_p, thickness, a1, a2, l0, kfac, mu, pv, ov):
+def platen_contact(i, k, position, rot, velocity, angular_velocity, area, shape_ptr, shape_xy, platen_level, platen_vel,
+                   platen_amax, platen_fnmax, thickness, a1, a2, reference_length, unloading_factor, platen_friction,
+                   pv, ov):
     """Contact of block i with platen k (0 bottom, 1 top), the half-plane beyond its level.
 
-    Updates the contact's history (amax_p, fnmax_p) and returns (touching, fx, fy, torque,
+    Updates the contact's history (platen_amax, platen_fnmax) and returns (touching, fx, fy, torque,
     overlap / block area) of the force the platen exerts on the block."""
     lev = platen_level[k]
     side = 1.0 if k == 0 else -1.0  # platen normal, pointing into the specimen; the half-plane is side (y - lev) < 0
@@ -48,31 +50,32 @@ def platen_contact(i, k, position, rot, velocity, omega, area, shape_ptr, shape_
             m += 1
     ar, gx, gy = polygon_area_centroid(ov, m)
     if ar <= 0.0:
-        amax_p[i, k] = 0.0
-        fnmax_p[i, k] = 0.0
+        platen_amax[i, k] = 0.0
+        platen_fnmax[i, k] = 0.0
         return False, 0.0, 0.0, 0.0, 0.0
     ratio = ar / area[i]
-    fn, amax_p[i, k], fnmax_p[i, k] = normal_force(ar, amax_p[i, k], fnmax_p[i, k], 0.0, thickness, a1, a2, l0, kfac)
+    fn, platen_amax[i, k], platen_fnmax[i, k] = normal_force(ar, platen_amax[i, k], platen_fnmax[i, k], 0.0, thickness,
+                                                             a1, a2, reference_length, unloading_factor)
     rx = gx - position[i, 0]
     ry = gy - position[i, 1]
-    vrx = velocity[i, 0] - omega[i] * ry
-    vry = velocity[i, 1] + omega[i] * rx - platen_vel[k]
+    vrx = velocity[i, 0] - angular_velocity[i] * ry
+    vry = velocity[i, 1] + angular_velocity[i] * rx - platen_vel[k]
     vr = math.sqrt(vrx * vrx + vry * vry)
     fx = 0.0
-    if vr > 0.0 and mu > 0.0:
-        fx = -mu * fn * (vrx / vr)
+    if vr > 0.0 and platen_friction > 0.0:
+        fx = -platen_friction * fn * (vrx / vr)
     fy = side * fn
     return True, fx, fy, rx * fy - ry * fx, ratio
 
 
 @kernel
-def advance_blocks(platen_vel, platen_vmid, pscale, first_step, tally_force, tally_torque, tally_platen,
-                   n_owned, adj_ptr, adj_code, mode, pair_force, pair_ta, pair_tb, cadj_ptr, cadj_code, c_force,
-                   c_ta, c_tb, platens_on, bonded, platen_level, amax_p, fnmax_p, platen_work,
-                   area, shape_ptr, shape_xy, thickness, a1, a2, l0, kfac, platen_mu,
-                   fixed, prescribed, group, group_velocity, group_force, group_mass, w_external,
-                   mass, inertia, radius, gx, gy, alpha, dt, position, angle, rot, velocity, omega, ref_position,
-                   ref_angle, moved, e_damping, w_gravity, w_contact, work):
+def advance_blocks(platen_vel, platen_vmid, pscale, first_step, tally_force, tally_torque, tally_platen, n_owned,
+                   adj_ptr, adj_code, interface_mode, pair_force, pair_ta, pair_tb, cadj_ptr, cadj_code, c_force, c_ta,
+                   c_tb, platens_on, bonded, platen_level, platen_amax, platen_fnmax, platen_work, area, shape_ptr,
+                   shape_xy, thickness, a1, a2, reference_length, unloading_factor, platen_friction, fixed, prescribed,
+                   group, group_velocity, group_force, group_mass, group_work, mass, inertia, radius, gx, gy, alpha, dt,
+                   position, angle, rot, velocity, angular_velocity, ref_position, ref_angle, moved, damping_energy,
+                   gravity_work, contact_work, work):
     """One step for each owned block in turn: its platen contacts, the sum of its forces, its motion.
 
     Block i's platen contacts read only block i, and its forces only the pair slots computed
@@ -83,7 +86,7 @@ def advance_blocks(platen_vel, platen_vmid, pscale, first_step, tally_force, tal
     Forces. The pair forces are summed in the order of the block's adjacency lists
     (interfaces, then contacts, each sorted by partner gid; entries are ``2 pair + side``, side
     0 for block A, whose force is minus the slot's), so a block's force is bitwise the same
-    however the pairs were distributed. A cracked interface (mode >= 2) carries a contact force
+    however the pairs were distributed. A cracked interface (interface_mode >= CRACKED) carries a contact force
     in its slot; it counts as a contact for the energy accounts, as do the platen contacts
     (``platens_on``; a block bonded to a platen has none, its bond is an interface). The platen
     contacts' work this step is added to ``platen_work``.
@@ -96,7 +99,7 @@ def advance_blocks(platen_vel, platen_vmid, pscale, first_step, tally_force, tal
 
     Group conditions (pdem/groups.py), bits of ``prescribed``: 1 (x) and 2 (y) give those
     velocity components the value ``pscale * group_velocity[group]`` (not damped; with both, the
-    rotation is held too), and ``w_external`` books the work the support does (the change of
+    rotation is held too), and ``group_work`` books the work the support does (the change of
     kinetic energy in the held components minus the work of the other forces in them); 4 adds
     the block's share ``mass / group_mass * group_force`` of its group's force and books its work.
 
@@ -124,12 +127,13 @@ def advance_blocks(platen_vel, platen_vmid, pscale, first_step, tally_force, tal
             for k in range(2):
                 side = 1.0 if k == 0 else -1.0
                 if bonded[i] or side * (y - platen_level[k]) >= r:
-                    amax_p[i, k] = 0.0
-                    fnmax_p[i, k] = 0.0
+                    platen_amax[i, k] = 0.0
+                    platen_fnmax[i, k] = 0.0
                     continue
-                touch, fxk, fyk, tqk, ratio = platen_contact(i, k, position, rot, velocity, omega, area, shape_ptr,
-                                                      shape_xy, platen_level, platen_vel, amax_p, fnmax_p,
-                                                      thickness, a1, a2, l0, kfac, platen_mu, pv, ov)
+                touch, fxk, fyk, tqk, ratio = platen_contact(i, k, position, rot, velocity, angular_velocity, area,
+                                                             shape_ptr, shape_xy, platen_level, platen_vel, platen_amax,
+                                                             platen_fnmax, thickness, a1, a2, reference_length,
+                                                             unloading_factor, platen_friction, pv, ov)
                 if not touch:
                     continue
                 if ratio > worst_p:
@@ -153,7 +157,7 @@ def advance_blocks(platen_vel, platen_vmid, pscale, first_step, tally_force, tal
         for e in range(adj_ptr[i], adj_ptr[i + 1]):
             code = adj_code[e]
             k = code >> 1
-            if mode[k] >= 2:
+            if interface_mode[k] >= CRACKED:
                 if code & 1 == 0:
                     cfx -= pair_force[k, 0]
                     cfy -= pair_force[k, 1]
@@ -199,7 +203,7 @@ def advance_blocks(platen_vel, platen_vmid, pscale, first_step, tally_force, tal
         if fixed[i]:
             velocity[i, 0] = 0.0
             velocity[i, 1] = 0.0
-            omega[i] = 0.0
+            angular_velocity[i] = 0.0
             continue
         m = mass[i]
         fx = fx + m * gx
@@ -215,7 +219,7 @@ def advance_blocks(platen_vel, platen_vmid, pscale, first_step, tally_force, tal
             fy += efy
         vx0 = velocity[i, 0]
         vy0 = velocity[i, 1]
-        w0 = omega[i]
+        w0 = angular_velocity[i]
         vx = (c1 * vx0 + h * fx / m) * c2
         vy = (c1 * vy0 + h * fy / m) * c2
         w = (c1 * w0 + h * tq / inertia[i]) * c2
@@ -235,7 +239,7 @@ def advance_blocks(platen_vel, platen_vmid, pscale, first_step, tally_force, tal
             dx = 0.0 if kx else bx
             dy = 0.0 if ky else by
             dw = 0.0 if kw else bw
-            e_damping[i] += alpha * h * (m * (dx * dx + dy * dy) + inertia[i] * dw * dw)
+            damping_energy[i] += alpha * h * (m * (dx * dx + dy * dy) + inertia[i] * dw * dw)
             held = 0.0
             if kx:
                 held += 0.5 * m * (vx * vx - vx0 * vx0) - fx * bx * h
@@ -243,16 +247,16 @@ def advance_blocks(platen_vel, platen_vmid, pscale, first_step, tally_force, tal
                 held += 0.5 * m * (vy * vy - vy0 * vy0) - fy * by * h
             if kw:
                 held += 0.5 * inertia[i] * (w * w - w0 * w0) - tq * bw * h
-            w_external[i] += held
+            group_work[i] += held
         else:
-            e_damping[i] += alpha * h * (m * (bx * bx + by * by) + inertia[i] * bw * bw)
+            damping_energy[i] += alpha * h * (m * (bx * bx + by * by) + inertia[i] * bw * bw)
         if p & 4:
-            w_external[i] += (efx * bx + efy * by) * h
-        w_gravity[i] += m * (gx * bx + gy * by) * h
-        w_contact[i] += (cfx * bx + cfy * by + ctq * bw) * h
+            group_work[i] += (efx * bx + efy * by) * h
+        gravity_work[i] += m * (gx * bx + gy * by) * h
+        contact_work[i] += (cfx * bx + cfy * by + ctq * bw) * h
         velocity[i, 0] = vx
         velocity[i, 1] = vy
-        omega[i] = w
+        angular_velocity[i] = w
         x = position[i, 0] + dt * vx
         y = position[i, 1] + dt * vy
         th = angle[i] + dt * w
@@ -275,24 +279,25 @@ def bind_advance_blocks(blocks, ifaces, contacts, platens, adjacency, pair_force
                         work) -> Bound:
     """The arguments of `advance_blocks` after the per-step ones (platen_vel, platen_vmid, pscale,
     first_step and the tallies); ``adjacency`` is the interfaces' (ptr, code), ``group_tables``
-    (velocity, force, mass) of pdem/groups.py, ``law`` (a1, a2, l0, kfac)."""
+    (velocity, force, mass) of pdem/groups.py, ``law`` (a1, a2, reference_length, unloading_factor)."""
     b, f, c, pl = blocks, ifaces, contacts, platens
-    a1, a2, l0, kfac = law
+    a1, a2, reference_length, unloading_factor = law
     group_velocity, group_force, group_mass = group_tables
     return Bound(dict(
-        n_owned=b.n_owned, adj_ptr=adjacency[0], adj_code=adjacency[1], mode=f.mode, pair_force=pair_force,
-        pair_ta=pair_ta, pair_tb=pair_tb, cadj_ptr=c.adj_ptr, cadj_code=c.adj_code, c_force=c.force, c_ta=c.ta,
-        c_tb=c.tb, platens_on=pl.active, bonded=bonded, platen_level=pl.level, amax_p=b.amax_p,
-        fnmax_p=b.fnmax_p, platen_work=b.platen_work, area=b.area, shape_ptr=b.shape_ptr, shape_xy=b.shape_xy,
-        thickness=thickness, a1=a1, a2=a2, l0=l0, kfac=kfac, platen_mu=pl.friction, fixed=b.fixed,
-        prescribed=b.prescribed, group=b.group, group_velocity=group_velocity, group_force=group_force,
-        group_mass=group_mass, w_external=b.w_external, mass=b.mass, inertia=b.inertia, radius=b.radius,
-        gx=gravity[0], gy=gravity[1], alpha=alpha, dt=dt, position=b.position, angle=b.angle, rot=b.rot,
-        velocity=b.velocity, omega=b.angular_velocity, ref_position=ref_position, ref_angle=ref_angle,
-        moved=moved, e_damping=b.e_damping, w_gravity=b.w_gravity, w_contact=b.w_contact, work=work))
+        n_owned=b.n_owned, adj_ptr=adjacency[0], adj_code=adjacency[1], interface_mode=f.interface_mode,
+        pair_force=pair_force, pair_ta=pair_ta, pair_tb=pair_tb, cadj_ptr=c.adj_ptr, cadj_code=c.adj_code,
+        c_force=c.force, c_ta=c.ta, c_tb=c.tb, platens_on=pl.active, bonded=bonded, platen_level=pl.level,
+        platen_amax=b.platen_amax, platen_fnmax=b.platen_fnmax, platen_work=b.platen_work, area=b.area,
+        shape_ptr=b.shape_ptr, shape_xy=b.shape_xy, thickness=thickness, a1=a1, a2=a2,
+        reference_length=reference_length, unloading_factor=unloading_factor, platen_friction=pl.friction,
+        fixed=b.fixed, prescribed=b.prescribed, group=b.group, group_velocity=group_velocity, group_force=group_force,
+        group_mass=group_mass, group_work=b.group_work, mass=b.mass, inertia=b.inertia, radius=b.radius, gx=gravity[0],
+        gy=gravity[1], alpha=alpha, dt=dt, position=b.position, angle=b.angle, rot=b.rot, velocity=b.velocity,
+        angular_velocity=b.angular_velocity, ref_position=ref_position, ref_angle=ref_angle, moved=moved,
+        damping_energy=b.damping_energy, gravity_work=b.gravity_work, contact_work=b.contact_work, work=work))
 
 
 @kernel
-def kinetic_energy(n_owned, mass, inertia, velocity, omega, out):
+def kinetic_energy(n_owned, mass, inertia, velocity, angular_velocity, out):
     for i in range(n_owned):
-        out[i] = 0.5 * (mass[i] * (velocity[i, 0] ** 2 + velocity[i, 1] ** 2) + inertia[i] * omega[i] ** 2)
+        out[i] = 0.5 * (mass[i] * (velocity[i, 0] ** 2 + velocity[i, 1] ** 2) + inertia[i] * angular_velocity[i] ** 2)

@@ -16,16 +16,15 @@ import math
 
 import numpy as np
 
+from ..fields import CRACKED_SHEAR, CRACKED_TENSION, DAMAGED
 from .jit import Bound, kernel
-
-MODE_DAMAGED, MODE_TENSION, MODE_SHEAR = 1, 2, 3
 
 
 @kernel
 def compute_interface_forces(k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho_b, tangent, width, kn, ks, breakable,
-                             failed, mode, fres, fres_pending, position, rot, platen_level, nsp, thickness,
-                             sig_t, cohesion, mu, dt, out_force, out_torque_a, out_torque_b,
-                             platen_work, fracture_energy, new_failed, new_shear):
+                             failed, interface_mode, fres, fres_pending, position, rot, platen_level,
+                             springs_per_interface, thickness, tensile_strength, cohesion, friction, dt, out_force,
+                             out_torque_a, out_torque_b, platen_work, fracture_energy, new_failed, new_shear):
     """Forces of the interfaces k0 <= k < k1; returns the number of springs that failed in this call.
 
     out_force[k] is the force on body B [N]; the force on A is its opposite. Torques [N m]
@@ -33,7 +32,7 @@ def compute_interface_forces(k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho
     [J] (pass an empty array on steps that do not need it); ``platen_work`` (per block)
     accumulates the work done by a platen on block A through its bond (platen bonds) [J].
     """
-    all_mask = (1 << nsp) - 1
+    all_mask = (1 << springs_per_interface) - 1
     n_new = 0
     energies = out_energy.shape[0] > 0
     for k in range(k0, k1):
@@ -88,9 +87,9 @@ def compute_interface_forces(k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho
         d0x = (xb + rbx) - (xa + rax)
         d0y = (yb + rby) - (ya + ray)
         w = width[k]
-        dw = w / nsp
+        dw = w / springs_per_interface
         area = dw * thickness
-        f_tension = sig_t * area
+        f_tension = tensile_strength * area
         f_cohesion = cohesion * area
         kn_k = kn[k]
         ks_k = ks[k]
@@ -101,11 +100,11 @@ def compute_interface_forces(k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho
         energy = 0.0
         comp = 0.0
         last_mode = 0
-        for i in range(nsp):
+        for i in range(springs_per_interface):
             bit = 1 << i
             if fm & bit:
                 continue
-            o = (i + 0.5 - 0.5 * nsp) * dw
+            o = (i + 0.5 - 0.5 * springs_per_interface) * dw
             dx = d0x + o * (tbx - tax)
             dy = d0y + o * (tby - tay)
             dn = dx * nx + dy * ny
@@ -113,16 +112,16 @@ def compute_interface_forces(k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho
             fn = kn_k * dn
             fs = ks_k * ds
             if breakable[k]:
-                # sigma >= sig_t, or |tau| >= C - mu sigma, with stresses = force / (W t / N)
+                # sigma >= tensile_strength, or |tau| >= C - friction sigma, with stresses = force / (W t / N)
                 broke = 0
                 if fn >= f_tension:
-                    broke = MODE_TENSION
-                elif abs(fs) >= f_cohesion - mu * fn:
-                    broke = MODE_SHEAR
+                    broke = CRACKED_TENSION
+                elif abs(fs) >= f_cohesion - friction * fn:
+                    broke = CRACKED_SHEAR
                 if broke:
                     fm |= bit
                     new_failed[k] |= bit
-                    if broke == MODE_SHEAR:
+                    if broke == CRACKED_SHEAR:
                         new_shear[k] |= bit
                     last_mode = broke
                     fracture_energy[k] += 0.5 * (fn * dn + fs * ds)
@@ -142,11 +141,11 @@ def compute_interface_forces(k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho
             tqb += (cx - xb) * py - (cy - yb) * px
         failed[k] = fm
         if fm == all_mask:
-            mode[k] = last_mode
+            interface_mode[k] = last_mode
             fres[k] = comp
             fres_pending[k] = 1
         elif fm != 0:
-            mode[k] = MODE_DAMAGED
+            interface_mode[k] = DAMAGED
         out_force[k, 0] = fx
         out_force[k, 1] = fy
         out_torque_a[k] = tqa
@@ -158,46 +157,47 @@ def compute_interface_forces(k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho
     return n_new
 
 
-def bind_interface_forces(blocks, ifaces, platens, nsp, thickness, material, dt, out_force, out_torque_a,
-                          out_torque_b, new_failed, new_shear) -> Bound:
+def bind_interface_forces(blocks, ifaces, platens, springs_per_interface, thickness, material, dt, out_force,
+                          out_torque_a, out_torque_b, new_failed, new_shear) -> Bound:
     """The arguments of `compute_interface_forces` after (k0, k1, platen_vmid, out_energy)."""
     b, f, mat = blocks, ifaces, material
     return Bound(dict(
         ia=f.ia, ib=f.ib, rho_a=f.rho_a, rho_b=f.rho_b, tangent=f.tangent, width=f.width, kn=f.kn, ks=f.ks,
-        breakable=f.breakable, failed=f.failed, mode=f.mode, fres=f.fres, fres_pending=f.fres_pending,
-        position=b.position, rot=b.rot, platen_level=platens.level, nsp=nsp, thickness=thickness,
-        sig_t=mat.tensile_strength, cohesion=mat.cohesion, mu=mat.friction, dt=dt, out_force=out_force,
-        out_torque_a=out_torque_a, out_torque_b=out_torque_b, platen_work=b.platen_work,
-        fracture_energy=f.fracture_energy, new_failed=new_failed, new_shear=new_shear))
+        breakable=f.breakable, failed=f.failed, interface_mode=f.interface_mode, fres=f.fres,
+        fres_pending=f.fres_pending, position=b.position, rot=b.rot, platen_level=platens.level,
+        springs_per_interface=springs_per_interface, thickness=thickness, tensile_strength=mat.tensile_strength,
+        cohesion=mat.cohesion, friction=mat.friction, dt=dt, out_force=out_force, out_torque_a=out_torque_a,
+        out_torque_b=out_torque_b, platen_work=b.platen_work, fracture_energy=f.fracture_energy, new_failed=new_failed,
+        new_shear=new_shear))
 
 
 @kernel
-def spring_positions(k, i, ia, rho_a, tangent, width, nsp, position, angle):
+def spring_positions(k, i, ia, rho_a, tangent, width, springs_per_interface, position, angle):
     """World position [m] of spring i of interface k (on block A's side)."""
     a = ia[k]
     c = math.cos(angle[a])
     s = math.sin(angle[a])
-    o = -0.5 * width[k] + (i + 0.5) * width[k] / nsp
+    o = -0.5 * width[k] + (i + 0.5) * width[k] / springs_per_interface
     lx = rho_a[k, 0] + o * tangent[k, 0]
     ly = rho_a[k, 1] + o * tangent[k, 1]
     return position[a, 0] + c * lx - s * ly, position[a, 1] + s * lx + c * ly
 
 
 @kernel
-def collect_failures(new_failed, new_shear, ia, rho_a, tangent, width, nsp, position, angle, out_iface,
-                     out_spring, out_shear, out_xy):
+def collect_failures(new_failed, new_shear, ia, rho_a, tangent, width, springs_per_interface, position, angle,
+                     out_iface, out_spring, out_shear, out_xy):
     """Move the failures flagged in new_failed into event arrays and clear the flags."""
     m = 0
     for k in range(new_failed.shape[0]):
         nf = new_failed[k]
         if nf == 0:
             continue
-        for i in range(nsp):
+        for i in range(springs_per_interface):
             if nf & (1 << i):
                 out_iface[m] = k
                 out_spring[m] = i
                 out_shear[m] = 1 if new_shear[k] & (1 << i) else 0
-                x, y = spring_positions(k, i, ia, rho_a, tangent, width, nsp, position, angle)
+                x, y = spring_positions(k, i, ia, rho_a, tangent, width, springs_per_interface, position, angle)
                 out_xy[m, 0] = x
                 out_xy[m, 1] = y
                 m += 1
@@ -206,7 +206,7 @@ def collect_failures(new_failed, new_shear, ia, rho_a, tangent, width, nsp, posi
     return m
 
 
-def stable_time_step_bound(ia, ib, rho_a, rho_b, tangent, width, kn, ks, nsp, mass, inertia):
+def stable_time_step_bound(ia, ib, rho_a, rho_b, tangent, width, kn, ks, springs_per_interface, mass, inertia):
     """Per-block bound on omega^2 [1/s^2] from the springs (numpy, run once).
 
     For a spring of stiffness k along unit e at arm r from a centroid, the block's 3x3
@@ -216,7 +216,7 @@ def stable_time_step_bound(ia, ib, rho_a, rho_b, tangent, width, kn, ks, nsp, ma
     """
     n = len(mass)
     bound = np.zeros(n)
-    offs = (np.arange(nsp) + 0.5) / nsp - 0.5
+    offs = (np.arange(springs_per_interface) + 0.5) / springs_per_interface - 0.5
     t = tangent
     nrm = np.stack([-t[:, 1], t[:, 0]], axis=1)
     for side, idx, rho in ((0, ia, rho_a), (1, ib, rho_b)):

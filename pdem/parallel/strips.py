@@ -18,7 +18,7 @@ copies (each rank applies only the force on its own block): no reverse message, 
 spring that fails on one rank fails on the other at the same step.
 
 Every step, `start_exchange` / `finish_exchange` send each neighbour the current state of the blocks that
-are ghosts there, in one packed buffer (x, y, angle, cos, sin, vx, vy, omega, moved),
+are ghosts there, in one packed buffer (x, y, angle, cos, sin, vx, vy, angular_velocity, moved),
 ordered by gid on both sides.
 """
 
@@ -184,8 +184,8 @@ class Strips:
         dest_c = [[] for _ in range(self.size)]
         if len(keys):
             from ..state import local_index
-            la = local_index(b.gid, ga)
-            lb = local_index(b.gid, gb)
+            la = local_index(b.block_id, ga)
+            lb = local_index(b.block_id, gb)
             for j in range(len(keys)):
                 qa, qb = int(owner[la[j]]), int(owner[lb[j]])
                 dest_c[qa].append(j)
@@ -198,7 +198,7 @@ class Strips:
                          take_ifaces(f, dest_if[q]), (keys[cj], amax[cj], fnmax[cj], ga[cj], gb[cj])))
         recv = self.comm.alltoall(send) if self.size > 1 else send
         nb = blocks_from_records([r[0] for r in recv], [r[1] for r in recv])
-        nf = ifaces_from_records([r[2] for r in recv], nb.gid)
+        nf = ifaces_from_records([r[2] for r in recv], nb.block_id)
         ck = [r[3] for r in recv]
         hist = tuple(np.concatenate([c[i] for c in ck]) for i in range(5))
         if len(hist[0]):

@@ -70,13 +70,13 @@ def test_group_arrays_travel_with_migrating_blocks():
     same = ser.state_sha256() == par.state_sha256()
     b = par.model.blocks
     no = b.n_owned
-    mine = COMM.allgather((b.gid[:no].copy(), b.group[:no].copy(), b.prescribed[:no].copy(),
-                           b.origin[:no].copy()))
+    mine = COMM.allgather((b.block_id[:no].copy(), b.group[:no].copy(), b.prescribed[:no].copy(),
+                           b.initial_position[:no].copy()))
     assert same
     gid = np.concatenate([m[0] for m in mine])
     order = np.argsort(gid)
     sb = ser.model.blocks
-    assert np.array_equal(gid[order], sb.gid)
-    for j, name in ((1, "group"), (2, "prescribed"), (3, "origin")):
+    assert np.array_equal(gid[order], sb.block_id)
+    for j, name in ((1, "group"), (2, "prescribed"), (3, "initial_position")):
         assert np.array_equal(np.concatenate([m[j] for m in mine])[order], getattr(sb, name)), name
     assert par.rebuilds > 1

@@ -76,7 +76,7 @@ def test_fixed_platens_bitwise():
 
 def test_every_block_owned_once(cracked_pair):
     _, par = cracked_pair
-    gids = COMM.allgather(par.model.blocks.gid[:par.model.blocks.n_owned])
+    gids = COMM.allgather(par.model.blocks.block_id[:par.model.blocks.n_owned])
     allg = np.concatenate(gids)
     assert len(allg) == par.n_global and len(np.unique(allg)) == par.n_global
 
@@ -85,7 +85,7 @@ def test_bond_state_agrees_on_every_rank(cracked_pair):
     """A spring that failed on one rank has failed on every rank holding the interface."""
     _, par = cracked_pair
     f = par.model.ifaces
-    copies = COMM.allgather((f.gid.copy(), f.failed.copy(), f.mode.copy()))
+    copies = COMM.allgather((f.interface_id.copy(), f.failed.copy(), f.interface_mode.copy()))
     seen = {}
     crossing_failed = 0
     for gid, failed, mode in copies:

@@ -108,17 +108,17 @@ def interface_forces(sim, position=None, angle=None, failed=None):
     failed = f.failed.copy() if failed is None else np.asarray(failed, dtype=np.int32).copy()
     mat = job.material
     v = dict(ia=f.ia, ib=f.ib, rho_a=f.rho_a, rho_b=f.rho_b, tangent=f.tangent, width=f.width, kn=f.kn,
-             ks=f.ks, breakable=f.breakable, failed=failed, mode=f.mode.copy(), fres=f.fres.copy(),
+             ks=f.ks, breakable=f.breakable, failed=failed, interface_mode=f.interface_mode.copy(), fres=f.fres.copy(),
              fres_pending=f.fres_pending.copy(), position=position, angle=angle,
              rot=np.column_stack([np.cos(angle), np.sin(angle)]), platen_level=m.platens.level.copy(),
-             platen_vmid=np.zeros(2), nsp=sim.nsp, thickness=job.specimen.thickness,
-             sig_t=mat.tensile_strength, cohesion=mat.cohesion, mu=mat.friction, dt=m.dt,
+             platen_vmid=np.zeros(2), springs_per_interface=sim.nsp, thickness=job.specimen.thickness,
+             tensile_strength=mat.tensile_strength, cohesion=mat.cohesion, friction=mat.friction, dt=m.dt,
              out_force=np.zeros((k, 2)), out_torque_a=np.zeros(k), out_torque_b=np.zeros(k),
              out_energy=np.zeros(k), platen_work=np.zeros(len(position)), fracture_energy=np.zeros(k),
              new_failed=np.zeros(k, dtype=np.uint16), new_shear=np.zeros(k, dtype=np.uint16))
     n_new = call_kernel(compute_interface_forces, v)
     return dict(force=v["out_force"], torque_a=v["out_torque_a"], torque_b=v["out_torque_b"],
-                energy=v["out_energy"], failed=v["failed"], mode=v["mode"], fres=v["fres"],
+                energy=v["out_energy"], failed=v["failed"], mode=v["interface_mode"], fres=v["fres"],
                 fres_pending=v["fres_pending"], fracture_energy=v["fracture_energy"], n_new=n_new)
 
 

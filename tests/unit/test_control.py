@@ -157,7 +157,7 @@ def test_checkpoints_of_another_format_or_without_control_are_refused(tmp_path):
         Simulation(job("solver.max_steps=300"), checkpoint=ck)
     with h5py.File(path, "r+") as h5:
         h5.attrs["format"] = 2
-    with pytest.raises(InputError, match=r"checkpoint.h5: format 2, this pdem reads format 3"):
+    with pytest.raises(InputError, match=r"checkpoint.h5: format 2, this pdem reads format 4"):
         read_checkpoint(path)
 
 

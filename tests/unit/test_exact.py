@@ -118,7 +118,7 @@ def test_pair_pulled_by_a_dead_load_breaks_at_the_tension_strength(pair_sim, loa
             break
     stretch = np.array(stretch)
     if breaks:
-        assert f.failed[0] == ALL4 and f.mode[0] == 2
+        assert f.failed[0] == ALL4 and f.interface_mode[0] == 2
         assert sim.events["kind"].count(0) == nsp and sim.events["kind"].count(1) == 1
         assert len(set(sim.events["step"])) == 1  # one step: all springs and the crack
         delta_t = job.material.tensile_strength * length / e
@@ -412,7 +412,7 @@ def test_crack_contact_loading_unloading_cycle(pair_sim, shapes):
     assert f_spr == pytest.approx(e * width * t / length * dn0, rel=1e-12)
     ds = 1.01 * (mat.cohesion * width * t + mat.friction * f_spr) * length / (g * width * t)
     fn = step_at(dn0, ds)
-    assert f.failed[0] == ALL4 and f.mode[0] == 3
+    assert f.failed[0] == ALL4 and f.interface_mode[0] == 3
     a0 = dn0 * (1.0 - ds)
     fres = f_spr - f_load(a0)
     assert fres > 0.2 * f_spr  # the test sees F_res
@@ -443,7 +443,7 @@ def test_crack_contact_loading_unloading_cycle(pair_sim, shapes):
     assert sim.n_touch == 0 and f.fres[0] == 0.0 and f.contact_amax[0] == 0.0 and f.contact_fnmax[0] == 0.0
     a = 2e-5
     assert step_at(a) == pytest.approx(f_load(a), rel=1e-6)
-    assert f.mode[0] == 3  # still a crack: the bond never comes back
+    assert f.interface_mode[0] == 3  # still a crack: the bond never comes back
 
 
 # ----------------------------------------------------------------------------- energy through cracking

@@ -154,7 +154,7 @@ def test_cell_data_selects_blocks_of_an_imported_mesh(tmp_path):
     sim = Simulation(job)
     b = sim.model.blocks
     held = np.nonzero(b.fixed[:b.n_owned])[0]
-    assert sorted(b.gid[held]) == sorted(np.nonzero(tag == 2)[0])
+    assert sorted(b.block_id[held]) == sorted(np.nonzero(tag == 2)[0])
     x0 = b.position.copy()
     for _ in range(20):
         sim.step()

@@ -174,7 +174,7 @@ def test_spring_stiffness_eq1(pair_sim, nsp, t, nu):
     rho = sim.job.material.density
     assert b.mass == pytest.approx([rho * t, rho * t], rel=1e-14)
     assert b.inertia == pytest.approx([rho * t / 6.0] * 2, rel=1e-13)
-    assert np.all(f.failed == 0) and np.all(f.mode == 0) and np.all(f.breakable == 1)
+    assert np.all(f.failed == 0) and np.all(f.interface_mode == 0) and np.all(f.breakable == 1)
 
 
 def test_every_specimen_interface_gets_eq1_stiffness():

@@ -337,7 +337,7 @@ def test_tallies_are_bookkeeping_only():
         b.step(tally=(i % 7 == 6))
     assert a.state_sha256() == b.state_sha256()
     assert np.array_equal(a.model.blocks.platen_work, b.model.blocks.platen_work)
-    assert np.array_equal(a.model.blocks.w_contact, b.model.blocks.w_contact)
+    assert np.array_equal(a.model.blocks.contact_work, b.model.blocks.contact_work)
     a.step()
     b.step(tally=False)
     assert b.force is None and b.pair_energy is None

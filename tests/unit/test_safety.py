@@ -22,7 +22,7 @@ def test_non_finite_state_names_the_block():
     b = sim.model.blocks
     i = 7
     b.velocity[i, 0] = np.nan
-    with pytest.raises(SimulationError, match=rf"block\(s\) {int(b.gid[i])} is no longer finite"):
+    with pytest.raises(SimulationError, match=rf"block\(s\) {int(b.block_id[i])} is no longer finite"):
         sim.step()
 
 
@@ -32,7 +32,7 @@ def test_block_leaving_the_domain_names_it():
     i = 11
     b.position[i] += (10.0, 0.0)  # 100 specimen heights to the side
     b.velocity[i] = 0.0
-    with pytest.raises(SimulationError, match=rf"block\(s\) {int(b.gid[i])} at .* left the domain"):
+    with pytest.raises(SimulationError, match=rf"block\(s\) {int(b.block_id[i])} at .* left the domain"):
         for _ in range(3):  # detected at the rebuild the move triggers
             sim.step()
 
@@ -50,5 +50,5 @@ def test_runaway_kinetic_energy_names_the_fastest_block():
     b = sim.model.blocks
     i = 3
     b.velocity[i] = (30.0, 0.0)
-    with pytest.raises(SimulationError, match=rf"runs away .*fastest block {int(b.gid[i])}"):
+    with pytest.raises(SimulationError, match=rf"runs away .*fastest block {int(b.block_id[i])}"):
         sim.sampled(sim.history, dict(sim.sample(), step=500))

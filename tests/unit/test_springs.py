@@ -190,16 +190,16 @@ def _run_single(call_kernel, dn=0.0, ds=0.0, theta_b=0.0, failed=0, sig_t=SIG_T,
     xb = centre + np.array([c * xb[0] - s * xb[1], s * xb[0] + c * xb[1]]) + dn * n0 + ds * t0
     position = np.array([[0.0, 0.0], xb])
     angle = np.array([0.0, theta_b])
-    v = dict(ia=np.array([0], dtype=np.int32), ib=np.array([1], dtype=np.int32), rho_a=np.array([[0.5, 0.0]]), rho_b=np.array([[-0.5, 0.0]]),
-             tangent=t0[None].copy(), width=np.array([W]), kn=np.array([KN]), ks=np.array([KS]),
-             breakable=np.array([breakable], dtype=np.int8), failed=np.array([failed], dtype=np.int32),
-             mode=np.array([mode], dtype=np.int8), fres=np.zeros(1), fres_pending=np.zeros(1, dtype=np.int8),
-             position=position, angle=angle, rot=np.column_stack([np.cos(angle), np.sin(angle)]),
-             platen_level=np.zeros(2), platen_vmid=np.zeros(2), nsp=N_SPRINGS, thickness=T, sig_t=sig_t,
-             cohesion=cohesion, mu=mu, dt=1e-6, out_force=np.zeros((1, 2)), out_torque_a=np.zeros(1),
-             out_torque_b=np.zeros(1), out_energy=np.zeros(1), platen_work=np.zeros(2),
-             fracture_energy=np.zeros(1), new_failed=np.zeros(1, dtype=np.uint16),
-             new_shear=np.zeros(1, dtype=np.uint16))
+    v = dict(ia=np.array([0], dtype=np.int32), ib=np.array([1], dtype=np.int32), rho_a=np.array([[0.5, 0.0]]),
+             rho_b=np.array([[-0.5, 0.0]]), tangent=t0[None].copy(), width=np.array([W]), kn=np.array([KN]),
+             ks=np.array([KS]), breakable=np.array([breakable], dtype=np.int8), failed=np.array([failed],
+             dtype=np.int32), interface_mode=np.array([mode], dtype=np.int8), fres=np.zeros(1), fres_pending=np.zeros(1,
+             dtype=np.int8), position=position, angle=angle, rot=np.column_stack([np.cos(angle), np.sin(angle)]),
+             platen_level=np.zeros(2), platen_vmid=np.zeros(2), springs_per_interface=N_SPRINGS, thickness=T,
+             tensile_strength=sig_t, cohesion=cohesion, friction=mu, dt=1e-6, out_force=np.zeros((1, 2)),
+             out_torque_a=np.zeros(1), out_torque_b=np.zeros(1), out_energy=np.zeros(1), platen_work=np.zeros(2),
+             fracture_energy=np.zeros(1), new_failed=np.zeros(1, dtype=np.uint16), new_shear=np.zeros(1,
+             dtype=np.uint16))
     n_new = call_kernel(compute_interface_forces, v)
     v["n_new"] = n_new
     return v
@@ -218,7 +218,7 @@ def test_stress_is_force_over_spring_area(load):
     # sigma = kn dn / (W t / N) = 2 dn with the numbers above: 0.9 sigma_t holds, force = N kn dn
     dn = 0.9 * SIG_T / KN
     v = load(dn=dn)
-    assert v["failed"][0] == 0 and v["mode"][0] == 0 and v["n_new"] == 0
+    assert v["failed"][0] == 0 and v["interface_mode"][0] == 0 and v["n_new"] == 0
     assert v["out_force"][0] == pytest.approx([-N_SPRINGS * KN * dn, 0.0], abs=1e-14)
 
 
@@ -226,7 +226,7 @@ def test_stress_is_force_over_spring_area(load):
 def test_tension_cut_off(load, factor, broken):
     v = load(dn=factor * SIG_T / KN)
     if broken:
-        assert v["failed"][0] == ALL and v["mode"][0] == 2 and v["n_new"] == N_SPRINGS
+        assert v["failed"][0] == ALL and v["interface_mode"][0] == 2 and v["n_new"] == N_SPRINGS
         assert v["new_failed"][0] == ALL and v["new_shear"][0] == 0
         assert v["fres"][0] == 0.0 and v["fres_pending"][0] == 1
         assert np.all(v["out_force"] == 0.0) and v["out_energy"][0] == 0.0
@@ -234,7 +234,7 @@ def test_tension_cut_off(load, factor, broken):
         dn = factor * SIG_T / KN
         assert v["fracture_energy"][0] == pytest.approx(N_SPRINGS * 0.5 * KN * dn * dn, rel=1e-12)
     else:
-        assert v["failed"][0] == 0 and v["mode"][0] == 0 and v["n_new"] == 0
+        assert v["failed"][0] == 0 and v["interface_mode"][0] == 0 and v["n_new"] == 0
 
 
 @pytest.mark.parametrize("sign", [1.0, -1.0])
@@ -242,11 +242,11 @@ def test_tension_cut_off(load, factor, broken):
 def test_pure_shear_strength_is_cohesion(load, sign, factor, broken):
     v = load(ds=sign * factor * COH / KS)
     if broken:
-        assert v["failed"][0] == ALL and v["mode"][0] == 3
+        assert v["failed"][0] == ALL and v["interface_mode"][0] == 3
         assert v["new_shear"][0] == ALL
         assert v["fres"][0] == 0.0
     else:
-        assert v["failed"][0] == 0 and v["mode"][0] == 0
+        assert v["failed"][0] == 0 and v["interface_mode"][0] == 0
         assert v["out_force"][0] == pytest.approx([0.0, sign * factor * COH * N_SPRINGS], rel=1e-12)
 
 
@@ -257,16 +257,16 @@ def test_compression_raises_the_shear_strength(load, factor, broken):
     dn = -sigma_c / KN
     v = load(dn=dn, ds=factor * strength / KS)
     if broken:
-        assert v["failed"][0] == ALL and v["mode"][0] == 3
+        assert v["failed"][0] == ALL and v["interface_mode"][0] == 3
         # the compressive force the springs carried is kept for the contact law
         assert v["fres"][0] == pytest.approx(N_SPRINGS * sigma_c * W * T / N_SPRINGS, rel=1e-12)
         assert v["fres_pending"][0] == 1
     else:
-        assert v["failed"][0] == 0 and v["mode"][0] == 0
+        assert v["failed"][0] == 0 and v["interface_mode"][0] == 0
         assert v["out_force"][0] == pytest.approx([N_SPRINGS * sigma_c, N_SPRINGS * factor * strength],
                                                   rel=1e-12)
         # the same shear without the compression breaks the bond
-        assert load(ds=factor * strength / KS)["mode"][0] == 3
+        assert load(ds=factor * strength / KS)["interface_mode"][0] == 3
 
 
 @pytest.mark.parametrize("factor,broken", [(1 - 1e-6, False), (1 + 1e-6, True)])
@@ -276,14 +276,14 @@ def test_tension_lowers_the_shear_strength(load, factor, broken):
     v = load(dn=sigma / KN, ds=factor * strength / KS)
     assert strength < COH
     if broken:
-        assert v["failed"][0] == ALL and v["mode"][0] == 3 and v["fres"][0] == 0.0
+        assert v["failed"][0] == ALL and v["interface_mode"][0] == 3 and v["fres"][0] == 0.0
     else:
-        assert v["failed"][0] == 0 and v["mode"][0] == 0
+        assert v["failed"][0] == 0 and v["interface_mode"][0] == 0
 
 
 def test_tension_cut_off_wins_over_shear(load):
     v = load(dn=1.5 * SIG_T / KN, ds=10 * COH / KS)
-    assert v["failed"][0] == ALL and v["mode"][0] == 2 and v["new_shear"][0] == 0
+    assert v["failed"][0] == ALL and v["interface_mode"][0] == 2 and v["new_shear"][0] == 0
 
 
 def test_bending_breaks_the_outer_spring_first(load):
@@ -295,7 +295,7 @@ def test_bending_breaks_the_outer_spring_first(load):
     v = load(theta_b=theta)
     # the offsets run along t = (0, -1); o > 0 is on the side of -y
     assert v["failed"][0] == 1 << (N_SPRINGS - 1)
-    assert v["mode"][0] == 1 and v["n_new"] == 1
+    assert v["interface_mode"][0] == 1 and v["n_new"] == 1
     assert v["fres_pending"][0] == 0
     # the remaining three springs still carry load
     assert abs(v["out_torque_b"][0]) > 0.0 and v["out_energy"][0] > 0.0
@@ -306,19 +306,19 @@ def test_failed_springs_stay_failed(load):
     assert v["failed"][0] == ALL
     # load removed, and even reversed: nothing comes back
     for dn in (0.0, -0.1 * SIG_T / KN):
-        w = load(dn=dn, failed=int(v["failed"][0]), mode=int(v["mode"][0]))
-        assert w["failed"][0] == ALL and w["mode"][0] == 2 and w["n_new"] == 0
+        w = load(dn=dn, failed=int(v["failed"][0]), mode=int(v["interface_mode"][0]))
+        assert w["failed"][0] == ALL and w["interface_mode"][0] == 2 and w["n_new"] == 0
         assert np.all(w["out_force"] == 0.0) and w["out_torque_b"][0] == 0.0 and w["out_energy"][0] == 0.0
     # a damaged interface keeps its broken spring and loads only the others
     part = 1 << (N_SPRINGS - 1)
     w = load(dn=0.5 * SIG_T / KN, failed=part, mode=1)
-    assert w["failed"][0] == part and w["mode"][0] == 1
+    assert w["failed"][0] == part and w["interface_mode"][0] == 1
     assert w["out_force"][0] == pytest.approx([-(N_SPRINGS - 1) * 0.5 * SIG_T, 0.0], rel=1e-12)
 
 
 def test_unbreakable_bonds_do_not_fail(load):
     v = load(dn=100 * SIG_T / KN, breakable=0)
-    assert v["failed"][0] == 0 and v["mode"][0] == 0
+    assert v["failed"][0] == 0 and v["interface_mode"][0] == 0
     assert v["out_force"][0] == pytest.approx([-N_SPRINGS * 100 * SIG_T, 0.0], rel=1e-12)
 
 
@@ -338,7 +338,7 @@ def test_crack_in_a_model_hands_the_compression_to_the_contact(pair_sim, shapes)
     pos[1] += -dn * n + ds * t
     shapes.set_state(sim, position=pos)
     sim.step()
-    assert f.failed[0] == ALL and f.mode[0] == 3
+    assert f.failed[0] == ALL and f.interface_mode[0] == 3
     fres = N_SPRINGS * kn * dn
     assert sim.sample()["cracked_interfaces"] == 1.0
     # total force between the blocks right after cracking: the carried compression along n
@@ -361,7 +361,7 @@ def test_spring_failures_are_catalogued(pair_sim, shapes):
     pos[1] = shapes.rotate(pos[1], theta, centre)
     shapes.set_state(sim, position=pos, angle=np.array([0.0, theta]))
     sim.step()
-    assert f.failed[0] == 1 << (N_SPRINGS - 1) and f.mode[0] == 1
+    assert f.failed[0] == 1 << (N_SPRINGS - 1) and f.interface_mode[0] == 1
     ev = sim.events
     assert ev["interface"] == [0] and ev["spring"] == [N_SPRINGS - 1]
     assert ev["mode"] == [0] and ev["kind"] == [0] and ev["step"] == [1]
