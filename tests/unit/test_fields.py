@@ -1,0 +1,70 @@
+"""The table of fields (pdem/fields.py) is the one list of names: of the state's
+dataclasses, of the writer's datasets and of docs/output.md's tables."""
+
+import dataclasses
+import os
+import re
+
+import h5py
+import numpy as np
+import pytest
+
+from pdem import fields
+from pdem.api import run
+from pdem.config import default_job
+from pdem.state import Blocks, Interfaces
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+# state arrays that are not fields: the CSR shapes and the local indices, rebuilt locally
+NOT_FIELDS = {Blocks: ("shape_ptr", "shape_xy", "n_owned", "n_ghost"), Interfaces: ("ia", "ib")}
+
+
+@pytest.mark.parametrize("cls, table", [(Blocks, fields.BLOCK_FIELDS), (Interfaces, fields.INTERFACE_FIELDS)],
+                         ids=["blocks", "interfaces"])
+def test_the_dataclasses_hold_the_fields_of_the_table(cls, table):
+    names = [f.name for f in dataclasses.fields(cls) if f.name not in NOT_FIELDS[cls]]
+    assert names == [f.name for f in table]
+
+
+def test_the_state_has_the_table_dtypes_and_shapes():
+    from pdem.simulation import Simulation
+    sim = Simulation(default_job(["specimen.n_blocks=60", "specimen.width=0.05", "specimen.height=0.1"]))
+    for obj, table in ((sim.model.blocks, fields.BLOCK_FIELDS), (sim.model.ifaces, fields.INTERFACE_FIELDS)):
+        for f in table:
+            a = getattr(obj, f.name)
+            assert a.dtype == np.dtype(f.dtype) and a.shape[1:] == f.shape, f.name
+
+
+def test_docs_tables_are_those_of_the_table():
+    with open(os.path.join(ROOT, "docs", "output.md")) as fh:
+        text = fh.read()
+    found = dict(re.findall(r"<!-- fields:(\w+) -->\n(.*?)\n<!-- /fields -->", text, re.S))
+    assert set(found) == set(fields.DOC_SECTIONS)
+    for section, rows in found.items():
+        assert rows == fields.markdown_table(section), f"docs/output.md, section {section}: regenerate it"
+
+
+def test_the_writer_writes_the_fields_of_the_table(tmp_path):
+    job = default_job(["specimen.n_blocks=60", "specimen.width=0.05", "specimen.height=0.1", "solver.max_steps=20"])
+    run(job, out_dir=str(tmp_path))
+    with h5py.File(tmp_path / "results.h5", "r") as h5:
+        groups = {"blocks": (fields.BLOCK_STATIC, {"shape_ptr", "shape_xy"}),
+                  "interfaces": (fields.IFACE_STATIC, set())}
+        frame = h5["frames"][sorted(h5["frames"])[0]]
+        for name, (table, extra) in groups.items():
+            assert set(h5[name]) == {f.h5_name for f in table} | extra, name
+            for f in table:
+                assert h5[name][f.h5_name].dtype == np.dtype(f.dtype) and h5[name][f.h5_name].shape[1:] == f.shape
+        table = fields.BLOCK_FRAME + fields.IFACE_FRAME
+        assert {k for k in frame if k != "xdmf"} == {f.h5_name for f in table}
+        for f in table:
+            assert frame[f.h5_name].dtype == np.dtype(f.dtype) and frame[f.h5_name].shape[1:] == f.shape
+        assert list(h5["events"]) == sorted(fields.EVENT_KEYS)
+        assert all(h5["events"][k].dtype == np.dtype(fields.EVENT_TYPES[k]) for k in fields.EVENT_KEYS)
+
+
+def test_each_field_has_one_name():
+    names = [f.name for f in fields.BLOCK_FIELDS + fields.INTERFACE_FIELDS]
+    assert len(names) == len(set(names))
+    for written in (fields.BLOCK_STATIC + fields.IFACE_STATIC, fields.BLOCK_FRAME + fields.IFACE_FRAME):
+        assert len({f.h5_name for f in written}) == len(written)
