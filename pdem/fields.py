@@ -4,10 +4,10 @@ Each persistent per-block and per-interface array is a `Field`: its name (the sa
 state, the kernels' arguments, checkpoint.h5 and, where it is written, results.h5), dtype,
 trailing shape, unit and meaning, and where results.h5 holds it (``static``: once, under
 /blocks or /interfaces; ``frame``: in every frame). The arrays that migrate with a block,
-the checkpoint's datasets, the writer's dataset names and docs/output.md's field table
-come from here; so do the codes stored in some of them (interface modes, platens, block
-conditions, event kinds). Derived and scratch arrays (Verlet references, force slots, tallies) are
-not fields: they are rebuilt locally.
+the checkpoint's datasets, the writer's dataset names and docs/output.md's field tables
+come from here, and so do the codes stored in some of them (interface modes, platens,
+block conditions, event kinds). Derived and scratch arrays (Verlet references, force
+slots, tallies) are not fields: they are rebuilt locally.
 
 This module imports nothing of pdem, so every layer may use it.
 """

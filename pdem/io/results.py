@@ -143,9 +143,10 @@ class ResultsWriter:
         # rows at t = 0 are those of now (a restart copies them from the earlier file)
         counts = np.diff(b.shape_ptr[:no + 1])
         source = dict(initial_position=b.position)
-        rows = route_rows(self.comm, self.bb, *(source.get(fl.name, getattr(b, fl.name))[:no] for fl in BLOCK_STATIC))
-        self.static_blocks = dict(zip((fl.name for fl in BLOCK_STATIC), rows))
-        gid = self.static_blocks["block_id"]
+        rows = route_rows(self.comm, self.bb, *(source.get(fl.name, getattr(b, fl.name))[:no]
+                                                for fl in BLOCK_STATIC))
+        static_blocks = dict(zip((fl.name for fl in BLOCK_STATIC), rows))
+        gid = static_blocks["block_id"]
         _, shape = route_rows(self.comm, self.bb, np.repeat(b.block_id[:no], counts), b.shape_xy[:b.shape_ptr[no]])
         vid = route_rows(self.comm, self.bb, np.repeat(b.block_id[:no], counts))[0]
         if not np.array_equal(gid, np.arange(lo, hi)):
@@ -172,7 +173,7 @@ class ResultsWriter:
             self._attr(h5, key, val)
         g = h5.create_group("blocks") if self.io else None
         for fl in BLOCK_STATIC:
-            self._put(g, fl.h5_name, lo, self.static_blocks[fl.name], self.n, fl.dtype)
+            self._put(g, fl.h5_name, lo, static_blocks[fl.name], self.n, fl.dtype)
             if fl.name == "block_id":  # the CSR vertices of the blocks, after their ids
                 ptr = self.voff + self.my_ptr
                 self._put(g, "shape_ptr", lo if lo == 0 else lo + 1, ptr if lo == 0 else ptr[1:], self.n + 1,
