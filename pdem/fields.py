@@ -132,7 +132,7 @@ def empty(fields, n: int = 0) -> dict:
 
 # docs/output.md's tables of the results.h5 datasets: the rows between
 # ``<!-- fields:<section> -->`` and ``<!-- /fields -->`` are `markdown_table(section)`
-# (tests/unit/test_fields.py checks them)
+# (tests/unit/state/test_fields.py checks them)
 DOC_SECTIONS = {
     "blocks": ("/blocks/", (("n", BLOCK_STATIC),)),
     "interfaces": ("/interfaces/", (("k", IFACE_STATIC),)),

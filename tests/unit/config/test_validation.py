@@ -123,7 +123,7 @@ def test_consistent_jobs_pass(tmp_path, text):
 def test_shipped_jobs_pass():
     import glob
     import os
-    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
     jobs = sorted(glob.glob(os.path.join(root, "jobs", "*.toml")))
     assert jobs
     for path in jobs:

@@ -18,7 +18,7 @@ from pdem.specimen.check import MAX_VERTICES, MeshWarning, check_and_repair
 from pdem.specimen.mesh import read_assembly, write_assembly
 from pdem.specimen.polygons import signed_area
 
-ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
 
 
 def _write(tmp_path, points, cells, name="mesh.vtu", write=None, **kw):

@@ -214,8 +214,8 @@ def test_dump_toml_of_defaults_parses_to_defaults():
 
 def test_jobs_md_reference_is_what_the_schema_generates():
     """docs/jobs.md ends with the output of `python -m pdem.config --markdown` (after its marker)."""
-    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    marker = "<!-- everything below is the output of `python -m pdem.config --markdown` (tests/unit/test_config.py) -->\n"
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
+    marker = "<!-- everything below is the output of `python -m pdem.config --markdown` (tests/unit/config/test_config.py) -->\n"
     with open(os.path.join(root, "docs", "jobs.md")) as fh:
         text = fh.read()
     assert text.count(marker) == 1

@@ -14,7 +14,7 @@ from pdem.api import run
 from pdem.config import default_job
 from pdem.state import Blocks, Interfaces
 
-ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
 # state arrays that are not fields: the CSR shapes and the local indices, rebuilt locally
 NOT_FIELDS = {Blocks: ("shape_ptr", "shape_xy", "n_owned", "n_ghost"), Interfaces: ("ia", "ib")}
 

@@ -454,7 +454,7 @@ SMALL_TENSION = ["specimen.n_blocks=40", "specimen.width=0.04", "specimen.height
 
 def _tension_run(safety):
     import os
-    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
     job = api.load_job(os.path.join(root, TENSION_JOB),
                        overrides=SMALL_TENSION + [f"solver.safety_factor={safety}"])
     res = api.run(job, out_dir=None)
