@@ -164,7 +164,9 @@ def cmd_run(args, comm) -> int:
         from .io.checkpoint import read_checkpoint
         from .config import build_job, tomllib
         saved = tomllib.loads(read_checkpoint(restart)["attrs"]["config"])
-        job = build_job(saved, source=restart, overrides=args.set)
+        # the saved job has every default filled in: the rules about keys the user set
+        # look only at what this resume changes (the run already passed them)
+        job = build_job(saved, source=restart, overrides=args.set, given=())
         out, overwrite = args.dir, True
     else:
         job = api.load_job(args.job, overrides=args.set)

@@ -51,14 +51,19 @@ def _did_you_mean(name: str, section: str | None) -> str:
     return f"; did you mean {close[0]!r}?" if close else ""
 
 
-def build_job(data: dict, source: str = "<dict>", base_dir: str = ".", overrides=(), check_files: bool = False) -> Job:
+def build_job(data: dict, source: str = "<dict>", base_dir: str = ".", overrides=(), check_files: bool = False,
+              given=None) -> Job:
     """Validate a job dictionary (plus ``section.key=value`` overrides) into a `Job`.
 
     Raises `InputError` listing every problem: unknown sections and keys (with a
     suggestion), wrong types, values out of range, and the cross-key rules of
     `pdem.config.rules.cross_key_errors`. A key set by an override is reported as
     ``<source> (--set): [section] key ...``. ``check_files``: also check that a mesh file
-    exists (`load_job` does; a dictionary may describe a job to be run elsewhere)."""
+    exists (`load_job` does; a dictionary may describe a job to be run elsewhere).
+    ``given``: the (section, key) pairs the user set, for the rules that only apply to
+    keys set on purpose (default: every key in ``data`` and the overrides). A saved
+    effective job has every default filled in: `pdem resume` passes the keys its
+    overrides set, so that a checkpoint `pdem run` wrote always resumes."""
     errors: list[str] = []
     data = {s: dict(v) if isinstance(v, dict) else v for s, v in data.items()}
     from_set = set()
@@ -119,7 +124,10 @@ def build_job(data: dict, source: str = "<dict>", base_dir: str = ".", overrides
                 v = tuple(v)
             values[key.name] = v
         sections[name] = values
-    given_keys = frozenset((s, k) for s, v in data.items() if isinstance(v, dict) for k in v)
+    if given is None:
+        given_keys = frozenset((s, k) for s, v in data.items() if isinstance(v, dict) for k in v)
+    else:
+        given_keys = frozenset(given) | frozenset(from_set)
     errors += cross_key_errors(sections, where, given_keys, base_dir if check_files else None, bad)
     if errors:
         raise InputError(errors)
