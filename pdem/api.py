@@ -8,6 +8,10 @@ Example::
     print(result.summary["peak_stress_Pa"], result.summary["state_sha256"])
     res = api.read_results("results/small")
     strain, stress = res.history["strain"], res.history["stress"]
+
+    table = api.sweep("studies/cohesion.toml", out_dir="results/cohesion", parallel=2)
+    table = api.read_sweep("results/cohesion")         # later, without running
+    print(table.column("material.cohesion"), table.column("peak_stress_Pa"))
 """
 
 from __future__ import annotations
@@ -239,3 +243,23 @@ def _finish_output(sim, writer, out_dir, ckpt_path, error) -> dict:
     else:
         summary = _summary(sim, None, error)
     return summary
+
+
+def sweep(sweep_file: str, out_dir: str, parallel: int = 1, ranks: int = 1, mpirun: str | None = None,
+          log=None):
+    """Run (or resume) every point of a sweep file into ``out_dir``, ``parallel`` points at
+    a time, each as a ``pdem run`` subprocess on ``ranks`` ranks (through ``mpirun``,
+    default $MPIRUN or "mpirun"), and return the table (`pdem.sweep.SweepTable`: one row
+    per point with its status, swept values and summary numbers). Raises `InputError`,
+    before anything runs, for a bad sweep file or point. See docs/sweeps.md."""
+    from .sweep import load_sweep
+    from .sweep_run import Runner
+    mpirun = mpirun or os.environ.get("MPIRUN", "mpirun")
+    return Runner(load_sweep(sweep_file), out_dir, parallel, ranks, mpirun,
+                  log=log or (lambda m: None)).run()
+
+
+def read_sweep(out_dir: str):
+    """The table of a sweep folder (DIR/sweep.json), without running anything."""
+    from .sweep import read_sweep as _read
+    return _read(out_dir)

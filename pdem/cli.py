@@ -1,4 +1,4 @@
-"""Command line: ``pdem run | resume | validate | info | export | plot``.
+"""Command line: ``pdem run | resume | sweep | validate | info | export | plot``.
 
 This is the one place that starts MPI. A user mistake prints one line per problem and
 exits with status 2 (no traceback); a run that blows up exits with status 3 after writing
@@ -26,6 +26,10 @@ EPILOG = """exit status: 0 success (also after SIGTERM, SIGUSR1 or one Ctrl-C: s
 3 the run blew up (results written so far are kept) or its output could not be written (disk full;
 the last checkpoint is kept), 1 internal error, 130 a second Ctrl-C."""
 
+SWEEP_EPILOG = """exit status: 0 every point finished, 2 bad input (the sweep file or one of its points: nothing
+ran), 3 one or more points failed (the others ran; their errors are in DIR/sweep.csv), 1 not every
+point finished (stopped by a signal: run the same command again to go on)."""
+
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pdem", description="2D polygon discrete element fracture code "
@@ -45,6 +49,26 @@ def _parser() -> argparse.ArgumentParser:
     u.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a key of the saved job (loading, solver, output: e.g. a new max_strain)")
     u.add_argument("--quiet", action="store_true")
+    w = sub.add_parser("sweep", help="a parameter study: run every point of a sweep file (resumable)",
+                       description="Run every point of a sweep file (a job and a [sweep] table of keys and "
+                       "value lists, combined as a Cartesian product; [sweep.zip] lists vary together) into "
+                       "DIR/<point name>/, J points at a time, each on P ranks; write DIR/sweep.csv and "
+                       "sweep.json. A finished point whose effective job is unchanged is skipped; a stopped "
+                       "or killed one resumes from its checkpoint; a failed one is recorded and the others go "
+                       "on. See docs/sweeps.md.", epilog=SWEEP_EPILOG)
+    w.add_argument("sweep", help="TOML sweep file")
+    w.add_argument("--out", help="output folder (default: results/<sweep file name>)")
+    w.add_argument("--parallel", type=int, default=1, metavar="J", help="points run at once (default 1)")
+    w.add_argument("--ranks", type=int, default=1, metavar="P", help="MPI ranks per point (default 1)")
+    w.add_argument("--mpirun", default=os.environ.get("MPIRUN", "mpirun"), metavar="CMD",
+                   help="launcher put before '-n P' for P > 1 (default: $MPIRUN or mpirun; 'srun' in SLURM)")
+    w.add_argument("--dry-run", action="store_true", help="list the points, what each needs and its command")
+    w.add_argument("--slurm", action="store_true",
+                   help="write DIR/sweep.sbatch, a SLURM job array with one task per point, and print how to "
+                   "submit it and collect the table")
+    w.add_argument("--collect", action="store_true", help="only write the table from the point folders")
+    w.add_argument("--point", type=int, default=None, metavar="I",
+                   help="run point I only (0-based; what an array task of --slurm does)")
     v = sub.add_parser("validate", help="check a job file (and build its specimen) without running it",
                        epilog=EPILOG)
     v.add_argument("job")
@@ -190,6 +214,34 @@ def cmd_run(args, comm) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    from . import sweep as sw
+    from .sweep_run import Runner, dry_run
+    if args.parallel < 1 or args.ranks < 1:
+        raise InputError(f"--parallel {args.parallel} --ranks {args.ranks}: expected positive integers")
+    sweep = sw.load_sweep(args.sweep)
+    out = args.out or os.path.join("results", os.path.splitext(os.path.basename(args.sweep))[0])
+    if args.point is not None and not 0 <= args.point < len(sweep.points):
+        raise InputError(f"--point {args.point}: the sweep has points 0 to {len(sweep.points) - 1}")
+    if args.dry_run:
+        n = dry_run(sweep, out, args.ranks, args.mpirun)
+        print(f"[sweep] {n} points, all valid; dry run: nothing ran")
+        return 0
+    if args.collect:
+        os.makedirs(out, exist_ok=True)
+        table = sw.collect(out, sweep)
+    elif args.slurm:
+        from .sweep_slurm import write_array_script
+        path, submit, collect = write_array_script(sweep, out, args.ranks, args.sweep)
+        print(f"[sweep] {len(sweep.points)} points: wrote {path}\n  submit:  {submit}\n  then:    {collect}")
+        return 0
+    else:
+        table = Runner(sweep, out, args.parallel, args.ranks, args.mpirun,
+                       log=lambda m: print(m, flush=True)).run(only=args.point)
+    st = table.column("status")
+    return 0 if all(s == "done" for s in st) else (3 if "failed" in st else 1)
+
+
 def cmd_validate(args) -> int:
     from .validate import check_model
     from .config import load_job
@@ -253,6 +305,8 @@ def main(argv=None) -> int:
             return cmd_run(args, comm)
         if args.command == "validate":
             return cmd_validate(args)
+        if args.command == "sweep":
+            return cmd_sweep(args)
         if args.command == "export":
             return cmd_export(args)
         if args.command == "plot":

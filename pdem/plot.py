@@ -377,8 +377,9 @@ def figure_events(run, label):
 
 def add_parser(subparsers):
     """Register ``pdem plot`` on an argparse subparsers object."""
-    p = subparsers.add_parser("plot", help="figures (PNG, PDF) of one or more output folders")
-    p.add_argument("dirs", nargs="+", metavar="DIR", help="output folders holding results.h5")
+    p = subparsers.add_parser("plot", help="figures (PNG, PDF) of one or more output folders, or of a sweep")
+    p.add_argument("dirs", nargs="+", metavar="DIR", help="output folders holding results.h5, or sweep folders "
+                   "(sweep.json: the curves coloured by the swept value and the peak against each swept key)")
     p.add_argument("--out", metavar="FOLDER",
                    help="write every figure here (default: DIR/plots/ per run, overlays in the first DIR's plots/)")
     p.add_argument("--format", default="png,pdf", metavar="png,pdf", help="file formats (png, pdf, svg)")
@@ -414,6 +415,18 @@ def main(args) -> int:
     bad = [f for f in formats if f not in FORMATS]
     if bad or not formats:
         raise InputError(f"--format {args.format}: expected some of {', '.join(FORMATS)}")
+    from .sweep import is_sweep_dir
+    sweeps = [d for d in args.dirs if is_sweep_dir(d)]
+    if sweeps:  # sweep folders (pdem/plot_sweep.py)
+        if len(sweeps) < len(args.dirs):
+            raise InputError(f"{sweeps[0]}: a sweep folder; plot sweep folders and run folders separately")
+        from .plot_sweep import plot_sweep
+        try:
+            for d in sweeps:
+                plot_sweep(d, args.out, formats, args.dpi, _save)
+        except OSError as exc:
+            raise InputError(f"{exc.filename or ''}: cannot write the figure: {exc.strerror}") from None
+        return 0
     frames = parse_list(args.frames, int, "--frames")
     at_strain = parse_list(args.at_strain, float, "--at-strain")
     runs = [Run(d) for d in args.dirs]
