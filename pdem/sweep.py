@@ -142,6 +142,7 @@ def load_sweep(path: str) -> Sweep:
         raise InputError(errors)
     combos = [tuple(v for part in c for v in part) for c in itertools.product(*(vals for _, vals in axes))]
     sweep = Sweep(path=path, keys=keys)
+    by_point = {}  # message with the point left out -> points
     for i, (name, combo) in enumerate(zip(point_names(keys, combos), combos)):
         values = dict(zip(keys, combo))
         point_data = {s: dict(v) if isinstance(v, dict) else v for s, v in data.items()}
@@ -151,12 +152,17 @@ def load_sweep(path: str) -> Sweep:
                 errors.append(f"{path} [point {name}]: [sweep] {key}: {section} is not a section")
                 continue
             point_data[section][k] = v
+        where = f"{path} [point {name}]"
         try:
-            job = build_job(point_data, source=f"{path} [point {name}]", base_dir=job_dir, check_files=True)
+            job = build_job(point_data, source=where, base_dir=job_dir, check_files=True)
         except InputError as exc:
-            errors += exc.messages
+            for m in exc.messages:
+                by_point.setdefault(m.replace(where, "\0", 1), []).append(where)
             continue
         sweep.points.append(Point(i, name, values, point_data, job.to_toml()))
+    for m, wheres in by_point.items():  # a problem every point has is said once
+        errors += [m.replace("\0", f"{path} [every point]")] if len(wheres) == len(combos) > 1 else \
+            [m.replace("\0", w) for w in wheres]
     if errors:
         raise InputError(errors)
     return sweep

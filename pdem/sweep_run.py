@@ -19,18 +19,25 @@ import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 
-from .sweep import FINISHED, JOB_FILE, LOG, STAMP, Point, Sweep, SweepTable, collect, job_text, point_state, \
-    read_json, write_json
+from .errors import InputError
+from .sweep import (FINISHED, JOB_FILE, LOG, STAMP, Point, Sweep, SweepTable, collect, job_text, point_state,
+                    read_json, write_json)
 
 PDEM_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def _die_with_parent():  # pragma: no cover - runs in the child between fork and exec
+def _parent_death_signal():
+    """A function for the child between fork and exec that asks Linux to send it SIGUSR1
+    when the sweep dies (prctl PR_SET_PDEATHSIG), or None. libc is loaded here, in the
+    parent: the child only makes the call."""
+    if not sys.platform.startswith("linux"):
+        return None
     try:
         import ctypes
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGUSR1)  # PR_SET_PDEATHSIG
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
     except (OSError, AttributeError):
-        pass
+        return None
+    return lambda: prctl(1, int(signal.SIGUSR1))
 
 
 def point_command(out: str, point: Point, state: str, ranks: int, mpirun: str) -> list:
@@ -73,6 +80,7 @@ class Runner:
         self.walls: list = []
         self.keep_table = True      # keep DIR/sweep.csv current (not in a one-point array task)
         self.t0 = time.perf_counter()
+        self.preexec = _parent_death_signal()
 
     # ------------------------------------------------------------ one point
     def run_point(self, point: Point, state: str) -> str:
@@ -98,7 +106,9 @@ class Runner:
             logf.write(f"$ {shlex.join(cmd)}\n")
             logf.flush()
             proc = subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT, env=env,
-                                    preexec_fn=_die_with_parent if sys.platform == "linux" else None)
+                                    preexec_fn=self.preexec)  # noqa: PLW1509 - one C call, no lock
+            stamp["pid"] = proc.pid  # a later sweep waits for it (see `wait_for_previous`)
+            write_json(os.path.join(folder, STAMP), stamp)
             with self.lock:
                 self.running[point.name] = proc
                 if self.stop:  # a signal came while it started
@@ -109,10 +119,11 @@ class Runner:
         reason = summary.get("stop_reason")
         if rc == 0 and reason in FINISHED:
             status = "done"
-        elif rc == 0 and reason == "signal":
-            status = "stopped"
+        elif (rc == 0 and reason == "signal") or (rc < 0 and self.stop):
+            status = "stopped"  # rc < 0: signalled before pdem could take the signal (no checkpoint)
         else:
             status = "failed"
+        stamp.pop("pid", None)
         stamp.update(status=status, wall_s=wall, returncode=rc, command=cmd,
                      error=_error_of(folder, rc) if status == "failed" else "")
         write_json(os.path.join(folder, STAMP), stamp)
@@ -155,9 +166,26 @@ class Runner:
             self.log(f"[sweep] {signal.Signals(signum).name}: the running points checkpoint and stop; "
                      "no new point starts (run the same pdem sweep again to go on)")
 
+    def wait_for_previous(self, points, timeout: float = 300.0):
+        """Points left 'running' by a sweep that was killed: wait until their processes
+        (which got SIGUSR1 and write a checkpoint) are gone."""
+        t0 = time.perf_counter()
+        for p in points:
+            pid = read_json(os.path.join(self.out, p.name, STAMP)).get("pid")
+            told = False
+            while pid and _alive(pid):
+                if not told:
+                    self.log(f"[sweep] {p.name}: waiting for its earlier process (pid {pid}) to stop")
+                    told = True
+                if time.perf_counter() - t0 > timeout:
+                    raise InputError(f"{os.path.join(self.out, p.name)}: still being run by process {pid} "
+                                     "(another pdem sweep into the same folder?)")
+                time.sleep(0.2)
+
     def run(self, only=None) -> SweepTable:
         os.makedirs(self.out, exist_ok=True)
         points = self.sweep.points if only is None else [self.sweep.points[only]]
+        self.wait_for_previous(points)
         self.keep_table = only is None
         todo = []
         for p in self.sweep.points:
@@ -195,6 +223,20 @@ class Runner:
                  f"{len(st) - st.count('done') - st.count('failed')} not finished; "
                  f"{_duration(time.perf_counter() - self.t0)}; table in {os.path.join(self.out, 'sweep.csv')}")
         return table
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:  # a zombie (an exited child of a still-running parent) counts as gone
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[-1].split()[0] != "Z"
+    except OSError:
+        return True
 
 
 def _duration(s: float) -> str:
