@@ -10,9 +10,11 @@
 # itself again; the next job sees OUT_DIR/checkpoint.h5 and runs `pdem resume OUT_DIR`.
 # See jobs/slurm/README.md.
 #
+# The size is a task count only, so that `sbatch -n 2 ...` works on any node; give nodes with
+# `-N 8 -n 256` (on the command line, -n replaces the --ntasks below; SLURM places the tasks).
+#
 #SBATCH --job-name=pdem
-#SBATCH --nodes=2
-#SBATCH --ntasks-per-node=32
+#SBATCH --ntasks=64
 #SBATCH --cpus-per-task=1
 #SBATCH --time=12:00:00
 #SBATCH --signal=B:USR1@300
@@ -32,8 +34,13 @@ CKPT_MIN=${PDEM_CHECKPOINT_MINUTES:-30}      # periodic checkpoint: at most this
 SBATCH_CMD=${PDEM_SBATCH:-sbatch}            # set to "echo sbatch" to see the resubmission only
 SBATCH_ARGS=${PDEM_SBATCH_ARGS:-}            # extra options for the resubmission (e.g. -A project)
 SRUN_ARGS=${PDEM_SRUN_ARGS:-}                # e.g. --mpi=pmix, if the site needs it
-SCRIPT=${PDEM_SCRIPT:-$0}                    # the copy of this script that SLURM runs
 NTASKS=${SLURM_NTASKS:-1}
+# this script as submitted: SLURM runs a spool copy ($0) that is gone after the job
+if [ -z "${PDEM_SCRIPT:-}" ] && [ -n "${SLURM_JOB_ID:-}" ] && command -v scontrol >/dev/null 2>&1; then
+    PDEM_SCRIPT=$(scontrol show job "$SLURM_JOB_ID" 2>/dev/null | sed -n 's/^ *Command=\([^ ]*\).*/\1/p' | head -n 1)
+    [ -f "$PDEM_SCRIPT" ] || PDEM_SCRIPT=""
+fi
+SCRIPT=${PDEM_SCRIPT:-$0}
 
 log() { echo "[pdem-production $(date '+%F %T') job ${SLURM_JOB_ID:-local}] $*"; }
 
@@ -129,10 +136,11 @@ if [ ! -f "$OUT/checkpoint.h5" ]; then
     exit 1
 fi
 if [ $((CHAIN + 1)) -ge "$MAX_CHAIN" ]; then
-    log "$MAX_CHAIN jobs in this chain: not resubmitting (resume with: sbatch $SCRIPT $JOB $OUT)"
+    log "$MAX_CHAIN jobs in this chain: not resubmitting; to go on: cd $(printf %q "$PWD") && sbatch -n $NTASKS" \
+        "$(printf '%q ' "$SCRIPT" "$JOB" "$OUT" "${RUN_OPTS[@]}")"
     exit 0
 fi
 log "not finished: resubmitting to resume from $OUT/checkpoint.h5"
 # shellcheck disable=SC2086
-$SBATCH_CMD $SBATCH_ARGS ${SLURM_JOB_ID:+--dependency=afterany:$SLURM_JOB_ID} \
-    --export="ALL,PDEM_CHAIN=$((CHAIN + 1))" "$SCRIPT" "$JOB" "$OUT" "${RUN_OPTS[@]}"
+$SBATCH_CMD $SBATCH_ARGS ${SLURM_JOB_ID:+--dependency=afterany:$SLURM_JOB_ID} ${SLURM_NTASKS:+-n $SLURM_NTASKS} \
+    --export="ALL,PDEM_CHAIN=$((CHAIN + 1)),PDEM_SCRIPT=$SCRIPT" "$SCRIPT" "$JOB" "$OUT" "${RUN_OPTS[@]}"

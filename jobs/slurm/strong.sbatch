@@ -2,7 +2,8 @@
 # Strong-scaling study of pdem on a SLURM cluster: fixed specimen sizes, rank counts
 # 1, 2, 4, ... up to the job's task count, repeated runs; results in scaling/results/.
 #
-#   cd pdem && sbatch -N 4 --ntasks-per-node=32 jobs/slurm/strong.sbatch
+#   cd pdem && sbatch -N 4 -n 128 jobs/slurm/strong.sbatch
+#   sbatch -n 2 jobs/slurm/strong.sbatch           # the size is a task count only: fits any node
 #   PDEM_SIZES="100000 400000" PDEM_RANKS="1 8 64 128" sbatch -N 4 jobs/slurm/strong.sbatch
 #
 # Every rank builds the whole specimen at set-up (0.3 GB + about 1.6 kB per block, per
@@ -11,8 +12,7 @@
 # (scaling/strong.py launches them through $MPIRUN). Submit from the pdem checkout.
 #
 #SBATCH --job-name=pdem-strong
-#SBATCH --nodes=2
-#SBATCH --ntasks-per-node=32
+#SBATCH --ntasks=64
 #SBATCH --cpus-per-task=1
 #SBATCH --exclusive
 #SBATCH --time=02:00:00

@@ -2,7 +2,8 @@
 # Weak-scaling study of pdem on a SLURM cluster: fixed blocks per rank, rank counts
 # 1, 2, 4, ... up to the job's task count, repeated runs; results in scaling/results/.
 #
-#   cd pdem && sbatch -N 4 --ntasks-per-node=32 jobs/slurm/weak.sbatch
+#   cd pdem && sbatch -N 4 -n 128 jobs/slurm/weak.sbatch
+#   sbatch -n 2 jobs/slurm/weak.sbatch           # the size is a task count only: fits any node
 #   PDEM_SIZES="10000 50000" PDEM_RANKS="1 8 64 128" sbatch -N 4 jobs/slurm/weak.sbatch
 #
 # The point at P ranks is a specimen of P x (blocks per rank) blocks. Every rank builds
@@ -12,8 +13,7 @@
 # (scaling/weak.py launches them through $MPIRUN). Submit from the pdem checkout.
 #
 #SBATCH --job-name=pdem-weak
-#SBATCH --nodes=2
-#SBATCH --ntasks-per-node=32
+#SBATCH --ntasks=64
 #SBATCH --cpus-per-task=1
 #SBATCH --exclusive
 #SBATCH --time=02:00:00
