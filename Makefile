@@ -25,7 +25,7 @@ export OMPI_MCA_rmaps_base_oversubscribe := 1
 export PRTE_MCA_rmaps_default_mapping_policy := :oversubscribe
 endif
 
-.PHONY: setup demo test bench paper clean distclean
+.PHONY: setup demo test test-slurm bench paper clean distclean
 
 setup: $(STAMP)
 
@@ -44,6 +44,11 @@ test: setup
 	    timeout 1200 $(MPIRUN) -n $$n $(PYTHON) -m pytest -q --color=no -p no:cacheprovider tests/mpi || exit $$?; \
 	  done; \
 	fi
+
+# The batch scripts of jobs/slurm/ and `pdem sweep --slurm` under a real one-node SLURM
+# (installs Debian's slurmctld, slurmd and munge if missing; root needed; a few minutes).
+test-slurm: setup
+	PDEM_TEST_SLURM=1 $(PYTHON) -m pytest -q -rs tests/slurm
 
 bench: setup
 	$(PYTHON) -m scaling.bench

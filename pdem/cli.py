@@ -230,6 +230,9 @@ def cmd_sweep(args) -> int:
     if args.collect:
         os.makedirs(out, exist_ok=True)
         table = sw.collect(out, sweep)
+        st = table.column("status")
+        print(f"[sweep] {len(st)} points, {st.count('done')} done, {st.count('failed')} failed: table in "
+              f"{os.path.join(out, sw.TABLE_CSV)} and {sw.TABLE_JSON}")
     elif args.slurm:
         from .sweep_slurm import write_array_script
         path, submit, collect = write_array_script(sweep, out, args.ranks, args.sweep)

@@ -142,7 +142,7 @@ class Runner:
         n, done, failed, running = len(self.sweep.points), st.count("done"), st.count("failed"), st.count("running")
         left = n - done - failed - running
         eta = ""
-        if self.walls and (left or running):
+        if self.walls and (left or running) and self.keep_table:  # (not in a one-point array task)
             mean = sum(self.walls) / len(self.walls)
             eta = f", about {_duration(mean * (left + running / 2) / self.parallel)} left"
         what = {"done": f"done in {wall:.1f} s (peak {summary.get('peak_stress_Pa', 0) / 1e6:.3g} MPa, "
