@@ -98,20 +98,11 @@ def load_sweep(path: str) -> Sweep:
             raise InputError(f"{path}: job = {job_ref!r}: expected the path of a job file (relative to the sweep file)")
         if data:
             errors.append(f"{path}: job = {job_ref!r} and inline sections ({', '.join(data)}): expected one of them")
-        job_path = job_ref if os.path.isabs(job_ref) else os.path.join(base_dir, job_ref)
-        try:
-            with open(job_path, "rb") as fh:
-                data = tomllib.load(fh)
-        except FileNotFoundError:
-            raise InputError(f"{path}: job = {job_ref!r}: no such job file ({job_path})") from None
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError, OSError) as exc:
-            raise InputError(f"{path}: job = {job_ref!r}: not a readable job file: {exc}") from None
-        job_dir = os.path.dirname(os.path.abspath(job_path))
+        data, job_dir = read_job(job_ref if os.path.isabs(job_ref) else os.path.join(base_dir, job_ref),
+                                 f"{path}: job = {job_ref!r}")
     else:
         job_dir = base_dir
-    spec = data.get("specimen")
-    if isinstance(spec, dict) and isinstance(spec.get("file"), str) and spec["file"]:
-        spec["file"] = os.path.normpath(os.path.join(job_dir, spec["file"]))  # job.toml lives elsewhere
+        _absolute_mesh(data, job_dir)
 
     axes = []  # [(keys, [combo, ...])]: one axis per plain key, one for the zip table
     zipped = table.pop("zip", None)
@@ -141,10 +132,38 @@ def load_sweep(path: str) -> Sweep:
     if errors:
         raise InputError(errors)
     combos = [tuple(v for part in c for v in part) for c in itertools.product(*(vals for _, vals in axes))]
+    names = point_names(keys, combos)
+    return build_points(path, keys, [(n, data, job_dir, dict(zip(keys, c))) for n, c in zip(names, combos)])
+
+
+def read_job(job_path: str, where: str) -> tuple[dict, str]:
+    """A job file's sections (a relative mesh path made absolute) and its folder."""
+    try:
+        with open(job_path, "rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise InputError(f"{where}: no such job file ({job_path})") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError, OSError) as exc:
+        raise InputError(f"{where}: not a readable job file: {exc}") from None
+    job_dir = os.path.dirname(os.path.abspath(job_path))
+    _absolute_mesh(data, job_dir)
+    return data, job_dir
+
+
+def _absolute_mesh(data: dict, job_dir: str):
+    spec = data.get("specimen")
+    if isinstance(spec, dict) and isinstance(spec.get("file"), str) and spec["file"]:
+        spec["file"] = os.path.normpath(os.path.join(job_dir, spec["file"]))  # job.toml lives elsewhere
+
+
+def build_points(path: str, keys: list, specs: list) -> Sweep:
+    """Validate the points ``specs`` = [(name, job sections, job folder, {"section.key": value})]
+    into a `Sweep`; raises `InputError` with every problem, one line each, naming the point
+    (a problem every point has is said once)."""
+    errors = []
     sweep = Sweep(path=path, keys=keys)
     by_point = {}  # message with the point left out -> points
-    for i, (name, combo) in enumerate(zip(point_names(keys, combos), combos)):
-        values = dict(zip(keys, combo))
+    for i, (name, data, job_dir, values) in enumerate(specs):
         point_data = {s: dict(v) if isinstance(v, dict) else v for s, v in data.items()}
         for key, v in values.items():
             section, k = key.split(".")
@@ -160,12 +179,26 @@ def load_sweep(path: str) -> Sweep:
                 by_point.setdefault(m.replace(where, "\0", 1), []).append(where)
             continue
         sweep.points.append(Point(i, name, values, point_data, job.to_toml()))
-    for m, wheres in by_point.items():  # a problem every point has is said once
-        errors += [m.replace("\0", f"{path} [every point]")] if len(wheres) == len(combos) > 1 else \
+    for m, wheres in by_point.items():
+        errors += [m.replace("\0", f"{path} [every point]")] if len(wheres) == len(specs) > 1 else \
             [m.replace("\0", w) for w in wheres]
     if errors:
         raise InputError(errors)
     return sweep
+
+
+def named_points(runs: dict, path: str = "<points>") -> Sweep:
+    """A sweep of hand-named points, each its own job file and values, for studies that are
+    not one Cartesian product (scripts/paper.py): ``{name: (job file, {"section.key": value})}``.
+    The keys of the table are every key any point sets, in order of appearance."""
+    keys, specs, cache = [], [], {}
+    for name, (job_path, values) in runs.items():
+        if job_path not in cache:
+            cache[job_path] = read_job(job_path, f"{path} [point {name}]: job {job_path!r}")
+        data, job_dir = cache[job_path]
+        keys += [k for k in values if k not in keys]
+        specs.append((name, data, job_dir, dict(values)))
+    return build_points(path, keys, specs)
 
 
 def job_text(point: Point) -> str:

@@ -1,12 +1,14 @@
 """Reproduce the paper's experiments (Lee, Rhie & Kim 2003, §4) and the figures of docs/validation.md.
 
 Runs every paper job of jobs/ and the checks around them, into results/paper/<name>/,
-a few at a time on the available cores, then draws the figures into docs/figures/ (PNG)
+a few at a time on the available cores, as one sweep of named points (`pdem.sweep`: the
+table in results/paper/sweep.csv, interrupted runs resume), then draws the figures into docs/figures/ (PNG)
 and writes the numbers to results/paper/summary.json and summary.md::
 
     python scripts/paper.py                  # everything (make paper)
     python scripts/paper.py --parallel 1 --ranks 2   # one job at a time, each on mpirun -n 2
-    python scripts/paper.py --reuse          # keep finished runs whose command has not changed
+    python scripts/paper.py --fresh          # run everything again (default: keep the finished runs whose
+                                             # effective job has not changed, as `pdem sweep` does)
     python scripts/paper.py --only size,tension --no-figures
 
 The runs (name: job file and --set overrides):
@@ -29,13 +31,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shlex
 import subprocess
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
+sys.path.insert(0, ROOT)
 OUT = os.path.join(ROOT, "results", "paper")
 FIGS = os.path.join(ROOT, "docs", "figures")
 LUB = "jobs/paper-compression-lubricated.toml"
@@ -74,32 +75,18 @@ def runs() -> dict[str, tuple[str, list[str]]]:
     return r
 
 
-def command(job, sets, out, ranks, mpirun):
-    pdem = [sys.executable, "-m", "pdem.cli", "run", job, "--out", out, "--overwrite", "--quiet"]
-    for s in sets:
-        pdem += ["--set", s]
-    return (shlex.split(mpirun) + ["-n", str(ranks)] if ranks > 1 else []) + pdem
-
-
-def run_one(name, job, sets, ranks, mpirun, reuse):
-    out = os.path.join(OUT, name)
-    cmd = command(job, sets, out, ranks, mpirun)
-    stamp = os.path.join(out, "paper-run.json")
-    key = {"job": job, "sets": sets, "job_text": open(os.path.join(ROOT, job)).read()}
-    if reuse and os.path.exists(os.path.join(out, "summary.json")) and os.path.exists(stamp):
-        with open(stamp) as fh:
-            if json.load(fh).get("key") == key:
-                print(f"[paper] {name}: reused", flush=True)
-                return name, 0.0
-    t0 = time.perf_counter()
-    p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
-    wall = time.perf_counter() - t0
-    if p.returncode != 0:
-        raise RuntimeError(f"{name}: exit {p.returncode}: {' '.join(cmd)}\n{p.stdout}\n{p.stderr}")
-    with open(stamp, "w") as fh:
-        json.dump({"key": key, "command": cmd, "wall_s": wall}, fh, indent=1)
-    print(f"[paper] {name}: {p.stdout.strip()} ({wall:.0f} s)", flush=True)
-    return name, wall
+def study(todo: dict):
+    """The runs as a sweep of named points (pdem/sweep.py): each a `pdem run` into OUT/<name>/."""
+    from pdem.config import parse_override
+    from pdem.sweep import named_points
+    points = {}
+    for name, (job, sets) in todo.items():
+        values = {}
+        for text in sets:
+            section, key, value = parse_override(text)
+            values[f"{section}.{key}"] = value
+        points[name] = (os.path.join(ROOT, job), values)
+    return named_points(points, path="scripts/paper.py")
 
 
 def elastic():
@@ -317,7 +304,9 @@ def main(argv=None) -> int:
     ap.add_argument("--ranks", type=int, default=1, help="MPI ranks per job (mpirun -n)")
     ap.add_argument("--mpirun", default=os.environ.get("MPIRUN", "mpirun"), help="MPI launcher command")
     ap.add_argument("--only", default="", help="comma-separated name prefixes of the runs to do")
-    ap.add_argument("--reuse", action="store_true", help="keep finished runs whose job and overrides are unchanged")
+    ap.add_argument("--fresh", action="store_true", help="run every job again (default: keep the finished runs "
+                    "whose effective job is unchanged, resume stopped ones)")
+    ap.add_argument("--reuse", action="store_true", help=argparse.SUPPRESS)  # the default now
     ap.add_argument("--no-figures", action="store_true")
     ap.add_argument("--dpi", type=int, default=90)
     a = ap.parse_args(argv)
@@ -327,10 +316,20 @@ def main(argv=None) -> int:
     if a.only:
         pre = tuple(a.only.split(","))
         todo = {n: v for n, v in todo.items() if n.startswith(pre)}
-    os.makedirs(OUT, exist_ok=True)
-    with ThreadPoolExecutor(max_workers=a.parallel) as pool:
-        futs = [pool.submit(run_one, n, j, s, a.ranks, a.mpirun, a.reuse) for n, (j, s) in todo.items()]
-        walls = dict(f.result() for f in futs)
+    from pdem.sweep import STAMP, read_json
+    from pdem.sweep_run import Runner
+    sweep = study(todo)
+    if a.fresh:
+        for n in todo:
+            if os.path.exists(os.path.join(OUT, n, STAMP)):
+                os.remove(os.path.join(OUT, n, STAMP))
+    table = Runner(sweep, OUT, a.parallel, a.ranks, a.mpirun, log=lambda m: print(m, flush=True)).run()
+    failed = [r for r in table.rows if r["status"] != "done"]
+    for r in failed:
+        print(f"[paper] {r['name']}: {r['status']}: {r['error']}", file=sys.stderr)
+    if failed:
+        return 1
+    walls = {n: read_json(os.path.join(OUT, n, STAMP)).get("wall_s", 0.0) for n in todo}
     el = elastic() if not a.only else {}
     have = sorted(n for n in runs() if os.path.exists(os.path.join(OUT, n, "summary.json")))
     num = numbers(have)
