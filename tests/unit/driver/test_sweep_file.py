@@ -7,7 +7,7 @@ import pytest
 from pdem.errors import InputError
 from pdem.sweep import load_sweep, named_points, point_names, point_state
 
-ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
 TENSION = os.path.join(ROOT, "jobs", "paper-tension.toml")
 
 
