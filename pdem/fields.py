@@ -33,6 +33,10 @@ EVENT_SPRING, EVENT_CRACK = 0, 1
 EVENT_TENSION, EVENT_SHEAR = 0, 1
 
 
+# a trailing dimension that is the job's per-spring width (`spring_slots`), not a constant
+SPRINGS = "springs"
+
+
 @dataclass(frozen=True)
 class Field:
     name: str
@@ -96,7 +100,17 @@ INTERFACE_FIELDS = (
     Field("fres_pending", I8, (), "", "1 until the first contact evaluation after cracking"),
     Field("contact_amax", F8, (), "m^2", "A_max of the crack contact"),
     Field("contact_fnmax", F8, (), "N", "Fn_max of the crack contact"),
-    Field("fracture_energy", F8, (), "J", "elastic energy released by its failed springs"),
+    Field("fracture_energy", F8, (), "J", "energy dissipated by its springs: the elastic energy released by failed "
+          "springs (brittle), the plastic and softening work (yield, softening)"),
+    Field("tensile_strength", F8, (), "Pa", "sigma_t of its springs (the material's, or drawn with strength_spread)"),
+    Field("cohesion", F8, (), "Pa", "C_s of its springs (the material's, or drawn with strength_spread)"),
+    Field("yielded", I32, (), "", "bit mask of the springs that have yielded (yield) or fully softened (softening)"),
+    # per-spring state of the yield and softening laws: (k, N) with N = springs_per_interface
+    # under those laws, (k, 0) under brittle (no memory, never read)
+    Field("plastic_normal", F8, (SPRINGS,), "m", "per spring: plastic normal offset (yield), largest inelastic "
+          "opening w (softening)"),
+    Field("plastic_shear", F8, (SPRINGS,), "m", "per spring: plastic shear offset"),
+    Field("plastic_slip", F8, (SPRINGS,), "m", "per spring: accumulated plastic slip |ds_p| (softening)"),
 )
 
 EVENT_FIELDS = (
@@ -125,9 +139,26 @@ BLOCK_FRAME = tuple(f for f in BLOCK_FIELDS if f.frame)
 IFACE_FRAME = tuple(f for f in INTERFACE_FIELDS if f.frame)
 
 
-def empty(fields, n: int = 0) -> dict:
-    """Zero-filled arrays of ``n`` rows for each field."""
-    return {f.name: np.zeros((n,) + f.shape, dtype=f.dtype) for f in fields}
+def spring_slots(interface_law: str, springs_per_interface: int) -> int:
+    """Width of the per-spring fields: N under the yield and softening laws, 0 under brittle."""
+    return 0 if interface_law == "brittle" else springs_per_interface
+
+
+def trailing(field: Field, springs: int = 0) -> tuple:
+    """The trailing shape of ``field`` with its per-spring dimension set to ``springs``."""
+    return tuple(springs if d == SPRINGS else d for d in field.shape)
+
+
+def empty(fields, n: int = 0, springs: int = 0) -> dict:
+    """Zero-filled arrays of ``n`` rows for each field (per-spring fields ``springs`` wide)."""
+    return {f.name: np.zeros((n,) + trailing(f, springs), dtype=f.dtype) for f in fields}
+
+
+def concat_rows(parts: list) -> np.ndarray:
+    """Row-wise concatenation of ``parts`` that skips empty ones (a rank with no interfaces
+    may hold (0, 0) per-spring arrays beside another's (k, N)); the first part if all are empty."""
+    full = [p for p in parts if len(p)]
+    return np.concatenate(full) if full else parts[0]
 
 
 # docs/output.md's tables of the results.h5 datasets: the rows between

@@ -26,11 +26,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
-from .fields import BLOCK_ARRAYS, BLOCK_DTYPES, BLOCK_FIELDS, INTERFACE_FIELDS, empty
+from .fields import BLOCK_ARRAYS, BLOCK_DTYPES, BLOCK_FIELDS, INTERFACE_FIELDS, concat_rows, empty, spring_slots
 # re-exported: the modules that import the codes and the schema from the state
 from .fields import (BOTTOM, CRACKED, CRACKED_SHEAR, CRACKED_TENSION, DAMAGED, EVENT_KEYS,  # noqa: F401
                      EVENT_TYPES, EXTERNAL_FORCE, IFACE_ARRAYS, INTACT, PRESCRIBED_X, PRESCRIBED_Y, TOP)
 from .specimen.interfaces import block_pair_geometry, platen_geometry
+from .specimen.strength import strength_factors
 from .specimen.tessellation import contact_shapes
 
 @dataclass
@@ -88,7 +89,13 @@ class Interfaces:
     fres_pending: np.ndarray  # (k,) int8: 1 until the first contact evaluation after cracking
     contact_amax: np.ndarray  # (k,) [m^2] A_max of the contact of a cracked interface
     contact_fnmax: np.ndarray  # (k,) [N] Fn_max of that contact
-    fracture_energy: np.ndarray  # (k,) [J] elastic energy released by its failed springs
+    fracture_energy: np.ndarray  # (k,) [J] energy dissipated by its springs
+    tensile_strength: np.ndarray  # (k,) [Pa] sigma_t of its springs
+    cohesion: np.ndarray  # (k,) [Pa] C_s of its springs
+    yielded: np.ndarray  # (k,) int32 bit mask of yielded (yield) or fully softened (softening) springs
+    plastic_normal: np.ndarray  # (k, N) [m] per spring (k, 0) under brittle: plastic offset / inelastic opening
+    plastic_shear: np.ndarray  # (k, N) [m] per spring: plastic shear offset
+    plastic_slip: np.ndarray  # (k, N) [m] per spring: accumulated plastic slip
 
     @property
     def n(self) -> int:
@@ -191,13 +198,19 @@ def build_interfaces(asm, job, platen_edges=None) -> Interfaces:
     k = len(ia_all)
     kn = e * width * t / (length * nsp)
     ks = g * width * t / (length * nsp)
+    # one Weibull factor per interface id (1.0 exactly without spread: the material values)
+    spread = strength_factors(spec.seed, np.arange(k), mat.strength_spread)
+    slots = spring_slots(mat.interface_law, nsp)
     return Interfaces(
         interface_id=np.arange(k, dtype=np.int64), ia=ia_all.astype(np.int32), ib=ib_all.astype(np.int32),
         block_a=ia_all.astype(np.int64), block_b=ib_all.astype(np.int64),
         rho_a=cat(2), rho_b=cat(3), tangent=geo_cat["tangent"], length=length, width=width, kn=kn, ks=ks,
         breakable=cat(5), failed=np.zeros(k, dtype=np.int32), interface_mode=np.zeros(k, dtype=np.int8),
         fres=np.zeros(k), fres_pending=np.zeros(k, dtype=np.int8), contact_amax=np.zeros(k),
-        contact_fnmax=np.zeros(k), fracture_energy=np.zeros(k))
+        contact_fnmax=np.zeros(k), fracture_energy=np.zeros(k),
+        tensile_strength=mat.tensile_strength * spread, cohesion=mat.cohesion * spread,
+        yielded=np.zeros(k, dtype=np.int32), plastic_normal=np.zeros((k, slots)), plastic_shear=np.zeros((k, slots)),
+        plastic_slip=np.zeros((k, slots)))
 
 
 # ---------------------------------------------------------------------- records
@@ -274,11 +287,14 @@ def ifaces_from_records(recs: list, local_gid: np.ndarray) -> Interfaces:
     ``local_gid`` are the gids of the local blocks in local order (owned sorted, then ghosts
     sorted).
     """
+    given = recs
     recs = [r for r in recs if len(r["interface_id"])]
     if recs:
         cat = {k: np.concatenate([r[k] for r in recs]) for k in IFACE_ARRAYS}
         _, first = np.unique(cat["interface_id"], return_index=True)
         cat = {k: np.ascontiguousarray(v[first]) for k, v in cat.items()}
+    elif given:  # no rows, but the per-spring width of the records
+        cat = {k: np.ascontiguousarray(given[0][k][:0]) for k in IFACE_ARRAYS}
     else:
         cat = empty(INTERFACE_FIELDS)
     ib = cat["block_b"].copy()

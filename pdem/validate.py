@@ -45,10 +45,35 @@ def time_step_errors(job, model: Model) -> list[str]:
             f"expected <= {crit:.3g} s (time_step = 'auto' gives {job.solver.safety_factor * crit:.3g} s)"]
 
 
+def fracture_energy_errors(job, model: Model) -> list[str]:
+    """Softening: a fracture energy below the elastic energy a spring stores at its strength
+    per unit area (then the softening branch would be steeper than the elastic one, a snap-back).
+
+    The bound is sigma_t^2 L / (2 E) for G_I and C_s^2 L / (2 G) for G_II, with L the largest
+    paste gap of the specimen (and the strengths before any strength_spread)."""
+    mat = job.material
+    f = model.ifaces
+    if mat.interface_law != "softening" or f.n == 0 or not f.breakable.any():
+        return []
+    length = float(f.length[f.breakable.astype(bool)].max())
+    shear_modulus = mat.young_modulus / (2.0 * (1.0 + mat.poisson_ratio))
+    errors = []
+    for key, strength, modulus, what in (("fracture_energy", mat.tensile_strength, mat.young_modulus,
+                                          "sigma_t^2 L / (2 E)"),
+                                         ("shear_fracture_energy", mat.cohesion, shear_modulus, "C_s^2 L / (2 G)")):
+        bound = strength ** 2 * length / (2.0 * modulus)
+        value = getattr(mat, key)
+        if 0.0 < value <= bound:
+            errors.append(f"{job.source}: [material] {key} = {value:g}: below the elastic energy a spring stores at "
+                          f"its strength, {what} = {bound:.4g} J/m^2 (largest L = {length:.4g} m); expected above it")
+    return errors
+
+
 def build_checked_model(job, assembly=None) -> Model:
-    """`build_model`, refusing a numeric time step above the stable limit (`InputError`)."""
+    """`build_model`, refusing a numeric time step above the stable limit and a fracture
+    energy below its bound (`InputError`)."""
     model = build_model(job, assembly)
-    errors = time_step_errors(job, model)
+    errors = time_step_errors(job, model) + fracture_energy_errors(job, model)
     if errors:
         raise InputError(errors)
     return model
@@ -81,7 +106,7 @@ def check_model(job, ranks: int = 1, assembly=None, strips: bool = True) -> Mode
                 raise InputError(missing)
         assembly = make_assembly(job)
     m = build_model(job, assembly)
-    errors = time_step_errors(job, m)
+    errors = time_step_errors(job, m) + fracture_energy_errors(job, m)
     plan = plan_strips(m, job, ranks if strips else 1)
     name = "xy"[plan.axis]
     usable = usable_ranks(plan.coord, plan.weight, plan.halo)

@@ -69,6 +69,15 @@ def cross_key_errors(s: dict, where, given=frozenset(), base_dir: str = ".", bad
                       f"cohesion / friction = {bound:.4g} Pa (with friction = {_g(mat['friction'])} the "
                       f"Mohr-Coulomb shear strength falls to zero at that tension, so the cut-off could never act)")
 
+    # softening needs both fracture energies (docs/model.md, Interface laws); the lower
+    # bound of each, which needs the interface lengths, is checked on the built model
+    # (pdem.validate.fracture_energy_errors)
+    if ok("material.interface_law") and mat["interface_law"] == "softening":
+        for key, what in (("fracture_energy", "G_I"), ("shear_fracture_energy", "G_II")):
+            if ok(f"material.{key}") and mat[key] <= 0.0:
+                errors.append(f"{where('material', key)} = {_g(mat[key])}: interface_law = 'softening' needs the "
+                              f"fracture energy {what} [J/m^2]; expected > 0")
+
     # specimen
     if ok("specimen.file") and spec["file"] and base_dir is not None:
         errors += mesh_file_errors(spec["file"], base_dir, where("specimen", "file"))

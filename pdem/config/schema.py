@@ -58,6 +58,10 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
         Key("cohesion", "float", 13.8e6, "Pa", "cohesion C_s of the Mohr-Coulomb criterion (Eq. 3)", lo=0.0, lo_open=True),
         Key("friction", "float", 0.3, "-", "internal friction coefficient mu of a bond (Eq. 3)", lo=0.0),
         Key("springs_per_interface", "int", 4, "-", "spring pairs N per interface", lo=1, hi=16),
+        Key("interface_law", "str", "brittle", "-", "what a spring does at the Mohr-Coulomb surface: brittle: it fails at once (the interface cracks when its last spring fails); yield: it carries the force the surface allows (elastic-perfectly plastic), and the interface cracks when all N springs have yielded (the paper's literal reading); softening: tension and cohesion soften linearly with opening and slip to zero over the fracture energies, and the interface cracks when all N springs are fully softened (docs/model.md, 'Interface laws')", choices=("brittle", "yield", "softening")),
+        Key("fracture_energy", "float", 0.0, "J/m^2", "G_I, mode-I fracture energy of a spring (softening; required > 0 there): tension softens linearly to zero at the opening w_c = 2 G_I / sigma_t", lo=0.0),
+        Key("shear_fracture_energy", "float", 0.0, "J/m^2", "G_II, mode-II fracture energy (softening; required > 0 there): cohesion decays linearly to zero at the plastic slip s_c = 2 G_II / C_s", lo=0.0),
+        Key("strength_spread", "float", 0.0, "-", "coefficient of variation of each interface's tensile strength and cohesion (Weibull, mean = the material value, one draw per interface from specimen.seed and its id); 0: every interface has the material values", lo=0.0, hi=1.0),
     ),
     "contact": (
         Key("a1", "float", 20.7e9, "Pa", "linear coefficient of the loading law F = t (a1 A / l0 + a2 A^2 / l0^3) (Eq. 11)", lo=0.0),

@@ -50,7 +50,7 @@ def sample(sim) -> dict:
         b.contact_work[:no], b.platen_work[:no][~bonded], b.platen_work[:no][bonded],
         b.gravity_work[:no], pf[:, 1], bond_fy[0], pf[:, 3], bond_fy[1],
         pf[:, 0], bond_fx[0], pf[:, 2], bond_fx[1],
-        failed_count(f.failed[canon]).astype(float), (f.failed[canon] == all_mask).astype(float),
+        failed_count(f.failed[canon] | f.yielded[canon]).astype(float), (f.failed[canon] == all_mask).astype(float),
         np.array([touching]),
     ]
     groups = m.groups

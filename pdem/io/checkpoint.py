@@ -31,7 +31,7 @@ import numpy as np
 from .. import __version__
 from ..errors import InputError
 from ..parallel import comm as mpi
-from ..fields import BLOCK_ARRAYS, IFACE_ARRAYS
+from ..fields import BLOCK_ARRAYS, IFACE_ARRAYS, concat_rows
 from ..state import take_blocks, take_ifaces
 from .outdir import write_atomically
 
@@ -87,7 +87,7 @@ def _content(sim, allp, events) -> dict:
         "attrs": attrs,
         "blocks": {key: np.concatenate([p[0][key] for p in allp])
                    for key in BLOCK_ARRAYS + ("shape_count", "shape_xy")},
-        "interfaces": {key: np.concatenate([p[1][key] for p in allp]) for key in IFACE_ARRAYS},
+        "interfaces": {key: concat_rows([p[1][key] for p in allp]) for key in IFACE_ARRAYS},
         "contacts": {key: np.concatenate([p[2][j] for p in allp]) for j, key in enumerate(("key", "amax", "fnmax"))},
         "platens": {"level": np.asarray(sim.model.platens.level), "velocity": np.asarray(sim.model.platens.velocity)},
         "history": {key: np.asarray(vals, dtype=float) for key, vals in sim.history.items()},

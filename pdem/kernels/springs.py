@@ -9,7 +9,10 @@ angle of the pair. Forces are positive in tension: f_n = kn (d . n), f_s = ks (d
 A spring fails permanently when sigma = f_n / (W t / N) >= tensile_strength (tension), or
 when |tau| >= cohesion + friction * (-sigma) (shear; compression positive on the right).
 When the last spring of an interface fails, the interface is cracked and the compressive
-force its springs carried in that step is kept in ``fres`` for the contact law.
+force its springs carried in that step is kept in ``fres`` for the contact law. That is the
+``brittle`` law; under ``yield`` and ``softening`` (`spring_plastic`, docs/model.md,
+"Interface laws") a spring at the surface carries what the surface allows, with per-spring
+plastic state, and the interface cracks when all N springs have yielded (or fully softened).
 """
 
 import math
@@ -17,20 +20,139 @@ import math
 import numpy as np
 
 from ..fields import CRACKED_SHEAR, CRACKED_TENSION, DAMAGED
-from .jit import Bound, kernel
+from .jit import Bound, inline_kernel, kernel
+
+# material.interface_law, as the kernel's ``law``
+BRITTLE, YIELD, SOFTENING = 0, 1, 2
+LAWS = {"brittle": BRITTLE, "yield": YIELD, "softening": SOFTENING}
+
+
+@inline_kernel
+def spring_plastic(law, dn, ds, kn, ks, f_tension, f_cohesion, friction, w_c, s_c, pn, ps, slip):
+    """One spring under the yield or softening law: its forces and new plastic state.
+
+    ``dn``, ``ds``: the spring's normal and shear displacement [m]; ``f_tension``,
+    ``f_cohesion``: sigma_t A, C_s A of the spring [N]; ``w_c``, ``s_c``: the softening
+    opening and slip [m]; ``pn``, ``ps``, ``slip``: its state (yield: plastic normal offset;
+    softening: largest inelastic opening w), plastic shear offset, accumulated slip [m].
+    Returns (fn, fs, pn, ps, slip, dissipated [J], reached: 0 or the mode by which the
+    spring reached the surface (yield) or became fully softened (softening)).
+    """
+    reached = 0
+    dissipated = 0.0
+    if law == YIELD:
+        # elastic-perfectly plastic in tension, from the plastic offset
+        fn = kn * (dn - pn)
+        if fn >= f_tension:
+            dp = (dn - pn) - f_tension / kn
+            dissipated += f_tension * dp
+            pn += dp
+            fn = f_tension
+            reached = CRACKED_TENSION
+        cap = f_cohesion - friction * fn
+        if cap < 0.0:
+            cap = 0.0
+        fs = ks * (ds - ps)
+        if abs(fs) >= cap and abs(fs) > 0.0:
+            sgn = 1.0 if fs >= 0.0 else -1.0
+            dp = (abs(fs) - cap) / ks
+            dissipated += cap * dp
+            ps += sgn * dp
+            slip += dp
+            fs = sgn * cap
+            if reached == 0:
+                reached = CRACKED_SHEAR
+        return fn, fs, pn, ps, slip, dissipated, reached
+    # softening: secant damage in tension (w = pn, the largest inelastic opening), linear
+    # from (d0, f_t) to (w_c, 0); cohesion (1 - w/w_c)(1 - slip/s_c) C_s A, friction kept
+    d0 = f_tension / kn
+    if dn > 0.0 and pn < w_c and (pn > 0.0 or dn > d0):
+        env = d0 * (1.0 - pn / w_c) + pn  # the envelope point at the present damage
+        if dn > env:
+            w = (dn - d0) / (1.0 - d0 / w_c)
+            if w > w_c:
+                w = w_c
+            env_new = d0 * (1.0 - w / w_c) + w
+            # the triangle between the origin and the envelope segment (exact: linear envelope)
+            dissipated += 0.5 * (env_new * f_tension * (1.0 - pn / w_c) - env * f_tension * (1.0 - w / w_c))
+            pn = w
+    if dn <= 0.0 or pn == 0.0:
+        fn = kn * dn
+    elif pn >= w_c:
+        fn = 0.0
+    else:
+        fn = f_tension * (1.0 - pn / w_c) * dn / (d0 * (1.0 - pn / w_c) + pn)
+    coh = 0.0
+    if pn < w_c and slip < s_c:
+        coh = f_cohesion * (1.0 - pn / w_c) * (1.0 - slip / s_c)
+    fric = -friction * fn
+    cap = coh + fric
+    if cap < 0.0:
+        cap = 0.0
+    fs = ks * (ds - ps)
+    if abs(fs) > cap:
+        sgn = 1.0 if fs >= 0.0 else -1.0
+        excess = abs(fs)
+        h = coh / (s_c - slip) if slip < s_c else 0.0  # cap falls by h per unit slip
+        dp = (excess - cap) / (ks - h)
+        # the linear branch ends where the cohesion does (s_c), or where the cap reaches
+        # zero first (in tension); past it the cap is constant
+        end = s_c - slip if slip < s_c else 0.0
+        at_sc = True
+        if coh + fric <= 0.0:
+            end = 0.0
+            at_sc = slip >= s_c
+        elif fric < 0.0 and (coh + fric) / h < end:
+            end = (coh + fric) / h
+            at_sc = False
+        if dp > end:
+            cap_end = cap - h * end if end > 0.0 else cap
+            if cap_end < 0.0 or not at_sc and end > 0.0:
+                cap_end = 0.0
+            rest = (excess - ks * end - cap_end) / ks
+            dissipated += 0.5 * (cap + cap_end) * end + cap_end * rest
+            if at_sc and end > 0.0:
+                slip = s_c + rest
+            else:
+                slip += end + rest
+            ps += sgn * (end + rest)
+            cap = cap_end
+        else:
+            cap_new = cap - h * dp
+            dissipated += 0.5 * (cap + cap_new) * dp
+            cap = cap_new
+            ps += sgn * dp
+            slip += dp
+        fs = sgn * cap
+    if slip >= s_c and pn < w_c:
+        # no cohesion left: the spring is open to tension too (its tensile energy released)
+        if fn > 0.0:
+            dissipated += 0.5 * fn * dn
+            fn = 0.0
+        pn = w_c
+        reached = CRACKED_SHEAR
+    elif pn >= w_c:
+        reached = CRACKED_TENSION
+    return fn, fs, pn, ps, slip, dissipated, reached
 
 
 @kernel
 def compute_interface_forces(k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho_b, tangent, width, kn, ks, breakable,
                              failed, interface_mode, fres, fres_pending, position, rot, platen_level,
                              springs_per_interface, thickness, tensile_strength, cohesion, friction, dt, out_force,
-                             out_torque_a, out_torque_b, platen_work, fracture_energy, new_failed, new_shear):
+                             out_torque_a, out_torque_b, platen_work, fracture_energy, new_failed, new_shear,
+                             law, yielded, plastic_normal, plastic_shear, plastic_slip, g_tension, g_shear):
     """Forces of the interfaces k0 <= k < k1; returns the number of springs that failed in this call.
 
     out_force[k] is the force on body B [N]; the force on A is its opposite. Torques [N m]
     are about each body's centroid. out_energy[k] is the elastic energy of the intact springs
     [J] (pass an empty array on steps that do not need it); ``platen_work`` (per block)
     accumulates the work done by a platen on block A through its bond (platen bonds) [J].
+    ``tensile_strength``, ``cohesion`` [Pa] are per interface; ``law`` is BRITTLE, YIELD or
+    SOFTENING, and the last five arguments (the per-spring state, (k, N); the fracture
+    energies g_tension = G_I, g_shear = G_II [J/m^2]) are read under the last two only. Under
+    those, a spring's reaching the surface (yield) or its full softening (softening) is its
+    event in ``new_failed``, and ``failed`` is all ones once the interface is cracked.
     """
     all_mask = (1 << springs_per_interface) - 1
     n_new = 0
@@ -89,8 +211,8 @@ def compute_interface_forces(k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho
         w = width[k]
         dw = w / springs_per_interface
         area = dw * thickness
-        f_tension = tensile_strength * area
-        f_cohesion = cohesion * area
+        f_tension = tensile_strength[k] * area
+        f_cohesion = cohesion[k] * area
         kn_k = kn[k]
         ks_k = ks[k]
         fx = 0.0
@@ -100,6 +222,16 @@ def compute_interface_forces(k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho
         energy = 0.0
         comp = 0.0
         last_mode = 0
+        if law != BRITTLE and breakable[k]:
+            n_new += _plastic_interface(k, law, springs_per_interface, all_mask, d0x, d0y, tax, tay, tbx, tby, nx,
+                                        ny, tx, ty, xa, ya, rax, ray, xb, yb, rbx, rby, dw, kn_k, ks_k, f_tension,
+                                        f_cohesion, friction, g_tension, g_shear, failed, interface_mode, fres,
+                                        fres_pending, fracture_energy, new_failed, new_shear, yielded, plastic_normal,
+                                        plastic_shear, plastic_slip, out_force, out_torque_a, out_torque_b,
+                                        out_energy, energies, tensile_strength[k], cohesion[k])
+            if b < 0:
+                platen_work[a] -= out_force[k, 1] * vpy * dt
+            continue
         for i in range(springs_per_interface):
             bit = 1 << i
             if fm & bit:
@@ -157,6 +289,83 @@ def compute_interface_forces(k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho
     return n_new
 
 
+@kernel
+def _plastic_interface(k, law, nsp, all_mask, d0x, d0y, tax, tay, tbx, tby, nx, ny, tx, ty, xa, ya, rax, ray, xb, yb,
+                       rbx, rby, dw, kn_k, ks_k, f_tension, f_cohesion, friction, g_tension, g_shear, failed,
+                       interface_mode, fres, fres_pending, fracture_energy, new_failed, new_shear, yielded,
+                       plastic_normal, plastic_shear, plastic_slip, out_force, out_torque_a, out_torque_b, out_energy,
+                       energies, sigma_t, cohesion_k):
+    """The springs of interface k under the yield or softening law; returns its spring events."""
+    w_c = 2.0 * g_tension / sigma_t if law == SOFTENING else 0.0
+    s_c = 2.0 * g_shear / cohesion_k if law == SOFTENING else 0.0
+    ym = yielded[k]
+    n_new = 0
+    fx = 0.0
+    fy = 0.0
+    tqa = 0.0
+    tqb = 0.0
+    energy = 0.0
+    comp = 0.0
+    last_mode = 0
+    for i in range(nsp):
+        bit = 1 << i
+        o = (i + 0.5 - 0.5 * nsp) * dw
+        dx = d0x + o * (tbx - tax)
+        dy = d0y + o * (tby - tay)
+        dn = dx * nx + dy * ny
+        ds = dx * tx + dy * ty
+        fn, fs, pn, ps, slip, diss, reached = spring_plastic(
+            law, dn, ds, kn_k, ks_k, f_tension, f_cohesion, friction, w_c, s_c, plastic_normal[k, i],
+            plastic_shear[k, i], plastic_slip[k, i])
+        plastic_normal[k, i] = pn
+        plastic_shear[k, i] = ps
+        plastic_slip[k, i] = slip
+        fracture_energy[k] += diss
+        if reached and not ym & bit:
+            ym |= bit
+            new_failed[k] |= bit
+            if reached == CRACKED_SHEAR:
+                new_shear[k] |= bit
+            last_mode = reached
+            n_new += 1
+        if fn < 0.0:
+            comp -= fn
+        # elastic energy: from the plastic offsets (yield), on the secant (softening)
+        e = 0.5 * fs * fs / ks_k
+        if law == YIELD:
+            e += 0.5 * fn * fn / kn_k
+        else:
+            e += 0.5 * fn * dn
+        energy += e
+        px = -(fn * nx + fs * tx)
+        py = -(fn * ny + fs * ty)
+        cx = 0.5 * ((xa + rax + o * tax) + (xb + rbx + o * tbx))
+        cy = 0.5 * ((ya + ray + o * tay) + (yb + rby + o * tby))
+        fx += px
+        fy += py
+        tqa -= (cx - xa) * py - (cy - ya) * px
+        tqb += (cx - xb) * py - (cy - yb) * px
+    yielded[k] = ym
+    if ym == all_mask:
+        # the crack: the springs are disabled, their elastic energy released, and the
+        # compressive force they carried handed to the contact (F_res, Eq. 11 sums all N)
+        failed[k] = all_mask
+        interface_mode[k] = last_mode
+        fres[k] = comp
+        fres_pending[k] = 1
+        fracture_energy[k] += energy
+        return n_new
+    if ym != 0:
+        interface_mode[k] = DAMAGED
+    out_force[k, 0] = fx
+    out_force[k, 1] = fy
+    out_torque_a[k] = tqa
+    out_torque_b[k] = tqb
+    if energies:
+        out_energy[k] = energy
+    return n_new
+
+
 def bind_interface_forces(blocks, ifaces, platens, springs_per_interface, thickness, material, dt, out_force,
                           out_torque_a, out_torque_b, new_failed, new_shear) -> Bound:
     """The arguments of `compute_interface_forces` after (k0, k1, platen_vmid, out_energy)."""
@@ -165,10 +374,12 @@ def bind_interface_forces(blocks, ifaces, platens, springs_per_interface, thickn
         ia=f.ia, ib=f.ib, rho_a=f.rho_a, rho_b=f.rho_b, tangent=f.tangent, width=f.width, kn=f.kn, ks=f.ks,
         breakable=f.breakable, failed=f.failed, interface_mode=f.interface_mode, fres=f.fres,
         fres_pending=f.fres_pending, position=b.position, rot=b.rot, platen_level=platens.level,
-        springs_per_interface=springs_per_interface, thickness=thickness, tensile_strength=mat.tensile_strength,
-        cohesion=mat.cohesion, friction=mat.friction, dt=dt, out_force=out_force, out_torque_a=out_torque_a,
+        springs_per_interface=springs_per_interface, thickness=thickness, tensile_strength=f.tensile_strength,
+        cohesion=f.cohesion, friction=mat.friction, dt=dt, out_force=out_force, out_torque_a=out_torque_a,
         out_torque_b=out_torque_b, platen_work=b.platen_work, fracture_energy=f.fracture_energy, new_failed=new_failed,
-        new_shear=new_shear))
+        new_shear=new_shear, law=LAWS[mat.interface_law], yielded=f.yielded, plastic_normal=f.plastic_normal,
+        plastic_shear=f.plastic_shear, plastic_slip=f.plastic_slip, g_tension=mat.fracture_energy,
+        g_shear=mat.shear_fracture_energy))
 
 
 @kernel

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from pdem.config import default_job
-from pdem.kernels.springs import compute_interface_forces
+from pdem.kernels.springs import LAWS, compute_interface_forces
 from pdem.simulation import Simulation
 from pdem.specimen.assembly import Assembly
 
@@ -112,10 +112,13 @@ def interface_forces(sim, position=None, angle=None, failed=None):
              fres_pending=f.fres_pending.copy(), position=position, angle=angle,
              rot=np.column_stack([np.cos(angle), np.sin(angle)]), platen_level=m.platens.level.copy(),
              platen_vmid=np.zeros(2), springs_per_interface=sim.nsp, thickness=job.specimen.thickness,
-             tensile_strength=mat.tensile_strength, cohesion=mat.cohesion, friction=mat.friction, dt=m.dt,
+             tensile_strength=f.tensile_strength.copy(), cohesion=f.cohesion.copy(), friction=mat.friction, dt=m.dt,
              out_force=np.zeros((k, 2)), out_torque_a=np.zeros(k), out_torque_b=np.zeros(k),
              out_energy=np.zeros(k), platen_work=np.zeros(len(position)), fracture_energy=np.zeros(k),
-             new_failed=np.zeros(k, dtype=np.uint16), new_shear=np.zeros(k, dtype=np.uint16))
+             new_failed=np.zeros(k, dtype=np.uint16), new_shear=np.zeros(k, dtype=np.uint16),
+             law=LAWS[mat.interface_law], yielded=f.yielded.copy(), plastic_normal=f.plastic_normal.copy(),
+             plastic_shear=f.plastic_shear.copy(), plastic_slip=f.plastic_slip.copy(),
+             g_tension=mat.fracture_energy, g_shear=mat.shear_fracture_energy)
     n_new = call_kernel(compute_interface_forces, v)
     return dict(force=v["out_force"], torque_a=v["out_torque_a"], torque_b=v["out_torque_b"],
                 energy=v["out_energy"], failed=v["failed"], mode=v["interface_mode"], fres=v["fres"],

@@ -32,7 +32,7 @@ def test_the_state_has_the_table_dtypes_and_shapes():
     for obj, table in ((sim.model.blocks, fields.BLOCK_FIELDS), (sim.model.ifaces, fields.INTERFACE_FIELDS)):
         for f in table:
             a = getattr(obj, f.name)
-            assert a.dtype == np.dtype(f.dtype) and a.shape[1:] == f.shape, f.name
+            assert a.dtype == np.dtype(f.dtype) and a.shape[1:] == fields.trailing(f, 0), f.name
 
 
 def test_docs_tables_are_those_of_the_table():

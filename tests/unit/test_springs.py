@@ -196,10 +196,12 @@ def _run_single(call_kernel, dn=0.0, ds=0.0, theta_b=0.0, failed=0, sig_t=SIG_T,
              dtype=np.int32), interface_mode=np.array([mode], dtype=np.int8), fres=np.zeros(1), fres_pending=np.zeros(1,
              dtype=np.int8), position=position, angle=angle, rot=np.column_stack([np.cos(angle), np.sin(angle)]),
              platen_level=np.zeros(2), platen_vmid=np.zeros(2), springs_per_interface=N_SPRINGS, thickness=T,
-             tensile_strength=sig_t, cohesion=cohesion, friction=mu, dt=1e-6, out_force=np.zeros((1, 2)),
+             tensile_strength=np.array([sig_t]), cohesion=np.array([cohesion]), friction=mu, dt=1e-6,
+             out_force=np.zeros((1, 2)),
              out_torque_a=np.zeros(1), out_torque_b=np.zeros(1), out_energy=np.zeros(1), platen_work=np.zeros(2),
              fracture_energy=np.zeros(1), new_failed=np.zeros(1, dtype=np.uint16), new_shear=np.zeros(1,
-             dtype=np.uint16))
+             dtype=np.uint16), law=0, yielded=np.zeros(1, dtype=np.int32), plastic_normal=np.zeros((1, 0)),
+             plastic_shear=np.zeros((1, 0)), plastic_slip=np.zeros((1, 0)), g_tension=0.0, g_shear=0.0)
     n_new = call_kernel(compute_interface_forces, v)
     v["n_new"] = n_new
     return v
