@@ -102,18 +102,18 @@ def build_job(data: dict, source: str = "<dict>", base_dir: str = ".", overrides
     sections = {}
     bad = set()
     for name, keys in SCHEMA.items():
-        given = data.get(name, {})
-        if not isinstance(given, dict):
-            given = {}
+        table = data.get(name, {})
+        if not isinstance(table, dict):
+            table = {}
         known = {k.name for k in keys}
-        for k in given:
+        for k in table:
             if k not in known:
                 errors.append(f"{where(name, k)}: unknown key{_did_you_mean(k, name)} "
                               f"(known keys: {', '.join(sorted(known))})")
         values = {}
         for key in keys:
-            if key.name in given:
-                v, err = check_value(key, given[key.name], where(name, key.name))
+            if key.name in table:
+                v, err = check_value(key, table[key.name], where(name, key.name))
                 if err:
                     errors.append(err)
                     bad.add((name, key.name))
