@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
-from .fields import BLOCK_ARRAYS, BLOCK_DTYPES, BLOCK_FIELDS, INTERFACE_FIELDS, concat_rows, empty, spring_slots
+from .fields import BLOCK_ARRAYS, BLOCK_DTYPES, BLOCK_FIELDS, INTERFACE_FIELDS, empty, spring_slots
 # re-exported: the modules that import the codes and the schema from the state
 from .fields import (BOTTOM, CRACKED, CRACKED_SHEAR, CRACKED_TENSION, DAMAGED, EVENT_KEYS,  # noqa: F401
                      EVENT_TYPES, EXTERNAL_FORCE, IFACE_ARRAYS, INTACT, PRESCRIBED_X, PRESCRIBED_Y, TOP)
