@@ -69,6 +69,8 @@ BLOCK_FIELDS = (
     Field("platen_work", F8, (), "J", "work of the platens on the block so far (its contacts, or its bond)"),
     Field("platen_amax", F8, (2,), "m^2", "A_max of the contact with the bottom, top platen"),
     Field("platen_fnmax", F8, (2,), "N", "Fn_max of that contact"),
+    Field("platen_ut", F8, (2,), "m", "tangential spring displacement (along x) of that contact (friction_model = "
+          "'spring')"),
     Field("group", I32, (), "", "index of the block's [[groups]] table, -1 for none"),
     Field("prescribed", I8, (), "", "bits: 1 x velocity, 2 y velocity prescribed, 4 external force"),
     Field("initial_position", F8, (2,), "m", "centroid at t = 0", static=True),
@@ -96,6 +98,7 @@ INTERFACE_FIELDS = (
     Field("fres_pending", I8, (), "", "1 until the first contact evaluation after cracking"),
     Field("contact_amax", F8, (), "m^2", "A_max of the crack contact"),
     Field("contact_fnmax", F8, (), "N", "Fn_max of the crack contact"),
+    Field("contact_ut", F8, (), "m", "tangential spring displacement of the crack contact (friction_model = 'spring')"),
     Field("fracture_energy", F8, (), "J", "elastic energy released by its failed springs"),
 )
 

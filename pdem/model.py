@@ -27,13 +27,14 @@ class Model:
     platens: Platens
     dt: float
     dt_critical: float
-    alpha: float
+    alpha: float  # mass-proportional damping [1/s]
     platen_speed: float  # relative closing (compression) or opening (tension) speed [m/s]
     load_sign: float  # +1 compression, -1 tension, 0 none
     height: float
     width: float
     mean_size: float
     groups: tuple = ()  # GroupInfo of the job's [[groups]] (pdem/groups.py)
+    local_damping: float = 0.0  # factor lambda of local non-viscous damping (solver.damping = "local")
 
 
 def interface_adjacency(ia, ib, block_a, block_b, n_owned, n_global):
@@ -92,6 +93,8 @@ def build_model(job, assembly=None) -> Model:
     l0 = con.reference_length
     a_ref = 0.01 * blocks.area
     k_contact = t * (con.a1 / l0 + 2.0 * con.a2 * a_ref / l0 ** 3) * 2.0 * blocks.radius
+    if con.friction_model == "spring":  # the tangential spring stiffens the contact by kt = ratio kn
+        k_contact = k_contact * (1.0 + con.tangential_stiffness_ratio)
     omega2 += 2.0 * 2.0 * k_contact * (1.0 / blocks.mass + blocks.radius ** 2 / blocks.inertia)
     wmax = float(omega2.max()) if len(omega2) else 0.0
     dt_crit = 2.0 / math.sqrt(wmax) if wmax > 0 else math.inf
@@ -102,12 +105,17 @@ def build_model(job, assembly=None) -> Model:
         dt = sol.safety_factor * dt_crit
     else:  # checked against dt_crit by pdem.validate, before a run
         dt = float(sol.time_step)
+    local = 0.0
     if sol.damping == "auto":
         c = math.sqrt(mat.young_modulus / mat.density)
         length = height if active else max(height, width)
         alpha = 2.0 * sol.damping_ratio * math.pi * c / (2.0 * length)
+    elif sol.damping == "local":  # non-viscous, independent of the specimen's size
+        alpha = 0.0
+        local = sol.local_damping
     else:  # >= 0 (the schema)
         alpha = float(sol.damping)
     speed = load.platen_velocity if load.platen_velocity > 0 else load.strain_rate * height
     sign = {"compression": 1.0, "tension": -1.0, "none": 0.0}[load.test]
-    return Model(asm, blocks, ifaces, platens, dt, dt_crit, alpha, speed, sign, height, width, mean_size, groups)
+    return Model(asm, blocks, ifaces, platens, dt, dt_crit, alpha, speed, sign, height, width, mean_size, groups,
+                 local)

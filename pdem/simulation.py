@@ -83,7 +83,7 @@ class Simulation:
         self.history = {key: [] for key in self.history_fields}
         self.events = {key: [] for key in EVENT_KEYS}
         self.contacts = None
-        self.carried = None  # contact history (key, amax, fnmax) for the first candidate list
+        self.carried = None  # contact history (key, amax, fnmax, ut) for the first candidate list
         if checkpoint is not None:
             self.restore(checkpoint)
         self.start_step = self.step_count
@@ -128,7 +128,7 @@ class Simulation:
             self.events = {key: list(ck["events"].get(key, [])) for key in EVENT_KEYS}
         c = ck["contacts"]
         order = np.argsort(c["key"], kind="stable")
-        self.carried = (c["key"][order], c["amax"][order], c["fnmax"][order])
+        self.carried = (c["key"][order], c["amax"][order], c["fnmax"][order], c["ut"][order])
 
     # ----------------------------------------------------------------- local arrays
     def decompose(self):
@@ -152,11 +152,11 @@ class Simulation:
 
     def rebuild_candidates(self, history=None):
         """A new candidate list (`detection.rebuild_contacts`), with the contact history
-        ``history`` (key, amax, fnmax) or the current list's; rebinds the kernels' arguments."""
+        ``history`` (key, amax, fnmax, ut) or the current list's; rebinds the kernels' arguments."""
         t0 = time.perf_counter()
         b, f, c = self.model.blocks, self.model.ifaces, self.contacts
         if history is None:
-            history = (c.key, c.amax, c.fnmax)
+            history = (c.key, c.amax, c.fnmax, c.ut)
         self.contacts = rebuild_contacts(b, f, history, self.skin, self.n_global, self.work)
         self.moved[:] = 0.0
         self.ref_position = b.position.copy()
@@ -172,15 +172,18 @@ class Simulation:
         b, f, pl, c = m.blocks, m.ifaces, m.platens, self.contacts
         th, con = job.specimen.thickness, job.contact
         law = (con.a1, con.a2, con.reference_length, con.unloading_factor)
+        spring = con.friction_model == "spring"
+        friction = (con.friction, spring, con.tangential_stiffness_ratio, m.dt)
+        damping = (m.alpha, m.local_damping)
         pair = (self.pair_force, self.pair_ta, self.pair_tb)
         self.bound = {
             "interfaces": bind_interface_forces(b, f, pl, self.nsp, th, job.material, m.dt, *pair,
                                                 self.new_failed, self.new_shear),
-            "contacts": bind_contact_forces(b, c, self.moved, th, law, con.friction, self.work),
-            "cracks": bind_crack_contacts(b, f, th, law, con.friction, *pair, self.work, self.crack_hint),
+            "contacts": bind_contact_forces(b, c, self.moved, th, law, friction, self.work),
+            "cracks": bind_crack_contacts(b, f, th, law, friction, *pair, self.work, self.crack_hint),
             "motion": bind_advance_blocks(b, f, c, pl, self.adj, *pair, self.bonded, self.group_tables, th, law,
-                                          job.solver.gravity, m.alpha, m.dt, self.ref_position, self.ref_angle,
-                                          self.moved, self.work)}
+                                          friction[1:3], job.solver.gravity, damping, m.dt, self.ref_position,
+                                          self.ref_angle, self.moved, self.work)}
 
     TALLIES = ("pair_energy", "force", "torque", "plat_force")
 

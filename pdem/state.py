@@ -16,7 +16,7 @@ relative to each centroid (``rho_a``, ``rho_b``) and the shear direction ``tange
 normal is (-t_y, t_x), from A to B. ``failed`` is a bit mask of the failed springs.
 
 Contacts are the candidate pairs of blocks without an interface (the Verlet list), with
-their history (``amax``, ``fnmax``) and force slots, interior pairs (both blocks owned) first.
+their history (``amax``, ``fnmax``, ``ut``) and force slots, interior pairs (both blocks owned) first.
 """
 
 from __future__ import annotations
@@ -54,6 +54,7 @@ class Blocks:
     platen_work: np.ndarray  # (n,) [J] work of the platens on the block so far (its contacts, or its bond)
     platen_amax: np.ndarray  # (n, 2) [m^2] A_max of the contact with the bottom / top platen
     platen_fnmax: np.ndarray  # (n, 2) [N] Fn_max of that contact
+    platen_ut: np.ndarray  # (n, 2) [m] tangential spring displacement of that contact (along x)
     group: np.ndarray  # (n,) int32 index of the block's [[groups]] table, -1 for none
     prescribed: np.ndarray  # (n,) int8 bits: PRESCRIBED_X, PRESCRIBED_Y (moved kinematically), EXTERNAL_FORCE
     # (the prescribed velocity and force are the group's, pdem/groups.py: GroupInfo)
@@ -88,6 +89,7 @@ class Interfaces:
     fres_pending: np.ndarray  # (k,) int8: 1 until the first contact evaluation after cracking
     contact_amax: np.ndarray  # (k,) [m^2] A_max of the contact of a cracked interface
     contact_fnmax: np.ndarray  # (k,) [N] Fn_max of that contact
+    contact_ut: np.ndarray  # (k,) [m] tangential spring displacement of that contact
     fracture_energy: np.ndarray  # (k,) [J] elastic energy released by its failed springs
 
     @property
@@ -105,6 +107,7 @@ class Contacts:
     key: np.ndarray  # (m,) int64 block_a * n_global + block_b, the pair's identity
     amax: np.ndarray  # (m,) [m^2] A_max of the contact (history)
     fnmax: np.ndarray  # (m,) [N] Fn_max of the contact (history)
+    ut: np.ndarray  # (m,) [m] tangential spring displacement along the tangent (history; friction_model = 'spring')
     gap: np.ndarray  # (m,) [m] separation bound at the rebuild
     force: np.ndarray  # (m, 2) [N] force on B
     ta: np.ndarray  # (m,) [N m] torque on A about its centroid
@@ -152,7 +155,8 @@ def build_blocks(asm, job) -> Blocks:
         mass=rho * t * asm.area, inertia=rho * t * asm.polar_moment, radius=radius, area=asm.area.copy(),
         fixed=asm.fixed.astype(np.int8).copy(), shape_ptr=shape_ptr, shape_xy=shape_xy,
         damping_energy=np.zeros(n), gravity_work=np.zeros(n), contact_work=np.zeros(n), platen_work=np.zeros(n),
-        platen_amax=np.zeros((n, 2)), platen_fnmax=np.zeros((n, 2)), group=-np.ones(n, dtype=np.int32),
+        platen_amax=np.zeros((n, 2)), platen_fnmax=np.zeros((n, 2)), platen_ut=np.zeros((n, 2)),
+        group=-np.ones(n, dtype=np.int32),
         prescribed=np.zeros(n, dtype=np.int8), initial_position=asm.centroid.copy(), group_work=np.zeros(n), n_owned=n)
 
 
@@ -197,7 +201,7 @@ def build_interfaces(asm, job, platen_edges=None) -> Interfaces:
         rho_a=cat(2), rho_b=cat(3), tangent=geo_cat["tangent"], length=length, width=width, kn=kn, ks=ks,
         breakable=cat(5), failed=np.zeros(k, dtype=np.int32), interface_mode=np.zeros(k, dtype=np.int8),
         fres=np.zeros(k), fres_pending=np.zeros(k, dtype=np.int8), contact_amax=np.zeros(k),
-        contact_fnmax=np.zeros(k), fracture_energy=np.zeros(k))
+        contact_fnmax=np.zeros(k), contact_ut=np.zeros(k), fracture_energy=np.zeros(k))
 
 
 # ---------------------------------------------------------------------- records

@@ -65,6 +65,8 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
         Key("reference_length", "float", 0.0254, "m", "l0 of the loading law; 0.0254 m (one inch) reproduces the paper's numbers in its own unit system", lo=0.0, lo_open=True),
         Key("unloading_factor", "float", 2.5, "-", "K of the unloading law (Eq. 12)", lo=1.0),
         Key("friction", "float", 0.3, "-", "dynamic friction coefficient mu_k between blocks (Eqs. 9, 13)", lo=0.0),
+        Key("friction_model", "str", "velocity", "-", "tangential force of block-block and block-platen contacts: `velocity` = Eq. 9, mu_k Fn times the cosine between the relative velocity and the chord (zero at rest), or `spring` = an incremental tangential spring capped at mu Fn (Cundall-Strack; sticks below the cap)", choices=("velocity", "spring")),
+        Key("tangential_stiffness_ratio", "float", 0.4, "-", "friction_model = 'spring': tangential stiffness k_t as a fraction of the contact's current normal stiffness dFn/d(delta) = t (a1 / l0 + 2 a2 A / l0^3) |P1P2|; 0.4 = G/E of the paste at nu = 0.25, the bonds' ks/kn", lo=0.0, lo_open=True, hi=1.0),
         Key("skin", "float", 0.1, "-", "Verlet skin of the candidate-pair list, as a fraction of the mean block size", lo=0.0, lo_open=True, hi=1.0),
     ),
     "loading": (
@@ -85,7 +87,8 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
         Key("max_speed", "float", 0.0, "m/s", "adaptive control: highest relative platen speed (0: 20 times the constant protocol's speed)", lo=0.0),
     ),
     "solver": (
-        Key("damping", "float-or-auto", "auto", "1/s", "mass-proportional damping alpha (C = alpha M, D = alpha I); 'auto' = 2 damping_ratio omega_1 with omega_1 = pi c / (2 height)", lo=0.0),
+        Key("damping", "float-or-auto", "auto", "1/s", "mass-proportional damping alpha (C = alpha M, D = alpha I); 'auto' = 2 damping_ratio omega_1 with omega_1 = pi c / (2 height); 'local' = no viscous damping but non-viscous local damping (local_damping), which does not depend on the specimen's size", choices=("local",), lo=0.0),
+        Key("local_damping", "float", 0.7, "-", "damping = 'local': each force and moment component of a free block is reduced by local_damping |F| sign(v) (PFC's default 0.7)", lo=0.0, hi=1.0, hi_open=True),
         Key("damping_ratio", "float", 0.5, "-", "damping ratio of the lowest axial mode used by damping = 'auto'", lo=0.0),
         Key("time_step", "float-or-auto", "auto", "s", "time step; 'auto' = safety_factor times the stable step of the stiffest block; a number must not exceed that stable step", lo=0.0, lo_open=True),
         Key("safety_factor", "float", 0.3, "-", "fraction of the critical time step used by time_step = 'auto'", lo=0.0, hi=1.0, lo_open=True),

@@ -120,11 +120,12 @@ def check_value(key: Key, value, where: str) -> tuple[Any, str | None]:
     shown = f"{where} = {describe_value(value)}"
     kind = key.kind
     if kind == "float-or-auto":
-        if value == "auto":
-            return "auto", None
+        words = ("auto",) + tuple(key.choices)  # the named settings a number may be replaced by
+        if isinstance(value, str) and value in words:
+            return value, None
         kind = "float"
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            return value, f"{shown}: expected a number or 'auto'"
+            return value, f"{shown}: expected a number or {' or '.join(repr(w) for w in words)}"
     if kind == "float":
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             return value, f"{shown}: expected a number"

@@ -77,16 +77,16 @@ def localize(sim):
 
 def migrate(sim) -> tuple:
     """Move blocks to their owners (several ranks; collective) and localise. Returns the
-    history (key, amax, fnmax) of the touching contacts now on this rank, for the new list."""
+    history (key, amax, fnmax, ut) of the touching contacts now on this rank, for the new list."""
     b, f, c = sim.model.blocks, sim.model.ifaces, sim.contacts
     touch = c.amax > 0
     own = touch & (c.ia < b.n_owned)
     ga, gb = b.block_id[c.ia[own]], b.block_id[c.ib[own]]
-    recs = (c.key[own], c.amax[own], c.fnmax[own], ga, gb)
+    recs = (c.key[own], c.amax[own], c.fnmax[own], c.ut[own], ga, gb)
     nb, nf, hist = sim.strips.redistribute(b, f, recs)
     sim.model.blocks, sim.model.ifaces = nb, nf
     localize(sim)
-    return hist[0], hist[1], hist[2]
+    return hist[:4]
 
 
 def maybe_rebalance(sim):

@@ -16,15 +16,15 @@ from ..state import Contacts
 
 
 def empty_history() -> tuple:
-    """(key, amax, fnmax) of no contact."""
-    return np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0)
+    """(key, amax, fnmax, ut) of no contact."""
+    return np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0), np.zeros(0)
 
 
 def rebuild_contacts(blocks, ifaces, history: tuple, skin: float, n_global: int, work: np.ndarray) -> Contacts:
     """The candidate pairs of the local ``blocks`` within ``skin`` [m] of each other.
 
-    ``history`` is (key, amax, fnmax) of the pairs known so far (any order); a pair found
-    again keeps its A_max and Fn_max. ``work`` is the kernels' scratch (4, MAXV, 2)."""
+    ``history`` is (key, amax, fnmax, ut) of the pairs known so far (any order); a pair found
+    again keeps its A_max, Fn_max and tangential spring displacement. ``work`` is the kernels' scratch (4, MAXV, 2)."""
     b, f = blocks, ifaces
     cap = max(64, 12 * b.n)
     while True:
@@ -47,9 +47,10 @@ def rebuild_contacts(blocks, ifaces, history: tuple, skin: float, n_global: int,
     ca, cb, key = ca[~hit], cb[~hit], key[~hit]
     m = len(key)
     # carry contact history over from the previous list
-    old_key, old_amax, old_fnmax = history
+    old_key, old_amax, old_fnmax, old_ut = history
     amax = np.zeros(m)
     fnmax = np.zeros(m)
+    ut = np.zeros(m)
     if len(old_key):
         okeys = np.argsort(old_key, kind="stable")
         sorted_old = old_key[okeys]
@@ -57,15 +58,16 @@ def rebuild_contacts(blocks, ifaces, history: tuple, skin: float, n_global: int,
         same = sorted_old[p] == key
         amax[same] = old_amax[okeys[p[same]]]
         fnmax[same] = old_fnmax[okeys[p[same]]]
+        ut[same] = old_ut[okeys[p[same]]]
     # interior pairs (both blocks owned) first, as for the interfaces
     inner = (ca < b.n_owned) & (cb < b.n_owned)
     perm = np.concatenate([np.nonzero(inner)[0], np.nonzero(~inner)[0]])
-    ca, cb, key, amax, fnmax = ca[perm], cb[perm], key[perm], amax[perm], fnmax[perm]
+    ca, cb, key, amax, fnmax, ut = ca[perm], cb[perm], key[perm], amax[perm], fnmax[perm], ut[perm]
     gap = np.empty(m)
     candidate_gaps(ca, cb, b.position, b.rot, b.shape_ptr, b.shape_xy, gap, work)
     adj_ptr, adj_code = contact_adjacency(b, ca, cb)
-    return Contacts(ia=ca, ib=cb, key=key, amax=amax, fnmax=fnmax, gap=gap, force=np.zeros((m, 2)), ta=np.zeros(m),
-                    tb=np.zeros(m), hint=np.zeros(m, dtype=np.int8), adj_ptr=adj_ptr, adj_code=adj_code,
+    return Contacts(ia=ca, ib=cb, key=key, amax=amax, fnmax=fnmax, ut=ut, gap=gap, force=np.zeros((m, 2)),
+                    ta=np.zeros(m), tb=np.zeros(m), hint=np.zeros(m, dtype=np.int8), adj_ptr=adj_ptr, adj_code=adj_code,
                     n_inner=int(np.count_nonzero((ca < b.n_owned) & (cb < b.n_owned))))
 
 

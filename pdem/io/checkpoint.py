@@ -35,8 +35,10 @@ from ..fields import BLOCK_ARRAYS, IFACE_ARRAYS
 from ..state import take_blocks, take_ifaces
 from .outdir import write_atomically
 
-FORMAT = 4  # 2: with the sha256 digest of the content; 3: the scalars of `Simulation.scalars`, all of them;
-# 4: the arrays under the names of pdem/fields.py (block_id, interface_id, block_a, ...)
+FORMAT = 5  # 2: with the sha256 digest of the content; 3: the scalars of `Simulation.scalars`, all of them;
+# 4: the arrays under the names of pdem/fields.py (block_id, interface_id, block_a, ...); 5: the tangential
+# springs' displacements (platen_ut, contact_ut, contacts/ut)
+CONTACT_KEYS = ("key", "amax", "fnmax", "ut")  # the history of the touching candidate pairs
 SAME_SECTIONS = ("specimen", "material", "contact")
 GROUPS = ("blocks", "interfaces", "contacts", "platens", "history", "events")
 
@@ -49,7 +51,7 @@ def write_checkpoint(sim, path: str):
     ifaces = take_ifaces(f, np.nonzero(sim.canonical)[0])
     c = sim.contacts
     own = (c.amax > 0) & (c.ia < no)
-    contacts = (c.key[own], c.amax[own], c.fnmax[own])
+    contacts = (c.key[own], c.amax[own], c.fnmax[own], c.ut[own])
     events, _ = sim.gathered_events(0, root_only=True)
     parts = (blocks, ifaces, contacts)
     allp = mpi.gather(sim.comm, parts)
@@ -88,7 +90,7 @@ def _content(sim, allp, events) -> dict:
         "blocks": {key: np.concatenate([p[0][key] for p in allp])
                    for key in BLOCK_ARRAYS + ("shape_count", "shape_xy")},
         "interfaces": {key: np.concatenate([p[1][key] for p in allp]) for key in IFACE_ARRAYS},
-        "contacts": {key: np.concatenate([p[2][j] for p in allp]) for j, key in enumerate(("key", "amax", "fnmax"))},
+        "contacts": {key: np.concatenate([p[2][j] for p in allp]) for j, key in enumerate(CONTACT_KEYS)},
         "platens": {"level": np.asarray(sim.model.platens.level), "velocity": np.asarray(sim.model.platens.velocity)},
         "history": {key: np.asarray(vals, dtype=float) for key, vals in sim.history.items()},
         "events": {key: np.asarray(vals) for key, vals in events.items()},

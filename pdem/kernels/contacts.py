@@ -10,11 +10,13 @@ Force law, with A the overlap area, t the thickness and l0 the reference length
 friction (``contact_friction``, ``platen_friction``):
 loading (A >= A_max)  Fn = F_res + t (a1 A / l0 + a2 A^2 / l0^3)           (Eq. 11)
 unloading             Fn = Fn_max - K (A_max - A) dFn/dA|A_max, Fn >= 0    (Eq. 12)
-shear                 Fs = -mu_k Fn (U_rel . U_s) U_s                      (Eqs. 9, 13)
+shear, "velocity"     Fs = -mu_k Fn (U_rel . U_s) U_s                      (Eqs. 9, 13)
+shear, "spring"       u_t += (v_rel . t) dt, Fs = -k_t u_t t, |Fs| <= mu_k Fn  (Cundall-Strack)
 U_s is the chord P1P2 between the two boundary crossings; the normal is perpendicular to
 it and pushes each block away from the overlap; both act at the overlap's centroid.
-U_rel is the direction of A's velocity relative to B there. History (A_max, Fn_max, F_res)
-is released when the pair separates.
+U_rel is the direction of A's velocity v_rel relative to B there; t is the normal turned by
++90 degrees, k_t = kt_ratio dFn/d(delta) (`normal_stiffness`). History (A_max, Fn_max, F_res,
+u_t) is released when the pair separates.
 """
 
 import math
@@ -48,6 +50,26 @@ def normal_force(area, amax, fnmax, fres, thickness, a1, a2, reference_length, u
 
 
 @kernel
+def normal_stiffness(area, chord, thickness, a1, a2, reference_length):
+    """dFn/d(delta) [N/m] of the loading law at overlap ``area``: dFn/dA times dA/d(delta) = the
+    chord |P1P2| [m] (the overlap grows by chord x d(delta) when the bodies approach by d(delta))."""
+    l0 = reference_length
+    return thickness * (a1 / l0 + 2.0 * a2 * area / (l0 * l0 * l0)) * chord
+
+
+@kernel
+def tangential_spring(ut, kt, cap):
+    """Force [N] along the tangent of the incremental tangential spring (Cundall-Strack) with the
+    accumulated displacement ``ut`` [m], stiffness ``kt`` [N/m] and slip limit ``cap`` = mu Fn [N]:
+    -kt ut, or -cap sign(ut) when sliding, with ut rescaled to the cap. Returns (force, ut)."""
+    ft = -kt * ut
+    if abs(ft) > cap:
+        ft = cap if ft > 0.0 else -cap
+        ut = -ft / kt
+    return ft, ut
+
+
+@kernel
 def pair_contact(a, b, amax, fnmax, fres, position, rot, velocity, angular_velocity, radius, area, shape_ptr, shape_xy,
                  thickness, a1, a2, reference_length, unloading_factor, contact_friction, work, cross):
     """Contact of blocks a and b (a has the lower gid).
@@ -57,17 +79,18 @@ def pair_contact(a, b, amax, fnmax, fres, position, rot, velocity, angular_veloc
     touch"; the returned fres_used is the value to keep.
     """
     r = hinted_contact(a, b, amax, fnmax, fres, position, rot, velocity, angular_velocity, radius, area, shape_ptr,
-                       shape_xy, thickness, a1, a2, reference_length, unloading_factor, contact_friction, work, cross,
-                       -1)
+                       shape_xy, thickness, a1, a2, reference_length, unloading_factor, contact_friction, False, 0.0,
+                       0.0, 0.0, work, cross, -1)
     return r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8]
 
 
 @inline_kernel
 def hinted_contact(a, b, amax, fnmax, fres, position, rot, velocity, angular_velocity, radius, area, shape_ptr,
-                   shape_xy, thickness, a1, a2, reference_length, unloading_factor, contact_friction, work, cross,
-                   hint):
-    """`pair_contact` with the pair's separating-edge ``hint`` (`geometry.separating_axis`);
-    returns its values and the new hint. Inlined into the loops over pairs."""
+                   shape_xy, thickness, a1, a2, reference_length, unloading_factor, contact_friction, spring, kt_ratio,
+                   dt, ut, work, cross, hint):
+    """`pair_contact` with the pair's separating-edge ``hint`` (`geometry.separating_axis`) and,
+    with ``spring``, the tangential spring (`tangential_spring`) of displacement ``ut`` [m];
+    returns its values, the new ut and the new hint. Inlined into the loops over pairs."""
     pa = work[0]
     pb = work[1]
     ov = work[2]
@@ -76,16 +99,16 @@ def hinted_contact(a, b, amax, fnmax, fres, position, rot, velocity, angular_vel
     dyc = position[b, 1] - position[a, 1]
     rs = radius[a] + radius[b]
     if dxc * dxc + dyc * dyc >= rs * rs:
-        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, hint
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, hint
     na = world_vertices(a, position, rot, shape_ptr, shape_xy, pa)
     nb = world_vertices(b, position, rot, shape_ptr, shape_xy, pb)
     separated, hint = separating_axis(pa, na, pb, nb, hint)
     if separated:
-        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, hint
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, hint
     m = clip_convex(pa, na, pb, nb, ov, tmp)
     ar, gx, gy = polygon_area_centroid(ov, m)
     if ar <= 0.0:
-        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, hint
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, hint
     ratio = ar / min(area[a], area[b])
     if fres < 0.0:
         # carry the springs' compression over without a jump in force
@@ -151,26 +174,36 @@ def hinted_contact(a, b, amax, fnmax, fres, position, rot, velocity, angular_vel
     vr = math.sqrt(vrx * vrx + vry * vry)
     fsx = 0.0
     fsy = 0.0
-    if vr > 0.0 and contact_friction > 0.0:
+    if spring:
+        # tangent: the normal turned by +90 degrees (the normal's sense is fixed: towards A)
+        tx = -ny
+        ty = nx
+        chord = math.sqrt(best) if best > 0.0 else math.sqrt(ar)
+        kt = kt_ratio * normal_stiffness(ar, chord, thickness, a1, a2, reference_length)
+        ft, ut = tangential_spring(ut + (vrx * tx + vry * ty) * dt, kt, contact_friction * fn)
+        fsx = ft * tx
+        fsy = ft * ty
+    elif vr > 0.0 and contact_friction > 0.0:
         proj = (vrx * usx + vry * usy) / vr
         fsx = -contact_friction * fn * proj * usx
         fsy = -contact_friction * fn * proj * usy
     fax = fn * nx + fsx
     fay = fn * ny + fsy
-    return (True, -fax, -fay, rax * fay - ray * fax, -(rbx * fay - rby * fax), amax, fnmax, ratio, fres, hint)
+    return (True, -fax, -fay, rax * fay - ray * fax, -(rbx * fay - rby * fax), amax, fnmax, ratio, fres, ut, hint)
 
 
 @kernel
-def compute_contact_forces(c0, c1, ca, cb, gap, moved, amax, fnmax, position, rot, velocity, angular_velocity, radius,
-                           area, shape_ptr, shape_xy, thickness, a1, a2, reference_length, unloading_factor,
-                           contact_friction, out_force, out_torque_a, out_torque_b, work, hints):
+def compute_contact_forces(c0, c1, ca, cb, gap, moved, amax, fnmax, ut, position, rot, velocity, angular_velocity,
+                           radius, area, shape_ptr, shape_xy, thickness, a1, a2, reference_length, unloading_factor,
+                           contact_friction, spring, kt_ratio, dt, out_force, out_torque_a, out_torque_b, work, hints):
     """Contacts of the candidate pairs c0 <= c < c1 (blocks without an interface). out_force[c] is the force
     on B [N]. Returns (touching pairs, largest overlap / smaller block area, its pair index).
 
     A pair whose gap at the last rebuild exceeds what its two blocks have moved since
     (``moved``: |dx| + r |dtheta|) cannot touch and is skipped without geometry.
     ``work`` is scratch of shape (4, MAXV, 2); ``hints`` (int8, per pair) the separating edges
-    of the last evaluation (`geometry.separating_axis`)."""
+    of the last evaluation (`geometry.separating_axis`). With ``spring`` (contact.friction_model =
+    'spring'), ``ut`` [m] is each pair's tangential spring displacement, reset when it separates."""
     cross = np.empty((MAXV, 2))  # two convex blocks cross at most 2 x 32 times
     n_touch = 0
     worst = 0.0
@@ -183,10 +216,12 @@ def compute_contact_forces(c0, c1, ca, cb, gap, moved, amax, fnmax, position, ro
             out_torque_b[c] = 0.0
             amax[c] = 0.0
             fnmax[c] = 0.0
+            ut[c] = 0.0
             continue
-        touch, fx, fy, ta, tb, am, fm, ratio, _, hints[c] = hinted_contact(
+        touch, fx, fy, ta, tb, am, fm, ratio, _, ut[c], hints[c] = hinted_contact(
             ca[c], cb[c], amax[c], fnmax[c], 0.0, position, rot, velocity, angular_velocity, radius, area, shape_ptr,
-            shape_xy, thickness, a1, a2, reference_length, unloading_factor, contact_friction, work, cross, hints[c])
+            shape_xy, thickness, a1, a2, reference_length, unloading_factor, contact_friction, spring, kt_ratio, dt,
+            ut[c], work, cross, hints[c])
         out_force[c, 0] = fx
         out_force[c, 1] = fy
         out_torque_a[c] = ta
@@ -202,14 +237,16 @@ def compute_contact_forces(c0, c1, ca, cb, gap, moved, amax, fnmax, position, ro
 
 
 @kernel
-def compute_crack_contacts(cracked, ia, ib, amax, fnmax, fres, fres_pending, position, rot, velocity, angular_velocity,
-                           radius, area, shape_ptr, shape_xy, thickness, a1, a2, reference_length, unloading_factor,
-                           contact_friction, out_force, out_torque_a, out_torque_b, work, hints):
+def compute_crack_contacts(cracked, ia, ib, amax, fnmax, fres, fres_pending, ut, position, rot, velocity,
+                           angular_velocity, radius, area, shape_ptr, shape_xy, thickness, a1, a2, reference_length,
+                           unloading_factor, contact_friction, spring, kt_ratio, dt, out_force, out_torque_a,
+                           out_torque_b, work, hints):
     """Contacts of cracked interfaces, written into the interfaces' own force slots.
 
     F_res (the springs' compression at cracking) enters the loading law and is released
     when the pair separates. Returns (touching pairs, largest overlap ratio, its interface).
-    ``hints`` (int8, per interface): separating edges, as for `compute_contact_forces`.
+    ``hints`` (int8, per interface): separating edges, and ``ut`` the tangential spring
+    displacements, as for `compute_contact_forces`.
     """
     cross = np.empty((MAXV, 2))  # two convex blocks cross at most 2 x 32 times
     n_touch = 0
@@ -218,9 +255,10 @@ def compute_crack_contacts(cracked, ia, ib, amax, fnmax, fres, fres_pending, pos
     for j in range(cracked.shape[0]):
         k = cracked[j]
         f0 = -fres[k] if fres_pending[k] else fres[k]
-        touch, fx, fy, ta, tb, am, fm, ratio, fr, hints[k] = hinted_contact(
+        touch, fx, fy, ta, tb, am, fm, ratio, fr, ut[k], hints[k] = hinted_contact(
             ia[k], ib[k], amax[k], fnmax[k], f0, position, rot, velocity, angular_velocity, radius, area, shape_ptr,
-            shape_xy, thickness, a1, a2, reference_length, unloading_factor, contact_friction, work, cross, hints[k])
+            shape_xy, thickness, a1, a2, reference_length, unloading_factor, contact_friction, spring, kt_ratio, dt,
+            ut[k], work, cross, hints[k])
         out_force[k, 0] = fx
         out_force[k, 1] = fy
         out_torque_a[k] = ta
@@ -239,30 +277,34 @@ def compute_crack_contacts(cracked, ia, ib, amax, fnmax, fres, fres_pending, pos
     return n_touch, worst, worst_k
 
 
-def bind_contact_forces(blocks, contacts, moved, thickness, law, contact_friction, work) -> Bound:
+def bind_contact_forces(blocks, contacts, moved, thickness, law, friction, work) -> Bound:
     """The arguments of `compute_contact_forces` after (c0, c1); ``law`` is (a1, a2,
-    reference_length, unloading_factor)."""
+    reference_length, unloading_factor), ``friction`` (contact_friction, spring, kt_ratio, dt)."""
     b, c = blocks, contacts
     a1, a2, reference_length, unloading_factor = law
+    contact_friction, spring, kt_ratio, dt = friction
     return Bound(dict(
-        ca=c.ia, cb=c.ib, gap=c.gap, moved=moved, amax=c.amax, fnmax=c.fnmax, position=b.position, rot=b.rot,
+        ca=c.ia, cb=c.ib, gap=c.gap, moved=moved, amax=c.amax, fnmax=c.fnmax, ut=c.ut, position=b.position, rot=b.rot,
         velocity=b.velocity, angular_velocity=b.angular_velocity, radius=b.radius, area=b.area, shape_ptr=b.shape_ptr,
         shape_xy=b.shape_xy, thickness=thickness, a1=a1, a2=a2, reference_length=reference_length,
-        unloading_factor=unloading_factor, contact_friction=contact_friction, out_force=c.force, out_torque_a=c.ta,
-        out_torque_b=c.tb, work=work, hints=c.hint))
+        unloading_factor=unloading_factor, contact_friction=contact_friction, spring=spring, kt_ratio=kt_ratio, dt=dt,
+        out_force=c.force, out_torque_a=c.ta, out_torque_b=c.tb, work=work, hints=c.hint))
 
 
-def bind_crack_contacts(blocks, ifaces, thickness, law, contact_friction, out_force, out_torque_a, out_torque_b, work,
+def bind_crack_contacts(blocks, ifaces, thickness, law, friction, out_force, out_torque_a, out_torque_b, work,
                         hints) -> Bound:
-    """The arguments of `compute_crack_contacts` after ``cracked`` (which grows as interfaces crack)."""
+    """The arguments of `compute_crack_contacts` after ``cracked`` (which grows as interfaces crack);
+    ``law`` and ``friction`` as for `bind_contact_forces`."""
     b, f = blocks, ifaces
     a1, a2, reference_length, unloading_factor = law
+    contact_friction, spring, kt_ratio, dt = friction
     return Bound(dict(
         ia=f.ia, ib=f.ib, amax=f.contact_amax, fnmax=f.contact_fnmax, fres=f.fres, fres_pending=f.fres_pending,
-        position=b.position, rot=b.rot, velocity=b.velocity, angular_velocity=b.angular_velocity, radius=b.radius,
-        area=b.area, shape_ptr=b.shape_ptr, shape_xy=b.shape_xy, thickness=thickness, a1=a1, a2=a2,
+        ut=f.contact_ut, position=b.position, rot=b.rot, velocity=b.velocity, angular_velocity=b.angular_velocity,
+        radius=b.radius, area=b.area, shape_ptr=b.shape_ptr, shape_xy=b.shape_xy, thickness=thickness, a1=a1, a2=a2,
         reference_length=reference_length, unloading_factor=unloading_factor, contact_friction=contact_friction,
-        out_force=out_force, out_torque_a=out_torque_a, out_torque_b=out_torque_b, work=work, hints=hints))
+        spring=spring, kt_ratio=kt_ratio, dt=dt, out_force=out_force, out_torque_a=out_torque_a,
+        out_torque_b=out_torque_b, work=work, hints=hints))
 
 
 @kernel

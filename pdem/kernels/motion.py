@@ -12,29 +12,39 @@ leapfrog form of the central-difference method:
 With vbar = (v(t-dt/2) + v(t+dt/2)) / 2 this is exactly
 m (v+^2 - v-^2) / 2 = dt F . vbar - alpha m dt vbar^2, so the kinetic energy at half steps,
 the damping loss and the work of each force type, all accumulated per block, balance to
-round-off.
+round-off. With local damping (alpha = 0, ``local_damping`` = lambda > 0) each free force
+component F_i is first replaced by F_i - lambda |F_i| sign(v_i(t-dt/2)), and the work of the
+damping part, over vbar, is booked as damping energy in the same way.
 """
 
 import math
 
 from ..fields import CRACKED
-from .contacts import normal_force
+from .contacts import normal_force, normal_stiffness, tangential_spring
 from .geometry import polygon_area_centroid, world_vertices
 from .jit import Bound, kernel
 
 
 @kernel
+def sign(x):
+    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
+
+
+@kernel
 def platen_contact(i, k, position, rot, velocity, angular_velocity, area, shape_ptr, shape_xy, platen_level, platen_vel,
-                   platen_amax, platen_fnmax, thickness, a1, a2, reference_length, unloading_factor, platen_friction,
-                   pv, ov):
+                   platen_amax, platen_fnmax, platen_ut, thickness, a1, a2, reference_length, unloading_factor,
+                   platen_friction, spring, kt_ratio, dt, pv, ov):
     """Contact of block i with platen k (0 bottom, 1 top), the half-plane beyond its level.
 
-    Updates the contact's history (platen_amax, platen_fnmax) and returns (touching, fx, fy, torque,
-    overlap / block area) of the force the platen exerts on the block."""
+    Updates the contact's history (platen_amax, platen_fnmax, and with ``spring`` the tangential
+    spring's displacement platen_ut along x) and returns (touching, fx, fy, torque, overlap /
+    block area) of the force the platen exerts on the block."""
     lev = platen_level[k]
     side = 1.0 if k == 0 else -1.0  # platen normal, pointing into the specimen; the half-plane is side (y - lev) < 0
     nv = world_vertices(i, position, rot, shape_ptr, shape_xy, pv)
     m = 0
+    xlo = math.inf  # the overlap's extent along the platen face: the chord P1P2
+    xhi = -math.inf
     for v in range(nv):
         w = v + 1 if v + 1 < nv else 0
         dv = side * (pv[v, 1] - lev)
@@ -43,15 +53,21 @@ def platen_contact(i, k, position, rot, velocity, angular_velocity, area, shape_
             ov[m, 0] = pv[v, 0]
             ov[m, 1] = pv[v, 1]
             m += 1
+            if dv == 0.0:
+                xlo = min(xlo, pv[v, 0])
+                xhi = max(xhi, pv[v, 0])
         if (dv < 0.0 < dw) or (dw < 0.0 < dv):
             t = dv / (dv - dw)
             ov[m, 0] = pv[v, 0] + t * (pv[w, 0] - pv[v, 0])
             ov[m, 1] = lev
+            xlo = min(xlo, ov[m, 0])
+            xhi = max(xhi, ov[m, 0])
             m += 1
     ar, gx, gy = polygon_area_centroid(ov, m)
     if ar <= 0.0:
         platen_amax[i, k] = 0.0
         platen_fnmax[i, k] = 0.0
+        platen_ut[i, k] = 0.0
         return False, 0.0, 0.0, 0.0, 0.0
     ratio = ar / area[i]
     fn, platen_amax[i, k], platen_fnmax[i, k] = normal_force(ar, platen_amax[i, k], platen_fnmax[i, k], 0.0, thickness,
@@ -62,7 +78,11 @@ def platen_contact(i, k, position, rot, velocity, angular_velocity, area, shape_
     vry = velocity[i, 1] + angular_velocity[i] * rx - platen_vel[k]
     vr = math.sqrt(vrx * vrx + vry * vry)
     fx = 0.0
-    if vr > 0.0 and platen_friction > 0.0:
+    if spring:
+        chord = xhi - xlo if xhi > xlo else math.sqrt(ar)
+        kt = kt_ratio * normal_stiffness(ar, chord, thickness, a1, a2, reference_length)
+        fx, platen_ut[i, k] = tangential_spring(platen_ut[i, k] + vrx * dt, kt, platen_friction * fn)
+    elif vr > 0.0 and platen_friction > 0.0:
         fx = -platen_friction * fn * (vrx / vr)
     fy = side * fn
     return True, fx, fy, rx * fy - ry * fx, ratio
@@ -71,9 +91,10 @@ def platen_contact(i, k, position, rot, velocity, angular_velocity, area, shape_
 @kernel
 def advance_blocks(platen_vel, platen_vmid, pscale, first_step, tally_force, tally_torque, tally_platen, n_owned,
                    adj_ptr, adj_code, interface_mode, pair_force, pair_ta, pair_tb, cadj_ptr, cadj_code, c_force, c_ta,
-                   c_tb, platens_on, bonded, platen_level, platen_amax, platen_fnmax, platen_work, area, shape_ptr,
-                   shape_xy, thickness, a1, a2, reference_length, unloading_factor, platen_friction, fixed, prescribed,
-                   group, group_velocity, group_force, group_mass, group_work, mass, inertia, radius, gx, gy, alpha, dt,
+                   c_tb, platens_on, bonded, platen_level, platen_amax, platen_fnmax, platen_ut, platen_work, area,
+                   shape_ptr, shape_xy, thickness, a1, a2, reference_length, unloading_factor, platen_friction, spring,
+                   kt_ratio, fixed, prescribed, group, group_velocity, group_force, group_mass, group_work, mass,
+                   inertia, radius, gx, gy, alpha, local_damping, dt,
                    position, angle, rot, velocity, angular_velocity, ref_position, ref_angle, moved, damping_energy,
                    gravity_work, contact_work, work):
     """One step for each owned block in turn: its platen contacts, the sum of its forces, its motion.
@@ -129,11 +150,13 @@ def advance_blocks(platen_vel, platen_vmid, pscale, first_step, tally_force, tal
                 if bonded[i] or side * (y - platen_level[k]) >= r:
                     platen_amax[i, k] = 0.0
                     platen_fnmax[i, k] = 0.0
+                    platen_ut[i, k] = 0.0
                     continue
                 touch, fxk, fyk, tqk, ratio = platen_contact(i, k, position, rot, velocity, angular_velocity, area,
                                                              shape_ptr, shape_xy, platen_level, platen_vel, platen_amax,
-                                                             platen_fnmax, thickness, a1, a2, reference_length,
-                                                             unloading_factor, platen_friction, pv, ov)
+                                                             platen_fnmax, platen_ut, thickness, a1, a2,
+                                                             reference_length, unloading_factor, platen_friction,
+                                                             spring, kt_ratio, dt, pv, ov)
                 if not touch:
                     continue
                 if ratio > worst_p:
@@ -220,6 +243,20 @@ def advance_blocks(platen_vel, platen_vmid, pscale, first_step, tally_force, tal
         vx0 = velocity[i, 0]
         vy0 = velocity[i, 1]
         w0 = angular_velocity[i]
+        dfx = 0.0
+        dfy = 0.0
+        dtq = 0.0
+        if local_damping > 0.0:
+            # local damping of the free components: -lambda |F| sign(v), v at the last half step
+            if not p & 1:
+                dfx = -local_damping * abs(fx) * sign(vx0)
+            if not p & 2:
+                dfy = -local_damping * abs(fy) * sign(vy0)
+            if (p & 3) != 3:
+                dtq = -local_damping * abs(tq) * sign(w0)
+            fx += dfx
+            fy += dfy
+            tq += dtq
         vx = (c1 * vx0 + h * fx / m) * c2
         vy = (c1 * vy0 + h * fy / m) * c2
         w = (c1 * w0 + h * tq / inertia[i]) * c2
@@ -250,6 +287,8 @@ def advance_blocks(platen_vel, platen_vmid, pscale, first_step, tally_force, tal
             group_work[i] += held
         else:
             damping_energy[i] += alpha * h * (m * (bx * bx + by * by) + inertia[i] * bw * bw)
+        if local_damping > 0.0:
+            damping_energy[i] -= (dfx * bx + dfy * by + dtq * bw) * h
         if p & 4:
             group_work[i] += (efx * bx + efy * by) * h
         gravity_work[i] += m * (gx * bx + gy * by) * h
@@ -275,24 +314,28 @@ def advance_blocks(platen_vel, platen_vmid, pscale, first_step, tally_force, tal
 
 
 def bind_advance_blocks(blocks, ifaces, contacts, platens, adjacency, pair_force, pair_ta, pair_tb, bonded,
-                        group_tables, thickness, law, gravity, alpha, dt, ref_position, ref_angle, moved,
+                        group_tables, thickness, law, friction, gravity, damping, dt, ref_position, ref_angle, moved,
                         work) -> Bound:
     """The arguments of `advance_blocks` after the per-step ones (platen_vel, platen_vmid, pscale,
     first_step and the tallies); ``adjacency`` is the interfaces' (ptr, code), ``group_tables``
-    (velocity, force, mass) of pdem/groups.py, ``law`` (a1, a2, reference_length, unloading_factor)."""
+    (velocity, force, mass) of pdem/groups.py, ``law`` (a1, a2, reference_length, unloading_factor),
+    ``friction`` (spring, kt_ratio) of the platen contacts, ``damping`` (alpha, local_damping)."""
     b, f, c, pl = blocks, ifaces, contacts, platens
     a1, a2, reference_length, unloading_factor = law
+    spring, kt_ratio = friction
+    alpha, local_damping = damping
     group_velocity, group_force, group_mass = group_tables
     return Bound(dict(
         n_owned=b.n_owned, adj_ptr=adjacency[0], adj_code=adjacency[1], interface_mode=f.interface_mode,
         pair_force=pair_force, pair_ta=pair_ta, pair_tb=pair_tb, cadj_ptr=c.adj_ptr, cadj_code=c.adj_code,
         c_force=c.force, c_ta=c.ta, c_tb=c.tb, platens_on=pl.active, bonded=bonded, platen_level=pl.level,
-        platen_amax=b.platen_amax, platen_fnmax=b.platen_fnmax, platen_work=b.platen_work, area=b.area,
-        shape_ptr=b.shape_ptr, shape_xy=b.shape_xy, thickness=thickness, a1=a1, a2=a2,
+        platen_amax=b.platen_amax, platen_fnmax=b.platen_fnmax, platen_ut=b.platen_ut, platen_work=b.platen_work,
+        area=b.area, shape_ptr=b.shape_ptr, shape_xy=b.shape_xy, thickness=thickness, a1=a1, a2=a2,
         reference_length=reference_length, unloading_factor=unloading_factor, platen_friction=pl.friction,
-        fixed=b.fixed, prescribed=b.prescribed, group=b.group, group_velocity=group_velocity, group_force=group_force,
-        group_mass=group_mass, group_work=b.group_work, mass=b.mass, inertia=b.inertia, radius=b.radius, gx=gravity[0],
-        gy=gravity[1], alpha=alpha, dt=dt, position=b.position, angle=b.angle, rot=b.rot, velocity=b.velocity,
+        spring=spring, kt_ratio=kt_ratio, fixed=b.fixed, prescribed=b.prescribed, group=b.group,
+        group_velocity=group_velocity, group_force=group_force, group_mass=group_mass, group_work=b.group_work,
+        mass=b.mass, inertia=b.inertia, radius=b.radius, gx=gravity[0], gy=gravity[1], alpha=alpha,
+        local_damping=local_damping, dt=dt, position=b.position, angle=b.angle, rot=b.rot, velocity=b.velocity,
         angular_velocity=b.angular_velocity, ref_position=ref_position, ref_angle=ref_angle, moved=moved,
         damping_energy=b.damping_energy, gravity_work=b.gravity_work, contact_work=b.contact_work, work=work))
 

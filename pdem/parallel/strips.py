@@ -154,8 +154,9 @@ class Strips:
     def redistribute(self, blocks, ifaces, contact_records):
         """New (blocks, ifaces, contact history) after moving everything to its owner.
 
-        ``contact_records`` = (keys, amax, fnmax) of touching candidate pairs whose block A
-        is owned here. Collective.
+        ``contact_records`` = (keys, *history, gid_a, gid_b) of touching candidate pairs whose
+        block A is owned here (history: amax, fnmax, ut); the history comes back in that
+        layout. Collective.
         """
         b, f = blocks, ifaces
         no = b.n_owned
@@ -180,7 +181,7 @@ class Strips:
                 if qb != qa:
                     dest_if[qb].append(k)
         # 3. contact history -> owners of A and B (keys encode gids; owners from local positions)
-        keys, amax, fnmax, ga, gb = contact_records
+        keys, ga, gb = contact_records[0], contact_records[-2], contact_records[-1]
         dest_c = [[] for _ in range(self.size)]
         if len(keys):
             from ..state import local_index
@@ -195,12 +196,12 @@ class Strips:
         for q in range(self.size):
             cj = np.array(dest_c[q], dtype=np.int64)
             send.append((take_blocks(b, dest_owned[q]), take_blocks(b, dest_ghost[q]),
-                         take_ifaces(f, dest_if[q]), (keys[cj], amax[cj], fnmax[cj], ga[cj], gb[cj])))
+                         take_ifaces(f, dest_if[q]), tuple(r[cj] for r in contact_records)))
         recv = self.comm.alltoall(send) if self.size > 1 else send
         nb = blocks_from_records([r[0] for r in recv], [r[1] for r in recv])
         nf = ifaces_from_records([r[2] for r in recv], nb.block_id)
         ck = [r[3] for r in recv]
-        hist = tuple(np.concatenate([c[i] for c in ck]) for i in range(5))
+        hist = tuple(np.concatenate([c[i] for c in ck]) for i in range(len(contact_records)))
         if len(hist[0]):
             _, first = np.unique(hist[0], return_index=True)
             hist = tuple(h[first] for h in hist)
