@@ -1,6 +1,7 @@
 """Time steps of a generated specimen on the ranks it is started on (one point of a study).
 
     mpirun -n P python -m scaling.steps --blocks N [--steps S] [--chunks C] [--regime bonded|contact] [--aspect A]
+        [--set SECTION.KEY=VALUE ...]
 
 Builds the paper prism's block size scaled to N blocks (height = A x width, 2 by default), takes a few
 warm-up steps, then times C chunks of S steps between barriers and prints one JSON line
@@ -54,6 +55,8 @@ def main(argv=None):
     p.add_argument("--warmup", type=int, default=150)
     p.add_argument("--regime", choices=("bonded", "contact"), default="bonded")
     p.add_argument("--aspect", type=float, default=2.0, help="height / width of the prism (the paper's: 2)")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a job key (repeatable), e.g. contact.friction_model='spring'")
     p.add_argument("--rebalance", type=float, default=0.0,
                    help="parallel.rebalance_threshold during the warm-up (0: keep the initial cuts)")
     a = p.parse_args(argv)
@@ -62,7 +65,8 @@ def main(argv=None):
     comm = MPI.COMM_WORLD
     t0 = time.perf_counter()
     sim = Simulation(make_job(a.blocks, [f"parallel.rebalance_threshold={a.rebalance}",
-                                         f"parallel.rebalance_interval={max(1, a.warmup // 3)}"], a.aspect),
+                                         f"parallel.rebalance_interval={max(1, a.warmup // 3)}", *a.set],
+                              a.aspect),
                      comm=comm)
     if a.regime == "contact":
         crack_everything(sim)
@@ -88,7 +92,8 @@ def main(argv=None):
     mem = comm.gather(sim.memory(), root=0)
     if comm.rank == 0:
         t = statistics.median(per_step)
-        out = {"blocks": a.blocks, "ranks": comm.size, "regime": a.regime, "aspect": a.aspect, "time_per_step_s": t,
+        out = {"blocks": a.blocks, "ranks": comm.size, "regime": a.regime, "aspect": a.aspect, "set": a.set,
+               "time_per_step_s": t,
                "time_per_step_all_s": per_step, "block_steps_per_s_per_rank": a.blocks / t / comm.size,
                "phases_per_rank_s": allph, "halo_bytes_per_step": sum(halo), "blocks_per_rank": counts,
                "failed_interfaces": failed, "setup_s": setup, "rebalances": sim.rebalances,
