@@ -200,8 +200,9 @@ def cmd_validate(args) -> int:
         raise InputError(errors)
     c = check_model(job, ranks=args.ranks or 1)
     m = c.model
+    damping = f"local {m.local_damping:g}" if m.local_damping > 0 else f"{m.alpha:.3g} 1/s"
     print(f"{args.job}: ok: {len(m.blocks.block_id)} blocks, {m.ifaces.n} interfaces, time step {c.dt:.3g} s "
-          f"(critical {m.dt_critical:.3g} s), damping {m.alpha:.3g} 1/s, strips along {c.axis} for up to "
+          f"(critical {m.dt_critical:.3g} s), damping {damping}, strips along {c.axis} for up to "
           f"{c.usable_ranks} ranks")
     return 0
 
