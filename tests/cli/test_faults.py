@@ -19,7 +19,7 @@ import h5py
 import numpy as np
 import pytest
 
-from pdem.io.checkpoint import read_checkpoint
+from pdem.io.checkpoint import FORMAT, read_checkpoint
 from test_cli import JOB, ROOT, SMALL, _mpirun, pdem
 
 ENV = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
@@ -379,7 +379,7 @@ def _nudge_a_value(path):  # a valid HDF5 file with one number changed
 
 @pytest.mark.parametrize("spoil, expect", [
     (_set_attr("pdem_version", "0.0.0-other"), "written by pdem 0.0.0-other, this is pdem"),
-    (_set_attr("format", 1), "checkpoint.h5: format 1, this pdem reads format 4"),
+    (_set_attr("format", 1), f"checkpoint.h5: format 1, this pdem reads format {FORMAT}"),
     (_truncate, "not a readable checkpoint"),
     (_scribble, ("corrupted checkpoint", "not a readable checkpoint")),
     (_random_file, "not a readable checkpoint"),

@@ -13,7 +13,7 @@ import pytest
 
 from pdem.config import default_job
 from pdem.errors import InputError
-from pdem.io.checkpoint import _digest, read_checkpoint, write_checkpoint
+from pdem.io.checkpoint import FORMAT, _digest, read_checkpoint, write_checkpoint
 from pdem.driver.sampling import control_energies
 from pdem.simulation import Simulation
 
@@ -157,7 +157,7 @@ def test_checkpoints_of_another_format_or_without_control_are_refused(tmp_path):
         Simulation(job("solver.max_steps=300"), checkpoint=ck)
     with h5py.File(path, "r+") as h5:
         h5.attrs["format"] = 2
-    with pytest.raises(InputError, match=r"checkpoint.h5: format 2, this pdem reads format 4"):
+    with pytest.raises(InputError, match=rf"checkpoint.h5: format 2, this pdem reads format {FORMAT}"):
         read_checkpoint(path)
 
 
