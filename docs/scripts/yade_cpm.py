@@ -10,8 +10,12 @@ hyperboloid specimen of CpmMat spheres, strained along its axis by UniaxialStrai
 in compression (doModes=2). The script's own sequence, tension and then compression in one
 process, aborts at the switch (boost bad_weak_ptr after O.loadTmp in a second thread), and
 ``yade -n -x`` aborts as well; two separate jobs avoid both. The two jobs share the sphere
-packing that the first one makes and caches in /tmp/triaxPackCache.sqlite (the example's
-choice; --fresh-packing removes it first).
+packing, which the example caches in /tmp/triaxPackCache.sqlite. The packing of the
+committed data is docs/data/yade-cpm-packing.sqlite: it is copied there first (replacing
+that cache), so a rerun gives the committed curves again. --fresh-packing removes the
+cache instead: the example then makes a new random packing (about 30 s), which changes
+the numbers by up to some 15 % (docs/data/README.md), and it is kept as the new
+docs/data/yade-cpm-packing.sqlite unless --no-write.
 
 One change to a copy of the example, unless --tension-stop 0.5: the example ends the
 tension run once the stress has fallen below 0.5 of its peak; the copy ends it below
@@ -50,6 +54,7 @@ MODES = ("compression", "tension")
 FRACTIONS = (0.9, 0.75, 0.5, 0.25, 0.1)
 STOP_LINE = "minMaxRatio = 0.5 if mode == 'tension' else 0.5"
 PACK_CACHE = "/tmp/triaxPackCache.sqlite"
+PACKING = os.path.join(DATA, "yade-cpm-packing.sqlite")
 
 
 def find_example() -> str | None:
@@ -111,8 +116,12 @@ def run_yade(args, workdir: str) -> dict:
         fh.write(script)
     with open(os.path.join(workdir, "uniax-modes.table"), "w") as fh:
         fh.write("description doModes\ntension 1\ncompression 2\n")
-    if args.fresh_packing and os.path.exists(PACK_CACHE):
-        os.remove(PACK_CACHE)
+    if args.fresh_packing:
+        if os.path.exists(PACK_CACHE):
+            os.remove(PACK_CACHE)
+    elif os.path.exists(args.packing):
+        shutil.copyfile(args.packing, PACK_CACHE)
+        print(f"yade_cpm: packing {args.packing} -> {PACK_CACHE}", flush=True)
     command = [batch, "-j1", "uniax-modes.table", "uniax.py"]
     print("yade_cpm: running", " ".join(command), "in", workdir, flush=True)
     t0 = time.time()
@@ -262,8 +271,10 @@ def main(argv=None):
     ap.add_argument("--yade-batch", default="yade-batch", help="the yade-batch program (default: %(default)s)")
     ap.add_argument("--tension-stop", type=float, default=0.1,
                     help="end tension below this fraction of the peak (default %(default)s; 0.5 = the example)")
+    ap.add_argument("--packing", default=PACKING,
+                    help=f"the packing to run on, copied to {PACK_CACHE} (default: docs/data/yade-cpm-packing.sqlite)")
     ap.add_argument("--fresh-packing", action="store_true",
-                    help=f"remove {PACK_CACHE} first: a new random packing (slower, other numbers)")
+                    help=f"remove {PACK_CACHE} first: a new random packing (other numbers), kept as --packing")
     ap.add_argument("--rows", type=int, default=300, help="at most this many csv rows per curve (default %(default)s)")
     ap.add_argument("--data-dir", default=DATA, help="where the csv files go (default: docs/data)")
     ap.add_argument("--no-write", action="store_true", help="print the numbers only")
@@ -289,6 +300,9 @@ def main(argv=None):
         os.makedirs(workdir, exist_ok=True)
         info = run_yade(args, workdir)
         print(f"yade_cpm: YADE {info['version']}, {info['wall_s']:.0f} s in all", flush=True)
+        if args.fresh_packing and not args.no_write and os.path.exists(PACK_CACHE):
+            shutil.copyfile(PACK_CACHE, args.packing)
+            print(f"yade_cpm: the new packing -> {args.packing}")
     curves = {}
     for mode in MODES:
         e, s, src = load_yade_data(workdir, mode)
