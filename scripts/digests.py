@@ -31,16 +31,19 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 
-# name: (job file, overrides); small enough to run in a minute, each reaching cracks and contacts
+# name: (job file, overrides); small enough to run in a minute, each reaching cracks and contacts.
+# The paper jobs use the `yield` law; the reference digests are those of `brittle` (BRITTLE), the law
+# whose results every change since 83b80bc has kept bitwise.
+BRITTLE = "material.interface_law='brittle'"
 JOBS = {
-    "lubricated-full": ("jobs/paper-compression-lubricated.toml", []),
+    "lubricated-full": ("jobs/paper-compression-lubricated.toml", [BRITTLE]),
     "frictional": ("jobs/paper-compression-frictional.toml",
-                   ["specimen.n_blocks=300", "loading.max_strain=0.004", "output.frame_strain=0.001"]),
+                   [BRITTLE, "specimen.n_blocks=300", "loading.max_strain=0.004", "output.frame_strain=0.001"]),
     "fixed": ("jobs/paper-compression-fixed.toml",
-              ["specimen.n_blocks=300", "loading.max_strain=0.004", "output.frame_strain=0.001"]),
-    "tension": ("jobs/paper-tension.toml", ["specimen.n_blocks=300", "output.frame_strain=0.0001"]),
+              [BRITTLE, "specimen.n_blocks=300", "loading.max_strain=0.004", "output.frame_strain=0.001"]),
+    "tension": ("jobs/paper-tension.toml", [BRITTLE, "specimen.n_blocks=300", "output.frame_strain=0.0001"]),
     "adaptive": ("jobs/paper-compression-lubricated-adaptive.toml",
-                 ["specimen.n_blocks=300", "loading.max_strain=0.003", "output.frame_strain=0.001"]),
+                 [BRITTLE, "specimen.n_blocks=300", "loading.max_strain=0.003", "output.frame_strain=0.001"]),
     "brazilian": ("jobs/brazilian-disc.toml", ["solver.max_steps=6000"]),
     "bending": ("jobs/three-point-bending.toml", ["solver.max_steps=6000"]),
 }

@@ -23,6 +23,10 @@ The runs (name: job file and --set overrides):
   the lubricated job, for the quasi-static checks;
 - ``blocks-NNNN``, ``blocks-NNNN-seed2``: the lubricated job with specimen.n_blocks = NNNN (block-size
   study; 626 blocks is ``lubricated`` and ``lubricated-seed2``);
+- ``brittle-*``: the end conditions, tension and the size series again under
+  ``material.interface_law = "brittle"`` (the paper jobs use ``yield``, docs/model.md says why);
+- ``concrete-*``: the calibrated concrete (jobs/concrete-*.toml, scripts/paper_concrete.py): three
+  end conditions and direct tension on three specimens each, the size series, lateral control;
 - the elastic constants of the assembly from docs/scripts/elastic.py.
 """
 
@@ -34,6 +38,8 @@ import os
 import subprocess
 import sys
 import time
+
+import paper_concrete
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
 sys.path.insert(0, ROOT)
@@ -72,6 +78,13 @@ def runs() -> dict[str, tuple[str, list[str]]]:
     for c in COHESIONS_MPA:
         if c != 13.8:
             r[f"tension-c{c:05.2f}"] = (TEN, [f"material.cohesion={c}e6"])
+    brittle = ["material.interface_law='brittle'"]
+    for end in ("lubricated", "frictional", "fixed"):
+        r[f"brittle-{end}"] = (f"jobs/paper-compression-{end}.toml", brittle)
+    r["brittle-tension"] = (TEN, brittle)
+    for h in HEIGHTS:
+        r[f"brittle-size-h{h:03d}"] = (f"jobs/paper-size-h{h:03d}.toml", brittle)
+    r.update(paper_concrete.runs())
     return r
 
 
@@ -295,6 +308,22 @@ def figures(have, dpi):
         ax.grid(True, color="#dddddd")
         ax.set_title("peak stress against block count (lubricated)")
         save(fig, "blocks-peak")
+    law = {"lubricated": "yield (the paper jobs)", "brittle-lubricated": "brittle"}
+    overlay(list(law), law, "law-compression", "lubricated compression: interface law")
+    overlay(list(law), law, "law-compression-post-peak", "lubricated compression: interface law, post-peak",
+            post=True)
+    law = {"tension": "yield (the paper jobs)", "brittle-tension": "brittle"}
+    overlay(list(law), law, "law-tension", "direct tension: interface law")
+    sz = {f"brittle-size-h{h:03d}": f"h = {h} mm, brittle" for h in HEIGHTS}
+    overlay(list(sz), sz, "brittle-size-post-peak", "size series (brittle), width 100 mm: post-peak", post=True)
+    paper_concrete.figures(OUT, FIGS, have, save, run)
+    peers = [os.path.join(OUT, n) for n in ("concrete-lubricated", "concrete-tension", "lubricated", "tension")
+             if n in have]
+    if peers:  # YADE's CPM concrete beside pdem's concrete and the paper jobs (docs/data/README.md)
+        path = os.path.join(FIGS, "peer-yade.png")
+        subprocess.run([sys.executable, os.path.join(ROOT, "docs", "scripts", "peer_figure.py"), "--x", "strain",
+                        "--out", path, "--dpi", str(dpi)] + peers, cwd=ROOT, check=True)
+        written.append(path)
     return written
 
 
@@ -333,15 +362,16 @@ def main(argv=None) -> int:
     el = elastic() if not a.only else {}
     have = sorted(n for n in runs() if os.path.exists(os.path.join(OUT, n, "summary.json")))
     num = numbers(have)
+    conc = paper_concrete.numbers(OUT, set(have))
     t_runs = time.perf_counter() - t0
     paths = [] if a.no_figures else figures(set(have), a.dpi)
     total = time.perf_counter() - t0
     summary = {"runs": num, "elastic": el, "wall_runs_s": t_runs, "wall_total_s": total,
                "parallel": a.parallel, "ranks": a.ranks, "figures": [os.path.relpath(p, ROOT) for p in paths],
-               "run_wall_s": walls}
+               "run_wall_s": walls, "concrete": conc}
     with open(os.path.join(OUT, "summary.json"), "w") as fh:
         json.dump(summary, fh, indent=1)
-    md = markdown(num, el)
+    md = markdown(num, el) + "\n## Concrete\n\n" + paper_concrete.markdown(conc)
     with open(os.path.join(OUT, "summary.md"), "w") as fh:
         fh.write(md)
     print(md)
