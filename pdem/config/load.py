@@ -20,7 +20,7 @@ except ImportError:  # Python 3.10
     import tomli as tomllib
 
 from ..errors import InputError
-from .rules import cross_key_errors
+from .rules import cross_key_errors, gauge_errors
 from .schema import SCHEMA, SECTION_CLASSES, Job
 from .values import check_groups, check_value, describe_value
 
@@ -82,13 +82,16 @@ def build_job(data: dict, source: str = "<dict>", base_dir: str = ".", overrides
         by_set = (section, key) in from_set if key is not None else any(s == section for s, _ in from_set)
         return f"{source}{' (--set)' if by_set else ''}: [{section}]" + (f" {key}" if key is not None else "")
 
-    groups = ()
+    groups, groups_ok = (), True
     if "groups" in data:
         raw = data.pop("groups")
         if any(s == "groups" for s, _ in from_set):
             errors.append(f"{source} (--set): groups: [[groups]] tables are set in the job file, not with --set")
+            groups_ok = False
         else:
+            n_errors = len(errors)
             groups = check_groups(raw, source, errors)
+            groups_ok = len(errors) == n_errors
     for section in data:
         if section not in SCHEMA:
             if isinstance(data[section], dict):
@@ -129,6 +132,7 @@ def build_job(data: dict, source: str = "<dict>", base_dir: str = ".", overrides
     else:
         given_keys = frozenset(given) | frozenset(from_set)
     errors += cross_key_errors(sections, where, given_keys, base_dir if check_files else None, bad)
+    errors += gauge_errors(sections, groups, where, bad, groups_ok)
     if errors:
         raise InputError(errors)
     built = {name: SECTION_CLASSES[name](**vals) for name, vals in sections.items()}

@@ -11,6 +11,7 @@ combination (say `platen_friction` with lubricated platens) are left alone.
 
 from __future__ import annotations
 
+import difflib
 import math
 import os
 
@@ -110,6 +111,48 @@ def cross_key_errors(s: dict, where, given=frozenset(), base_dir: str = ".", bad
             and out["frame_strain"] >= load["max_strain"]):
         errors.append(f"{where('output', 'frame_strain')} = {_g(out['frame_strain'])}: the run stops at "
                       f"loading.max_strain = {_g(load['max_strain'])}; expected below it (or 0)")
+    return errors
+
+
+def gauge_errors(s: dict, groups, where, bad=frozenset(), groups_ok: bool = True) -> list[str]:
+    """The measures of a group-loaded test (docs/output.md, "Group-loaded tests"): a
+    ``loading.load_group`` that names a velocity group with a velocity, with no platens,
+    and ``output.cmod_points`` as two distinct points. ``groups``: the valid [[groups]]
+    tables; ``groups_ok``: False when some table had errors (already reported, so a name
+    that is not found is not reported again). Whether the points lie in the specimen is
+    checked on the built blocks (`pdem.gauges.cmod_gauge`)."""
+    errors = []
+    load, out = s["loading"], s["output"]
+    name = load["load_group"]
+    if ("loading", "load_group") not in bad and name:
+        at = f"{where('loading', 'load_group')} = {name!r}"
+        names = [g.name for g in groups]
+        if ("loading", "test") not in bad and load["test"] != "none":
+            errors.append(f"{at}: names the load of a group-loaded test, and test = {load['test']!r} loads the "
+                          "specimen through platens; expected test = 'none' (or no load_group)")
+        elif name not in names:
+            if groups_ok:
+                close = difflib.get_close_matches(name, names, n=1)
+                have = f"groups: {', '.join(names)}" if names else "the job has no [[groups]]"
+                errors.append(f"{at}: no [[groups]] table of that name ({have})"
+                              + (f"; did you mean {close[0]!r}?" if close else ""))
+        else:
+            i = names.index(name)
+            g = groups[i]
+            if g.kind != "velocity":
+                errors.append(f"{at}: groups[{i}] is a {g.kind} group; expected a velocity group (the load is the "
+                              "reaction of blocks moved at a prescribed velocity)")
+            elif not any(g.velocity):
+                errors.append(f"{at}: groups[{i}].velocity = {list(g.velocity)}: the load and the deflection are "
+                              "taken along the load group's velocity; expected a non-zero velocity")
+    pts = out["cmod_points"]
+    if ("output", "cmod_points") not in bad and pts:
+        at = f"{where('output', 'cmod_points')} = {[list(p) for p in pts]}"
+        if len(pts) != 2:
+            errors.append(f"{at}: {len(pts)} point{'s' if len(pts) != 1 else ''}; expected two points "
+                          "[[x1, y1], [x2, y2]], the ends of the gauge")
+        elif pts[0] == pts[1]:
+            errors.append(f"{at}: the two points coincide; expected two points, one on either side of the notch mouth")
     return errors
 
 

@@ -81,7 +81,8 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
         Key("platen_velocity", "float", 0.0, "m/s", "if > 0, relative platen speed (overrides strain_rate)", lo=0.0),
         Key("ramp_time", "float", 2e-4, "s", "the platen speed ramps up linearly over this time", lo=0.0),
         Key("max_strain", "float", 0.01, "-", "stop when the nominal strain reaches this value", lo=0.0, lo_open=True),
-        Key("stop_fraction", "float", 0.2, "-", "after the peak, stop when the stress falls below this fraction of the peak (0 disables)", lo=0.0, hi=1.0, hi_open=True),
+        Key("stop_fraction", "float", 0.2, "-", "after the peak, stop when the stress (platens), or the load P of a group-loaded test (load_group), falls below this fraction of its peak (0 disables); for a group-loaded test this is also where the load-deflection area of the work of fracture ends (separation)", lo=0.0, hi=1.0, hi_open=True),
+        Key("load_group", "str", "", "-", "test = 'none': the [[groups]] table (a velocity group) that loads the specimen; its reaction along its velocity is the load P (history `load`) and its mean displacement along it the deflection (`deflection`); '' = the only velocity group, if there is exactly one (else the test is not group-loaded)"),
         Key("control", "str", "constant", "-", "platen speed: constant (strain_rate or platen_velocity, after the ramp), or adaptive: after the ramp, every control_every steps the speed is multiplied by sqrt(target_ratio / R), R = kinetic / elastic energy, bounded by speed_growth and speed_cut and kept in [min_speed, max_speed] (docs/model.md, 'Speed control')", choices=("constant", "adaptive")),
         Key("target_ratio", "float", 1e-3, "-", "adaptive control: the kinetic-to-elastic energy ratio R the controller holds", lo=0.0, lo_open=True, hi=1.0),
         Key("control_every", "int", 50, "steps", "adaptive control: steps between speed updates", lo=1),
@@ -108,6 +109,7 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
     ),
     "output": (
         Key("history_every", "int", 50, "steps", "history sampling interval", lo=1),
+        Key("cmod_points", "points", [], "m", "crack-mouth opening gauge: two points [[x1, y1], [x2, y2]] of the specimen in its initial configuration (e.g. either side of the notch mouth), each attached to the block that holds it; history `cmod` = the change of the distance between them (positive: opening)"),
         Key("frame_strain", "float", 0.0005, "-", "write a frame every time the nominal strain grows by this much (0 disables)", lo=0.0),
         Key("frame_every", "int", 0, "steps", "also write a frame every this many steps (0 disables)", lo=0),
         Key("frames", "bool", True, "-", "write /frames (first and last frame always, when true)"),
