@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
+from .gauges import cmod_gauge, load_group
 from .groups import apply_groups
 from .kernels.springs import stable_time_step_bound
 from .specimen import make_assembly
@@ -35,6 +36,8 @@ class Model:
     mean_size: float
     groups: tuple = ()  # GroupInfo of the job's [[groups]] (pdem/groups.py)
     local_damping: float = 0.0  # factor lambda of local non-viscous damping (solver.damping = "local")
+    load_group: object = None  # LoadGroup of a group-loaded test (pdem/gauges.py), else None
+    cmod_gauge: object = None  # CmodGauge of output.cmod_points (pdem/gauges.py), else None
 
 
 def interface_adjacency(ia, ib, block_a, block_b, n_owned, n_global):
@@ -80,6 +83,7 @@ def build_model(job, assembly=None) -> Model:
             platen_edges.append((k, cells, p, q, outward))
     blocks = build_blocks(asm, job)
     groups = apply_groups(job, blocks, getattr(asm, "cell_data", None))
+    gauge = cmod_gauge(job, asm, blocks)
     ifaces = build_interfaces(asm, job, platen_edges)
     friction = 0.0 if load.platens == "lubricated" else load.platen_friction
     platens = Platens(active=active, level0=np.array([y0, y1]), level=np.array([y0, y1]),
@@ -118,4 +122,4 @@ def build_model(job, assembly=None) -> Model:
     speed = load.platen_velocity if load.platen_velocity > 0 else load.strain_rate * height
     sign = {"compression": 1.0, "tension": -1.0, "none": 0.0}[load.test]
     return Model(asm, blocks, ifaces, platens, dt, dt_crit, alpha, speed, sign, height, width, mean_size, groups,
-                 local)
+                 local, load_group(job), gauge)

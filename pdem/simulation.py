@@ -28,6 +28,7 @@ from .driver.gather import gathered_events, gathered_state, state_sha256
 from .driver.loading import SpeedControl
 from .driver.sampling import HISTORY_FIELDS
 from .errors import InputError, SimulationError
+from .gauges import history_fields as gauge_history_fields
 from .groups import history_fields as group_history_fields, tables as group_tables
 from .kernels.contacts import bind_contact_forces, bind_crack_contacts, compute_contact_forces, compute_crack_contacts
 from .kernels.geometry import MAXV
@@ -77,9 +78,10 @@ class Simulation:
         self.peak_stress = 0.0
         self.strain_at_peak = 0.0
         self.step_at_peak = 0
+        self.peak_load, self.deflection_at_peak, self.step_at_peak_load = 0.0, 0.0, 0  # group-loaded tests
         self.loading = SpeedControl(job.loading, m.platen_speed, m.load_sign, m.platens.active)
         self.group_tables = group_tables(m.groups)
-        self.history_fields = HISTORY_FIELDS + group_history_fields(job.groups)
+        self.history_fields = HISTORY_FIELDS + group_history_fields(job.groups) + gauge_history_fields(job)
         self.history = {key: [] for key in self.history_fields}
         self.events = {key: [] for key in EVENT_KEYS}
         self.contacts = None
@@ -123,7 +125,13 @@ class Simulation:
         self.e0 = float(a["e0"]) if a["e0_set"] else None
         self.loading.speed = float(a["control_speed"])
         hist = ck["history"]
-        self.history = {key: list(hist.get(key, [])) for key in self.history_fields}
+        lost = [key for key in self.history_fields if key not in hist]
+        if lost:
+            raise InputError(f"checkpoint: no history column {', '.join(lost)} (written by an earlier pdem)")
+        self.history = {key: list(hist[key]) for key in self.history_fields}
+        if "load" in self.history:  # the peak load is not a checkpointed scalar: it is the history's
+            for step, load, deflection in zip(*(self.history[key] for key in ("step", "load", "deflection"))):
+                sampling.track_peak_load(self, {"step": step, "load": load, "deflection": deflection})
         if self.rank == 0:
             self.events = {key: list(ck["events"].get(key, [])) for key in EVENT_KEYS}
         c = ck["contacts"]
@@ -391,9 +399,10 @@ class Simulation:
                     # frames around events: the first crack, and just past the peak
                     if s["cracked_interfaces"] > 0 and not self.framed_first_crack:
                         self.framed_first_crack = due = True
-                    if (self.peak_stress > 0 and s["stress"] < 0.98 * self.peak_stress
-                            and self.framed_peak_step != self.step_at_peak):
-                        self.framed_peak_step = self.step_at_peak
+                    peak, now, at = ((self.peak_load, s["load"], self.step_at_peak_load) if "load" in s else
+                                     (self.peak_stress, s["stress"], self.step_at_peak))
+                    if peak > 0 and now < 0.98 * peak and self.framed_peak_step != at:
+                        self.framed_peak_step = at
                         due = True
                     if due:
                         self.writer.frame(self, s)
@@ -401,7 +410,7 @@ class Simulation:
                 if self.progress:
                     self.progress(self, s)
                 reason = sampling.stop_reason(job, self.model.platens.active, s, self.step_count, self.peak_stress,
-                                                self.strain_at_peak)
+                                              self.strain_at_peak, self.peak_load, self.step_at_peak_load)
                 # signals and wall-clock checkpoints: one agreed decision for all ranks
                 now = time.perf_counter()
                 flags = mpi.allreduce_max(self.comm, np.array([

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import gauges
 from ..errors import SimulationError
 from ..kernels.motion import kinetic_energy
 from ..parallel import comm as mpi
@@ -57,6 +58,9 @@ def sample(sim) -> dict:
     nb = len(cols)
     if groups:
         cols += group_columns(b, groups, job, sim.tallied("force"))
+    ng = len(cols)
+    if m.cmod_gauge is not None:
+        cols += gauges.gauge_columns(b, m.cmod_gauge)
     sums = exact_sums(sim.comm, cols)
     (ke, e_el, e_damp, e_frac, w_c, w_pc, w_pb, w_g, fyb_c, fyb_b, fyt_c, fyt_b, fxb_c, fxb_b, fxt_c, fxt_b,
      nfail, ncrack, ntouch) = sums[:nb]
@@ -73,6 +77,13 @@ def sample(sim) -> dict:
             fx, fy, ux, uy = sums[nb + 1 + 4 * j:nb + 5 + 4 * j]
             extra.update({f"group_{g.name}_fx": fx, f"group_{g.name}_fy": fy,
                           f"group_{g.name}_ux": ux / g.count, f"group_{g.name}_uy": uy / g.count})
+    lg = m.load_group
+    if lg is not None:  # the load and deflection along the load group's velocity (pdem/gauges.py)
+        name, (ex, ey) = lg.name, lg.direction
+        extra["load"] = extra[f"group_{name}_fx"] * ex + extra[f"group_{name}_fy"] * ey
+        extra["deflection"] = extra[f"group_{name}_ux"] * ex + extra[f"group_{name}_uy"] * ey
+    if m.cmod_gauge is not None:
+        extra["cmod"] = gauges.cmod(m.cmod_gauge, sums[ng:ng + 4])
     if sim.e0 is None:  # energy present at the start (initial velocities)
         sim.e0 = ke if sim.step_count == 0 else 0.0
     scale = abs(platen_work) + abs(w_g) + sim.e0 + (abs(extra["group_work"]) if groups else 0.0)
@@ -134,11 +145,19 @@ def record(sim, history: dict, s: dict):
     sim.last_sample = s
     if s["stress"] > sim.peak_stress:
         sim.peak_stress, sim.strain_at_peak, sim.step_at_peak = s["stress"], s["strain"], s["step"]
+    track_peak_load(sim, s)
     ref = max(s["platen_work"] + s["gravity_work"] + s.get("group_work", 0.0), 0.0) + s["elastic_energy"]
     if s["kinetic_energy"] > 10.0 * ref and s["kinetic_energy"] > 1e-12 and s["step"] > 100:
         raise SimulationError(f"step {s['step']}: kinetic energy {s['kinetic_energy']:.3g} J runs away "
                               f"(ten times the work put in, {ref:.3g} J; fastest "
                               f"{fastest_block(sim.comm, sim.model.blocks)}): the run is unstable")
+
+
+def track_peak_load(sim, s: dict):
+    """The peak of the load P of a group-loaded test so far (``sim.peak_load``,
+    ``deflection_at_peak``, ``step_at_peak_load``; the first sample of the maximum)."""
+    if "load" in s and s["load"] > sim.peak_load:
+        sim.peak_load, sim.deflection_at_peak, sim.step_at_peak_load = s["load"], s["deflection"], s["step"]
 
 
 def fastest_block(comm, blocks) -> str:
@@ -153,8 +172,11 @@ def fastest_block(comm, blocks) -> str:
 
 
 def stop_reason(job, platens_active: bool, s: dict, step_count: int, peak_stress: float,
-                strain_at_peak: float) -> str:
-    """Why the run stops after row ``s`` ("max_steps", "max_strain", "softened"), or ""."""
+                strain_at_peak: float, peak_load: float = 0.0, step_at_peak_load: int = 0) -> str:
+    """Why the run stops after row ``s`` ("max_steps", "max_strain", "softened"), or "".
+
+    "softened": after the peak, the stress (platens) or the load P (a group-loaded test,
+    ``s`` has "load"; separation, pdem/gauges.py) fell below ``loading.stop_fraction`` of it."""
     load, sol = job.loading, job.solver
     if step_count >= sol.max_steps:
         return "max_steps"
@@ -163,5 +185,9 @@ def stop_reason(job, platens_active: bool, s: dict, step_count: int, peak_stress
             return "max_strain"
         if (load.stop_fraction > 0 and peak_stress > 0 and s["strain"] > strain_at_peak
                 and s["stress"] < load.stop_fraction * peak_stress):
+            return "softened"
+    elif "load" in s:
+        if (load.stop_fraction > 0 and peak_load > 0 and s["step"] > step_at_peak_load
+                and s["load"] < load.stop_fraction * peak_load):
             return "softened"
     return ""

@@ -32,6 +32,7 @@ from ..parallel import comm as mpi
 from ..parallel.rows import even_bounds, exclusive_prefix, root_bounds, route_rows, total
 from ..specimen.polygons import rotate
 from ..fields import BLOCK_FRAME, BLOCK_STATIC, EVENT_KEYS, EVENT_TYPES, IFACE_FRAME, IFACE_STATIC
+from ..gauges import CMOD_FIELDS, LOAD_FIELDS
 from ..state import failed_count
 from .outdir import RESULTS, XDMF, part_name
 from .xdmf import CELL_FIELDS, VECTOR_FIELDS, block_cell_fields, interface_cell_fields, topology_slabs, write_xdmf
@@ -40,6 +41,8 @@ from .xdmf import CELL_FIELDS, VECTOR_FIELDS, block_cell_fields, interface_cell_
 # collective file: on 2 ranks at 100,000 blocks a frame took 0.66-0.87 s that way against
 # 1.0-1.2 s with collective transfers (python -m scaling.output). Set True to compare.
 COLLECTIVE_TRANSFERS = False
+# attributes of a frame beside step, time, strain and stress, when the run has them (pdem/gauges.py)
+FRAME_MEASURES = LOAD_FIELDS + CMOD_FIELDS
 
 
 def h5py_has_mpi() -> bool:
@@ -220,8 +223,9 @@ class ResultsWriter:
         mode, failed = fi["interface_mode"], fi["failed"]
         name = f"{self.n_frames:05d}"
         g = self.h5["frames"].create_group(name) if self.io else None
-        for key in ("step", "time", "strain", "stress"):
-            self._attr(g, key, sample[key])
+        for key in ("step", "time", "strain", "stress") + FRAME_MEASURES:
+            if key in sample:
+                self._attr(g, key, sample[key])
         for fl in BLOCK_FRAME:
             self._put(g, fl.h5_name, lo, fb[fl.name], self.n, fl.dtype)
         for fl in IFACE_FRAME:
