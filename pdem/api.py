@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import __version__
+from . import __version__, gauges
 from .config import build_job, default_job, load_job  # noqa: F401  (re-exported)
 from .errors import InputError, SimulationError
 from .io import outdir
@@ -142,6 +142,7 @@ def _summary(sim, writer, error=None) -> dict:
                    "seconds_per_frame": (mine["output"] / writer.n_frames) if writer and writer.n_frames else 0.0,
                    "bytes_per_frame": (writer.bytes_frames / writer.n_frames) if writer and writer.n_frames else 0},
     }
+    out.update(gauges.summary(sim.job, sim.history, m.height))  # a group-loaded test: load, CMOD, G_F
     return out
 
 

@@ -110,8 +110,9 @@ class _Progress:
             self.bar = tqdm(total=total, unit="" if active else "step", file=sys.stderr,
                             bar_format="{l_bar}{bar}| {elapsed}<{remaining} {postfix}", dynamic_ncols=True)
         self.bar.n = min(s["strain"], self.bar.total) if self.active else s["step"]
-        self.bar.set_postfix_str(f"step {s['step']} strain {s['strain']:.2e} stress {s['stress'] / 1e6:.2f} MPa "
-                                 f"cracks {int(s['cracked_interfaces'])}", refresh=False)
+        measure = (f"deflection {s['deflection'] * 1e6:.3g} um load {s['load'] / 1e3:.3g} kN" if "load" in s else
+                   f"strain {s['strain']:.2e} stress {s['stress'] / 1e6:.2f} MPa")
+        self.bar.set_postfix_str(f"step {s['step']} {measure} cracks {int(s['cracked_interfaces'])}", refresh=False)
         self.bar.refresh()
 
     def close(self):
@@ -208,10 +209,25 @@ def cmd_run(args, comm) -> int:
     s = result.summary
     if rank == 0:
         print(f"pdem: {s['n_blocks']} blocks, {s['steps']} steps in {s['wall_s']:.1f} s "
-              f"({s['block_steps_per_s'] / 1e6:.2f} M block-steps/s), peak {s['peak_stress_Pa'] / 1e6:.2f} MPa "
-              f"at strain {s['strain_at_peak']:.3e}, {s['cracked_interfaces']} cracks, stop: {s['stop_reason']}; "
+              f"({s['block_steps_per_s'] / 1e6:.2f} M block-steps/s), {_peak_text(s, job)}, "
+              f"{s['cracked_interfaces']} cracks, stop: {s['stop_reason']}; "
               f"results in {out} (writer: {s['output']['writer']})")
     return 0
+
+
+def _peak_text(s: dict, job) -> str:
+    """'peak 31.2 MPa at strain 1.2e-03', or for a group-loaded test 'peak load 37.3 kN (thickness
+    1 m) at deflection 7.10 um, CMOD 3.20 um, G_F 95.1 J/m^2'."""
+    if "peak_load_N" not in s:
+        return f"peak {s['peak_stress_Pa'] / 1e6:.2f} MPa at strain {s['strain_at_peak']:.3e}"
+    text = (f"peak load {s['peak_load_N'] / 1e3:.4g} kN (thickness {job.specimen.thickness:g} m) at deflection "
+            f"{s['deflection_at_peak_m'] * 1e6:.4g} um")
+    if s.get("cmod_at_peak_m") is not None:
+        text += f", CMOD {s['cmod_at_peak_m'] * 1e6:.4g} um"
+    gf = s["specific_fracture_energy_J_per_m2"]
+    return text + (f", G_F {gf:.4g} J/m^2" if s["separated"] else
+                   f", G_F > {gf:.4g} J/m^2 (not separated: the load stayed above "
+                   f"loading.stop_fraction = {job.loading.stop_fraction:g} of its peak)")
 
 
 def cmd_sweep(args) -> int:
@@ -288,8 +304,10 @@ def cmd_info(args) -> int:
         print(json.dumps(s, indent=2))
         return 0
     keys = ("job", "n_blocks", "n_interfaces", "n_ranks", "steps", "simulated_time_s", "wall_s",
-            "block_steps_per_s", "peak_stress_Pa", "strain_at_peak", "final_stress_Pa", "failed_springs",
-            "cracked_interfaces", "energy_balance_error", "stop_reason", "state_sha256")
+            "block_steps_per_s", "peak_stress_Pa", "strain_at_peak", "final_stress_Pa", "load_group", "peak_load_N",
+            "deflection_at_peak_m", "cmod_at_peak_m", "separated", "work_of_fracture_J", "ligament_area_m2",
+            "specific_fracture_energy_J_per_m2", "failed_springs", "cracked_interfaces", "energy_balance_error",
+            "stop_reason", "state_sha256")
     for k in keys:
         if k in s:
             print(f"{k:22s} {s[k]}")
