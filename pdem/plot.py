@@ -1,8 +1,10 @@
 """``pdem plot``: matplotlib figures (PNG, PDF) from the results.h5 of one or more runs.
 
 Figures: stress–strain curves of several runs overlaid, stress against the displacement
-beyond the peak (overlaid), and per run the crack map and the displacement field at
-chosen frames and the crack-event rate over strain. The data-selection helpers (peak,
+beyond the peak (overlaid), for group-loaded tests (a notched beam) load–deflection and
+load–CMOD curves instead (overlaid), and per run the crack map and the displacement field
+at chosen frames and the crack-event rate over strain (over deflection for a group-loaded
+test). The data-selection helpers (peak,
 post-peak branch, frame choice, event strains, world geometry) are plain functions of
 arrays, tested on their own; the drawing functions take them and return a matplotlib
 ``Figure`` built without pyplot (no global state, no screen), so the Agg and PDF
@@ -23,7 +25,9 @@ from .fields import (CRACKED_SHEAR, CRACKED_TENSION, DAMAGED, EVENT_CRACK, EVENT
 from .io.reader import Results
 from .specimen.polygons import rotate
 
-FIGURES = ("stress-strain", "post-peak", "cracks", "displacement", "events")
+FIGURES = ("stress-strain", "post-peak", "load-deflection", "load-cmod", "cracks", "displacement", "events")
+# the overlays of platen tests and of group-loaded tests: each drawn from the runs that have its data
+PLATEN_FIGURES, LOAD_FIGURES = ("stress-strain", "post-peak"), ("load-deflection", "load-cmod")
 FORMATS = ("png", "pdf", "svg")
 
 # interface modes in the frames (pdem/fields.py: interface_mode)
@@ -156,7 +160,8 @@ class Run(Results):
 
     @property
     def peak(self) -> int:
-        return peak_index(self.history["stress"])
+        """Index of the peak sample: of the load for a group-loaded test, else of the stress."""
+        return peak_index(self.load if self.group_loaded else self.history["stress"])
 
     @property
     def peak_step(self) -> float:
@@ -219,10 +224,43 @@ def figure_post_peak(runs, labels):
     return _curves_done(fig, ax, "displacement beyond the peak [mm]", "post-peak response")
 
 
-def _curves_done(fig, ax, xlabel, title):
-    """Labels, limits from zero, legend and style of a stress-curve figure."""
+def figure_load_deflection(runs, labels):
+    """Load P [kN] against the deflection [mm] of group-loaded runs, the peaks marked."""
+    return _load_curves(runs, labels, "deflection", "deflection (load point) [mm]", "load–deflection")
+
+
+def figure_load_cmod(runs, labels):
+    """Load P [kN] against the crack-mouth opening CMOD [mm] of group-loaded runs, the peaks marked."""
+    return _load_curves(runs, labels, "cmod", "CMOD [mm]", "load–CMOD")
+
+
+def _load_curves(runs, labels, column, xlabel, title):
+    fig = _figure()
+    ax = fig.add_subplot()
+    thickness = set()
+    for run, label in zip(runs, labels):
+        x, p = run.history[column] * 1e3, run.load / 1e3
+        i = run.peak
+        (line,) = ax.plot(x, p, linewidth=1.6, label=f"{label} (peak {p[i]:.3g} kN)")
+        ax.plot(x[i], p[i], "o", color=line.get_color(), markersize=5)
+        thickness.add(_thickness(run))
+    t = f", thickness {thickness.pop():g} m" if len(thickness) == 1 and None not in thickness else ""
+    return _curves_done(fig, ax, xlabel, title, ylabel=f"load P [kN{t}]")
+
+
+def _thickness(run):
+    """specimen.thickness of a run's effective job (None if it cannot be read)."""
+    from .config import tomllib
+    try:
+        return float(tomllib.loads(str(run.attrs.get("config", "")))["specimen"]["thickness"])
+    except (KeyError, ValueError, tomllib.TOMLDecodeError):
+        return None
+
+
+def _curves_done(fig, ax, xlabel, title, ylabel="stress [MPa]"):
+    """Labels, limits from zero, legend and style of a curve figure."""
     ax.set_xlabel(xlabel)
-    ax.set_ylabel("stress [MPa]")
+    ax.set_ylabel(ylabel)
     ax.set_xlim(left=0)
     ax.set_ylim(bottom=0)
     ax.set_title(title)
@@ -264,6 +302,8 @@ def _map_axes(run, fr, title):
 
 
 def _frame_title(run, label, k, fr):
+    if "load" in fr:
+        return f"{label}: frame {k}, deflection {fr['deflection'] * 1e3:.4f} mm, load {fr['load'] / 1e3:.3g} kN"
     return (f"{label}: frame {k}, strain {fr['strain'] * 1e3:.3f}×10$^{{-3}}$, "
             f"stress {fr['stress'] / 1e6:.1f} MPa")
 
@@ -341,11 +381,17 @@ def _sci(x):
 
 
 def figure_events(run, label):
-    """Interface cracks per strain bin (tension and shear stacked), spring failures and the stress curve."""
+    """Interface cracks per strain bin (tension and shear stacked), spring failures and the stress curve;
+    for a group-loaded test per deflection bin, with the load curve."""
     fig = _figure(7.0, 4.6)
     ax = fig.add_subplot()
     h, ev = run.history, run.events
-    e_hist = h["strain"]
+    if run.group_loaded:  # x in mm, the load in kN
+        e_hist, curve = h["deflection"], run.load / 1e3
+        x_name, unit, c_name = "deflection", "mm", "load [kN]"
+    else:  # x in 10^-3, the stress in MPa
+        e_hist, curve = h["strain"], h["stress"] / 1e6
+        x_name, unit, c_name = "strain", "10$^{-3}$", "stress [MPa]"
     e_ev = event_strains(ev.get("step", np.zeros(0)), h["step"], e_hist)
     lo, hi = 0.0, max(float(e_hist.max()), 1e-12)
     width = _nice_width(hi - lo)
@@ -360,15 +406,15 @@ def figure_events(run, label):
     ax.bar(x, crack_s, width=w, align="edge", bottom=crack_t, color=MODE_STYLE[CRACKED_SHEAR][1],
            label=f"cracks in shear ({crack_s.sum()})")
     ax.stairs(springs, edges * 1e3, color="#555555", linewidth=1.0, label=f"spring failures ({springs.sum()})")
-    ax.set_xlabel("strain [10$^{-3}$]")
-    ax.set_ylabel(f"events per strain interval of {_sci(width)}")
+    ax.set_xlabel(f"{x_name} [{unit}]")
+    ax.set_ylabel(f"events per {x_name} interval of {_sci(width)}" + (" m" if run.group_loaded else ""))
     ax.set_xlim(lo, hi * 1e3)
     ax.set_ylim(bottom=0)
     ax.set_title(f"{label}: crack events")
     _style(ax)
     ax2 = ax.twinx()
-    ax2.plot(e_hist * 1e3, h["stress"] / 1e6, color="#2a9d4b", linewidth=1.2, label="stress")
-    ax2.set_ylabel("stress [MPa]", color="#2a9d4b")
+    ax2.plot(e_hist * 1e3, curve, color="#2a9d4b", linewidth=1.2, label=c_name.split(" [")[0])
+    ax2.set_ylabel(c_name, color="#2a9d4b")
     ax2.tick_params(axis="y", colors="#2a9d4b")
     ax2.set_ylim(bottom=0)
     h1, l1 = ax.get_legend_handles_labels()
@@ -396,6 +442,19 @@ def add_parser(subparsers):
     p.add_argument("--dpi", type=int, default=150, help="resolution of PNGs and of the rasterised maps of "
                    "large runs in PDF/SVG [dots per inch] (default 150)")
     return p
+
+
+_CURVE_NEEDS = {"stress-strain": "platens (a loading.test other than 'none')",
+                "post-peak": "platens (a loading.test other than 'none')",
+                "load-deflection": "a load group (loading.load_group)", "load-cmod": "a CMOD gauge (output.cmod_points)"}
+
+
+def _has_curve(run, name) -> bool:
+    """Whether ``run`` has the data of overlay ``name``: stress curves for platen tests, load
+    curves for group-loaded tests (load-CMOD also needs the gauge)."""
+    if name in PLATEN_FIGURES:
+        return not run.group_loaded
+    return run.group_loaded and (name != "load-cmod" or run.cmod is not None)
 
 
 def _save(fig, folder, stem, formats, dpi):
@@ -444,10 +503,17 @@ def main(args) -> int:
     written = []
     try:
         overlay_dir = args.out or os.path.join(args.dirs[0], "plots")
-        if "stress-strain" in which:
-            written += _save(figure_stress_strain(runs, labels), overlay_dir, "stress-strain", formats, args.dpi)
-        if "post-peak" in which:
-            written += _save(figure_post_peak(runs, labels), overlay_dir, "post-peak", formats, args.dpi)
+        draw = {"stress-strain": figure_stress_strain, "post-peak": figure_post_peak,
+                "load-deflection": figure_load_deflection, "load-cmod": figure_load_cmod}
+        for name in PLATEN_FIGURES + LOAD_FIGURES:
+            if name not in which:
+                continue
+            have = [i for i, r in enumerate(runs) if _has_curve(r, name)]
+            if have:
+                written += _save(draw[name]([runs[i] for i in have], [labels[i] for i in have]), overlay_dir, name,
+                                 formats, args.dpi)
+            elif args.which != ",".join(FIGURES):  # asked for by name: say why it is not drawn
+                print(f"pdem: {name}: no run has {_CURVE_NEEDS[name]}; not drawn", flush=True)
         for run, label in zip(runs, labels):
             folder = args.out or os.path.join(run.dir, "plots")
             prefix = re.sub(r"[^\w.+-]+", "_", label).strip("_") + "-" if args.out else ""

@@ -37,6 +37,12 @@ class Results:
         summary.json ({} if there is none).
     frame_names, frame_steps, frame_strains : (f,) lists / arrays
         Group name, step and strain of every frame, in order.
+    frame_deflections : (f,) array or None
+        Deflection of every frame [m], for a group-loaded test (None otherwise).
+    load, deflection, cmod : (s,) arrays or None
+        A group-loaded test's load P [N, for the thickness t], deflection [m] and
+        crack-mouth opening [m] (history columns ``load``, ``deflection``, ``cmod``; see
+        docs/output.md, "Group-loaded tests"); None where the run has no such column.
     """
 
     def __init__(self, out_dir: str):
@@ -56,6 +62,8 @@ class Results:
                 attrs = [h5["frames"][k].attrs for k in self.frame_names]
                 self.frame_steps = np.array([a["step"] for a in attrs], dtype=float)
                 self.frame_strains = np.array([a["strain"] for a in attrs], dtype=float)
+                self.frame_deflections = (np.array([a["deflection"] for a in attrs], dtype=float)
+                                          if attrs and all("deflection" in a for a in attrs) else None)
         except (OSError, KeyError) as exc:
             raise InputError(f"{self.path}: not a readable pdem results file ({exc})") from None
         sp = os.path.join(out_dir, outdir.SUMMARY)
@@ -69,6 +77,23 @@ class Results:
     @property
     def n_frames(self) -> int:
         return len(self.frame_names)
+
+    @property
+    def group_loaded(self) -> bool:
+        """Whether the run is a group-loaded test (it has a ``load`` history column)."""
+        return "load" in self.history
+
+    @property
+    def load(self):
+        return self.history.get("load")
+
+    @property
+    def deflection(self):
+        return self.history.get("deflection")
+
+    @property
+    def cmod(self):
+        return self.history.get("cmod")
 
     def _group(self, group: str, keys) -> dict:
         """Datasets ``keys`` (None: all) of a static group, read once and kept."""
