@@ -30,7 +30,8 @@ from .errors import InputError
 FINISHED = ("max_steps", "max_strain", "softened")  # stop reasons of a complete run
 STAMP, LOG, JOB_FILE = "sweep-point.json", "sweep-point.log", "job.toml"
 TABLE_CSV, TABLE_JSON = "sweep.csv", "sweep.json"
-NUMBERS = ("peak_stress_Pa", "strain_at_peak", "final_stress_Pa", "final_strain", "cracked_interfaces",
+NUMBERS = ("peak_stress_Pa", "strain_at_peak", "final_stress_Pa", "final_strain", "peak_load_N",
+           "deflection_at_peak_m", "cmod_at_peak_m", "specific_fracture_energy_J_per_m2", "cracked_interfaces",
            "energy_balance_error", "steps", "wall_s", "stop_reason", "state_sha256")
 
 
