@@ -226,7 +226,7 @@ def _peak_text(s: dict, job) -> str:
         text += f", CMOD {s['cmod_at_peak_m'] * 1e6:.4g} um"
     gf = s["specific_fracture_energy_J_per_m2"]
     return text + (f", G_F {gf:.4g} J/m^2" if s["separated"] else
-                   f", G_F > {gf:.4g} J/m^2 (not separated: the load stayed above "
+                   f", G_F > {gf:.4g} J/m^2 (not separated: the load did not stay below "
                    f"loading.stop_fraction = {job.loading.stop_fraction:g} of its peak)")
 
 

@@ -18,7 +18,8 @@ the deflection, the crack-mouth opening, and the work of fracture (docs/output.m
 - The *work of fracture* (RILEM TC 50-FMC, 1985): W_F = the area under the load-deflection
   curve up to separation, G_F = W_F / ((height - notch_depth) thickness). Separation is the
   first sample after the peak whose load is below ``loading.stop_fraction`` of the peak,
-  where the run stops (stop reason ``softened``).
+  where the run stops (stop reason ``softened``); with ``loading.stop_samples`` = k > 1,
+  the last of the first k consecutive such samples.
 
 `cmod_gauge` is set up with the model (`pdem.model.build_model`) from the initial blocks;
 the rest are plain functions of history columns.
@@ -156,26 +157,32 @@ def cmod(gauge: CmodGauge, u) -> float:
     return float(num / (math.hypot(now[0], now[1]) + math.hypot(d[0], d[1])))
 
 
-def separation_index(load, fraction: float) -> int:
-    """Index of the first sample after the peak whose load is below ``fraction`` of the
-    peak (separation), or -1 (never, or ``fraction`` = 0, or no positive peak)."""
+def separation_index(load, fraction: float, samples: int = 1) -> int:
+    """Separation: the index of the sample that ends the first run of ``samples``
+    consecutive samples after the peak whose load is below ``fraction`` of the peak (where
+    the run stops, `pdem.driver.sampling.stop_reason`), or -1 (never, or ``fraction`` = 0,
+    or no positive peak)."""
     p = np.asarray(load, dtype=float)
     if p.size == 0 or fraction <= 0:
         return -1
     i = int(np.argmax(p))
     if not p[i] > 0:
         return -1
-    below = np.flatnonzero(p[i + 1:] < fraction * p[i])
-    return int(i + 1 + below[0]) if below.size else -1
+    run = 0
+    for j in range(i + 1, p.size):
+        run = run + 1 if p[j] < fraction * p[i] else 0
+        if run >= samples:
+            return j
+    return -1
 
 
-def work_of_fracture(deflection, load, fraction: float) -> tuple[float, bool]:
+def work_of_fracture(deflection, load, fraction: float, samples: int = 1) -> tuple[float, bool]:
     """(W_F, separated): the area under the load-deflection curve [J, for the thickness t]
     from the first sample to separation (`separation_index`), by the trapezoidal rule, or to
-    the last sample when the load never fell below ``fraction`` of its peak (then W_F is a
-    lower bound and ``separated`` is False)."""
+    the last sample when the load never stayed below ``fraction`` of its peak for
+    ``samples`` samples (then W_F is a lower bound and ``separated`` is False)."""
     d, p = np.asarray(deflection, dtype=float), np.asarray(load, dtype=float)
-    end = separation_index(p, fraction)
+    end = separation_index(p, fraction, samples)
     separated = end >= 0
     n = end + 1 if separated else len(p)
     if n < 2:
@@ -197,7 +204,7 @@ def summary(job, history: dict, height: float) -> dict:
         return {}
     p, d = np.asarray(history["load"], dtype=float), np.asarray(history["deflection"], dtype=float)
     i = int(np.argmax(p))
-    w, separated = work_of_fracture(d, p, job.loading.stop_fraction)
+    w, separated = work_of_fracture(d, p, job.loading.stop_fraction, job.loading.stop_samples)
     area = ligament_area(job, height)
     c = history.get("cmod")
     return {"load_group": lg.name, "peak_load_N": float(p[i]), "deflection_at_peak_m": float(d[i]),

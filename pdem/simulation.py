@@ -410,7 +410,7 @@ class Simulation:
                 if self.progress:
                     self.progress(self, s)
                 reason = sampling.stop_reason(job, self.model.platens.active, s, self.step_count, self.peak_stress,
-                                              self.strain_at_peak, self.peak_load, self.step_at_peak_load)
+                                              self.strain_at_peak, self.peak_load, self.step_at_peak_load, history)
                 # signals and wall-clock checkpoints: one agreed decision for all ranks
                 now = time.perf_counter()
                 flags = mpi.allreduce_max(self.comm, np.array([

@@ -172,22 +172,36 @@ def fastest_block(comm, blocks) -> str:
 
 
 def stop_reason(job, platens_active: bool, s: dict, step_count: int, peak_stress: float,
-                strain_at_peak: float, peak_load: float = 0.0, step_at_peak_load: int = 0) -> str:
+                strain_at_peak: float, peak_load: float = 0.0, step_at_peak_load: int = 0, history=None) -> str:
     """Why the run stops after row ``s`` ("max_steps", "max_strain", "softened"), or "".
 
     "softened": after the peak, the stress (platens) or the load P (a group-loaded test,
-    ``s`` has "load"; separation, pdem/gauges.py) fell below ``loading.stop_fraction`` of it."""
+    ``s`` has "load"; separation, pdem/gauges.py) is below ``loading.stop_fraction`` of it in
+    the last ``loading.stop_samples`` rows of ``history`` (``s`` the last; None: ``s`` alone)."""
     load, sol = job.loading, job.solver
     if step_count >= sol.max_steps:
         return "max_steps"
+    k = load.stop_samples
     if platens_active:
         if s["strain"] >= load.max_strain:
             return "max_strain"
-        if (load.stop_fraction > 0 and peak_stress > 0 and s["strain"] > strain_at_peak
-                and s["stress"] < load.stop_fraction * peak_stress):
+        if load.stop_fraction > 0 and peak_stress > 0 and _last_below(
+                history, s, k, "stress", load.stop_fraction * peak_stress, "strain", strain_at_peak):
             return "softened"
     elif "load" in s:
-        if (load.stop_fraction > 0 and peak_load > 0 and s["step"] > step_at_peak_load
-                and s["load"] < load.stop_fraction * peak_load):
+        if load.stop_fraction > 0 and peak_load > 0 and _last_below(
+                history, s, k, "load", load.stop_fraction * peak_load, "step", step_at_peak_load):
             return "softened"
     return ""
+
+
+def _last_below(history, s, k, key, limit, after_key, after) -> bool:
+    """Whether the last ``k`` rows (of ``history``, ending with ``s``) all have ``key`` below
+    ``limit`` and ``after_key`` beyond ``after`` (past the peak)."""
+    if k > 1:
+        if history is None or len(history[key]) < k:
+            return False
+        rows = zip(history[key][-k:], history[after_key][-k:])
+    else:
+        rows = [(s[key], s[after_key])]
+    return all(v < limit and a > after for v, a in rows)

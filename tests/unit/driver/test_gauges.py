@@ -8,6 +8,7 @@ import pytest
 
 from pdem import api, gauges
 from pdem.config import build_job
+from pdem.driver import sampling
 from pdem.errors import InputError
 from pdem.model import build_model
 
@@ -60,6 +61,24 @@ def test_separation_needs_a_fall_below_the_fraction_after_the_peak():
     assert gauges.separation_index(np.zeros(4), 0.5) == -1  # no positive peak
     w, sep = gauges.work_of_fracture(np.arange(7.0), p, 0.25)
     assert sep and w == pytest.approx(0.5 + 2.0 + 2.5 + 1.5 + 0.75)
+
+
+def test_separation_over_several_samples_ignores_a_dip():
+    """With stop_samples = k the load must stay below the fraction for k samples: a one-sample
+    dip (a dynamic oscillation) does not separate, and W_F runs to the k-th sample."""
+    p = np.array([0.0, 2.0, 4.0, 3.0, 0.1, 2.5, 2.0, 0.3, 0.2, 0.1, 0.05])
+    assert gauges.separation_index(p, 0.1, 1) == 4  # the dip
+    assert gauges.separation_index(p, 0.1, 3) == 9
+    assert gauges.separation_index(p, 0.1, 5) == -1
+    w, sep = gauges.work_of_fracture(np.arange(11.0), p, 0.1, 3)
+    assert sep and w == pytest.approx(float(np.sum(0.5 * (p[1:10] + p[:9]))))
+    job = beam(loading={"stop_fraction": 0.1, "stop_samples": 3})
+    hist = {"step": list(range(11)), "load": list(p)}
+    reasons = [sampling.stop_reason(job, False, {"step": j, "load": p[j]}, j, 0.0, 0.0, 4.0, 2,
+                                    {k: v[:j + 1] for k, v in hist.items()}) for j in range(3, 11)]
+    assert reasons == [""] * 6 + ["softened", "softened"]  # first at sample 9, as separation_index
+    with pytest.raises(InputError, match=r"\[loading\] stop_samples = 0: must be >= 1"):
+        beam(loading={"stop_samples": 0})
 
 
 def test_ligament_and_summary_of_a_synthetic_history():
