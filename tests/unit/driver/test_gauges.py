@@ -181,3 +181,18 @@ def test_coarse_beam_has_a_peak_load_and_an_opening_crack_mouth(tmp_path):
     res = api.read_results(str(tmp_path / "beam"))
     assert res.group_loaded and np.array_equal(res.load, load) and np.array_equal(res.cmod, cmod)
     assert res.frame_deflections is not None and res.frame_deflections[-1] == res.deflection[-1]
+
+
+def test_a_restart_keeps_the_peak_load_and_the_stop(tmp_path):
+    """The peak load is not a checkpointed scalar: a resumed run takes it from the restored
+    history and stops, sums and summarises as the uninterrupted run does."""
+    whole = api.run(beam(loading={"stop_samples": 3}), out_dir=str(tmp_path / "whole"))
+    first = api.run(beam(loading={"stop_samples": 3}, solver={"max_steps": 900}, output={"frame_every": 0}),
+                    out_dir=str(tmp_path / "part"))
+    assert first.summary["stop_reason"] == "max_steps" and first.summary["peak_load_N"] > 0
+    again = api.run(beam(loading={"stop_samples": 3}), out_dir=str(tmp_path / "part"),
+                    restart=str(tmp_path / "part" / "checkpoint.h5"))
+    for key in ("load", "deflection", "cmod"):
+        assert np.array_equal(np.asarray(again.history[key]), np.asarray(whole.history[key])), key
+    for key in ("stop_reason", "steps", "peak_load_N", "deflection_at_peak_m", "work_of_fracture_J", "state_sha256"):
+        assert again.summary[key] == whole.summary[key], key
