@@ -308,12 +308,13 @@ def cmd_info(args) -> int:
             "deflection_at_peak_m", "cmod_at_peak_m", "separated", "work_of_fracture_J", "ligament_area_m2",
             "specific_fracture_energy_J_per_m2", "failed_springs", "cracked_interfaces", "energy_balance_error",
             "stop_reason", "state_sha256")
+    w = max([22] + [len(k) + 1 for k in keys if k in s])
     for k in keys:
         if k in s:
-            print(f"{k:22s} {s[k]}")
+            print(f"{k:{w}s} {s[k]}")
     if s.get("error"):
-        print(f"{'error':22s} {s['error']}")
-    print(f"{'writer':22s} {s.get('output', {}).get('writer', '?')}")
+        print(f"{'error':{w}s} {s['error']}")
+    print(f"{'writer':{w}s} {s.get('output', {}).get('writer', '?')}")
     return 0
 
 
