@@ -115,7 +115,7 @@ def lowest_after_peak(stress: np.ndarray) -> float:
     return float(s[i:].min() / s[i])
 
 
-def crack_zones(ifaces: dict, position0: np.ndarray, mode: np.ndarray, inclined=(20.0, 70.0)) -> dict:
+def crack_zones(ifaces: dict, position0: np.ndarray, mode: np.ndarray, inclined=(30.0, 60.0)) -> dict:
     """Where and how the cracks of a frame lie, for the failure modes of the end conditions.
 
     ``ifaces``: the static interface arrays (block_a, block_b, tangent), ``position0`` the

@@ -17,8 +17,8 @@ named points, two at a time) into results/calibrate/iter-K/, measures them
 
 until every measure is within its tolerance (TOLERANCE). The start is the committed
 jobs/concrete-compression-lubricated.toml, so a run of the script on a fresh clone is one
-iteration that checks the committed parameters. ``--write-jobs`` writes the seven
-jobs/concrete-*.toml from the final parameters::
+iteration that checks the committed parameters. ``--write-jobs`` writes the eight
+jobs/concrete-*.toml from the final parameters (the seven of JOB_SPECS and the notched beam)::
 
     python scripts/calibrate.py                    # check the committed parameters (one iteration)
     python scripts/calibrate.py --iterations 5 --write-jobs
@@ -98,7 +98,7 @@ seed = {seed}
 """
 
 
-def loading(test, platens, extra=""):
+def loading(test, platens, extra="", max_strain=0.01):
     if test == "tension":
         return f"""[loading]
 test = "tension"
@@ -111,7 +111,7 @@ stop_fraction = 0.01
 test = "compression"
 platens = "{platens}"
 strain_rate = 0.2
-max_strain = 0.01
+max_strain = {max_strain!r}
 stop_fraction = 0.2
 {extra}"""
 
@@ -142,6 +142,63 @@ JOB_SPECS = {
 }
 
 
+BEAM = """[specimen]
+outline = "notched-beam"
+width = 0.32
+height = 0.08
+notch_width = 0.004
+notch_depth = 0.025
+thickness = 1.0
+n_blocks = 600
+tessellation = "voronoi"
+seeding = "poisson-disk"
+aggregate_fraction = 0.75
+seed = 1
+
+{material}
+[loading]
+test = "none"
+load_group = "load"
+ramp_time = 1e-3
+stop_fraction = 0.05
+stop_samples = 10
+
+[solver]
+damping = "local"
+time_step = "auto"
+safety_factor = 0.3
+max_steps = 3000000
+
+[output]
+history_every = 50
+frame_every = 20000
+cmod_points = [[0.155, 0.0], [0.165, 0.0]]
+
+[[groups]]
+name = "left"
+near = [0.01, 0.0]
+count = 4
+fixed = true
+
+[[groups]]
+name = "right"
+near = [0.31, 0.0]
+count = 4
+fixed = true
+components = "y"
+
+[[groups]]
+name = "load"
+near = [0.16, 0.08]
+count = 4
+velocity = [0.0, -0.02]
+components = "y"
+"""
+BEAM_TITLE = ("Three-point bending of the notched beam of jobs/three-point-bending.toml (320 x 80 mm, span 300 mm,\n"
+              "# notch 25 mm) in the concrete, run to separation: the work of fracture G_F (RILEM TC 50-FMC).\n"
+              "# Four blocks at each support and at the load point (two crush), loaded at 20 mm/s.")
+
+
 def full(params: dict) -> dict:
     """The free parameters, to four significant digits (a job a person reads), with those that
     follow from them (a2, shear_fracture_energy)."""
@@ -152,9 +209,14 @@ def full(params: dict) -> dict:
 
 
 def job_text(name: str, params: dict) -> str:
+    if name == "concrete-three-point-bending":
+        return "\n".join([HEADER.format(title=BEAM_TITLE), BEAM.format(material=MATERIAL.format(**full(params)))])
     title, w, h, test, platens, extra, fs = JOB_SPECS[name]
+    # the 50 mm prism to 0.6 mm of platen displacement: past about 0.7 mm, loose blocks are squeezed
+    # out sideways between its lubricated platens (a block left the domain at 0.70 mm in a trial)
+    max_strain = max(0.01, round(0.0006 / h, 6))
     return "\n".join([HEADER.format(title=title), specimen(w, h), MATERIAL.format(**full(params)),
-                      loading(test, platens, extra), SOLVER, output(fs)])
+                      loading(test, platens, extra, max_strain), SOLVER, output(fs)])
 
 
 def committed_params() -> dict:
@@ -261,10 +323,10 @@ def main(argv=None) -> int:
         json.dump({"targets": TARGETS, "tolerance": TOLERANCE, "iterations": log}, fh, indent=1)
     if a.write_jobs:
         final = log[-1]["params"] if log[-1]["converged"] else update(params, log[-1]["measured"])
-        for name in JOB_SPECS:
+        for name in tuple(JOB_SPECS) + ("concrete-three-point-bending",):
             with open(os.path.join(JOBS, f"{name}.toml"), "w") as fh:
                 fh.write(job_text(name, final))
-        print(f"[calibrate] wrote {len(JOB_SPECS)} jobs/concrete-*.toml")
+        print(f"[calibrate] wrote {len(JOB_SPECS) + 1} jobs/concrete-*.toml")
     return 0 if log[-1]["converged"] else 1
 
 

@@ -333,6 +333,7 @@ def main(argv=None) -> int:
     ap.add_argument("--ranks", type=int, default=1, help="MPI ranks per job (mpirun -n)")
     ap.add_argument("--mpirun", default=os.environ.get("MPIRUN", "mpirun"), help="MPI launcher command")
     ap.add_argument("--only", default="", help="comma-separated name prefixes of the runs to do")
+    ap.add_argument("--names", default="", help="comma-separated exact names of the runs to do")
     ap.add_argument("--fresh", action="store_true", help="run every job again (default: keep the finished runs "
                     "whose effective job is unchanged, resume stopped ones)")
     ap.add_argument("--reuse", action="store_true", help=argparse.SUPPRESS)  # the default now
@@ -345,6 +346,8 @@ def main(argv=None) -> int:
     if a.only:
         pre = tuple(a.only.split(","))
         todo = {n: v for n, v in todo.items() if n.startswith(pre)}
+    if a.names:  # in the order given
+        todo = {n: todo[n] for n in a.names.split(",") if n in todo}
     from pdem.sweep import STAMP, read_json
     from pdem.sweep_run import Runner
     sweep = study(todo)
@@ -359,7 +362,7 @@ def main(argv=None) -> int:
     if failed:
         return 1
     walls = {n: read_json(os.path.join(OUT, n, STAMP)).get("wall_s", 0.0) for n in todo}
-    el = elastic() if not a.only else {}
+    el = elastic() if not (a.only or a.names) else {}
     have = sorted(n for n in runs() if os.path.exists(os.path.join(OUT, n, "summary.json")))
     num = numbers(have)
     conc = paper_concrete.numbers(OUT, set(have))

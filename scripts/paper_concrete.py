@@ -123,6 +123,9 @@ def summarize(per: dict) -> dict:
             s[f"{end}_inclined_middle"] = statistics.mean(q["middle"]["inclined_share"] for q in z)
             s[f"{end}_shear_ends"] = statistics.mean(q["ends"]["shear_share"] for q in z)
             s[f"{end}_shear_middle"] = statistics.mean(q["middle"]["shear_share"] for q in z)
+            # cracks per third of the height in the end zones over those of the middle third
+            s[f"{end}_ends_over_middle"] = statistics.mean(0.5 * q["ends"]["cracks"] / max(q["middle"]["cracks"], 1)
+                                                           for q in z)
     post = {h: per.get(f"concrete-size-h{h:03d}", {}).get("post_50_mm") for h in HEIGHTS}
     if all(v is not None for v in post.values()):
         mean = statistics.mean(post.values())
