@@ -43,6 +43,17 @@ JOBS = {
                  ["specimen.n_blocks=300", "loading.max_strain=0.003", "output.frame_strain=0.001"]),
     "brazilian": ("jobs/brazilian-disc.toml", ["solver.max_steps=6000"]),
     "bending": ("jobs/three-point-bending.toml", ["solver.max_steps=6000"]),
+    # the other interface laws (softening with a strength spread), and sticking friction
+    "softening": ("jobs/paper-compression-lubricated.toml",
+                  ["material.interface_law='softening'", "material.fracture_energy=100",
+                   "material.shear_fracture_energy=1000", "material.strength_spread=0.2", "specimen.n_blocks=300",
+                   "loading.strain_rate=2", "solver.max_steps=8000"]),
+    "yield": ("jobs/paper-compression-lubricated.toml",
+              ["material.interface_law='yield'", "specimen.n_blocks=300", "loading.strain_rate=2",
+               "solver.max_steps=8000"]),
+    "spring-friction": ("jobs/paper-compression-frictional.toml",
+                        ["contact.friction_model='spring'", "solver.damping='local'", "specimen.n_blocks=300",
+                         "loading.max_strain=0.004", "output.frame_strain=0.001"]),
 }
 RESTART = ("frictional", ["solver.max_steps=3000"])  # stop early, then resume to the end
 
