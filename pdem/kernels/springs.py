@@ -148,24 +148,26 @@ def compute_interface_forces(k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho
     are about each body's centroid. out_energy[k] is the elastic energy of the intact springs
     [J] (pass an empty array on steps that do not need it); ``platen_work`` (per block)
     accumulates the work done by a platen on block A through its bond (platen bonds) [J].
-    ``tensile_strength``, ``cohesion`` [Pa] are per interface; ``law`` is BRITTLE, YIELD or
-    SOFTENING, and the last five arguments (the per-spring state, (k, N); the fracture
-    energies g_tension = G_I, g_shear = G_II [J/m^2]) are read under the last two only. Under
-    those, a spring's reaching the surface (yield) or its full softening (softening) is its
-    event in ``new_failed``, and ``failed`` is all ones once the interface is cracked.
+    ``tensile_strength``, ``cohesion`` [Pa] are per interface. ``law`` is BRITTLE, YIELD or
+    SOFTENING; the per-spring state (``yielded``, the plastic fields (k, N); (k, 0) under
+    brittle) and the fracture energies g_tension = G_I, g_shear = G_II [J/m^2] are read under
+    the last two only. Under those, a spring's reaching the surface (yield) or its
+    full softening (softening) is its event in ``new_failed``, and ``failed`` is all ones once
+    the interface is cracked.
     """
     all_mask = (1 << springs_per_interface) - 1
     n_new = 0
     energies = out_energy.shape[0] > 0
+    plastic = law != BRITTLE
     for k in range(k0, k1):
-        out_force[k, 0] = 0.0
-        out_force[k, 1] = 0.0
-        out_torque_a[k] = 0.0
-        out_torque_b[k] = 0.0
-        if energies:
-            out_energy[k] = 0.0
         fm = failed[k]
         if fm == all_mask:
+            out_force[k, 0] = 0.0
+            out_force[k, 1] = 0.0
+            out_torque_a[k] = 0.0
+            out_torque_b[k] = 0.0
+            if energies:
+                out_energy[k] = 0.0
             continue
         a = ia[k]
         b = ib[k]
@@ -211,10 +213,23 @@ def compute_interface_forces(k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho
         w = width[k]
         dw = w / springs_per_interface
         area = dw * thickness
-        f_tension = tensile_strength[k] * area
-        f_cohesion = cohesion[k] * area
+        sigma_t = tensile_strength[k]
+        c_s = cohesion[k]
+        f_tension = sigma_t * area
+        f_cohesion = c_s * area
         kn_k = kn[k]
         ks_k = ks[k]
+        brk = breakable[k] != 0
+        # the yield and softening laws on a breakable interface; platen bonds stay elastic
+        yielding = plastic and brk
+        ym = 0
+        w_c = 0.0
+        s_c = 0.0
+        if yielding:
+            ym = yielded[k]
+            if law == SOFTENING:
+                w_c = 2.0 * g_tension / sigma_t
+                s_c = 2.0 * g_shear / c_s
         fx = 0.0
         fy = 0.0
         tqa = 0.0
@@ -222,16 +237,6 @@ def compute_interface_forces(k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho
         energy = 0.0
         comp = 0.0
         last_mode = 0
-        if law != BRITTLE and breakable[k]:
-            n_new += _plastic_interface(k, law, springs_per_interface, all_mask, d0x, d0y, tax, tay, tbx, tby, nx,
-                                        ny, tx, ty, xa, ya, rax, ray, xb, yb, rbx, rby, dw, kn_k, ks_k, f_tension,
-                                        f_cohesion, friction, g_tension, g_shear, failed, interface_mode, fres,
-                                        fres_pending, fracture_energy, new_failed, new_shear, yielded, plastic_normal,
-                                        plastic_shear, plastic_slip, out_force, out_torque_a, out_torque_b,
-                                        out_energy, energies, tensile_strength[k], cohesion[k])
-            if b < 0:
-                platen_work[a] -= out_force[k, 1] * vpy * dt
-            continue
         for i in range(springs_per_interface):
             bit = 1 << i
             if fm & bit:
@@ -241,27 +246,52 @@ def compute_interface_forces(k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho
             dy = d0y + o * (tby - tay)
             dn = dx * nx + dy * ny
             ds = dx * tx + dy * ty
-            fn = kn_k * dn
-            fs = ks_k * ds
-            if breakable[k]:
-                # sigma >= tensile_strength, or |tau| >= C - friction sigma, with stresses = force / (W t / N)
-                broke = 0
-                if fn >= f_tension:
-                    broke = CRACKED_TENSION
-                elif abs(fs) >= f_cohesion - friction * fn:
-                    broke = CRACKED_SHEAR
-                if broke:
-                    fm |= bit
+            if yielding:
+                fn, fs, pn, ps, slip, diss, reached = spring_plastic(
+                    law, dn, ds, kn_k, ks_k, f_tension, f_cohesion, friction, w_c, s_c, plastic_normal[k, i],
+                    plastic_shear[k, i], plastic_slip[k, i])
+                plastic_normal[k, i] = pn
+                plastic_shear[k, i] = ps
+                plastic_slip[k, i] = slip
+                fracture_energy[k] += diss
+                if reached and not ym & bit:
+                    ym |= bit
                     new_failed[k] |= bit
-                    if broke == CRACKED_SHEAR:
+                    if reached == CRACKED_SHEAR:
                         new_shear[k] |= bit
-                    last_mode = broke
-                    fracture_energy[k] += 0.5 * (fn * dn + fs * ds)
-                    if fn < 0.0:
-                        comp -= fn
+                    last_mode = reached
                     n_new += 1
-                    continue
-            energy += 0.5 * (fn * dn + fs * ds)
+                if fn < 0.0:
+                    comp -= fn
+                # elastic energy: from the plastic offsets (yield), on the secant (softening)
+                e = 0.5 * fs * fs / ks_k
+                if law == YIELD:
+                    e += 0.5 * fn * fn / kn_k
+                else:
+                    e += 0.5 * fn * dn
+                energy += e
+            else:
+                fn = kn_k * dn
+                fs = ks_k * ds
+                if brk:
+                    # sigma >= sigma_t, or |tau| >= C_s - friction sigma, with stresses = force / (W t / N)
+                    broke = 0
+                    if fn >= f_tension:
+                        broke = CRACKED_TENSION
+                    elif abs(fs) >= f_cohesion - friction * fn:
+                        broke = CRACKED_SHEAR
+                    if broke:
+                        fm |= bit
+                        new_failed[k] |= bit
+                        if broke == CRACKED_SHEAR:
+                            new_shear[k] |= bit
+                        last_mode = broke
+                        fracture_energy[k] += 0.5 * (fn * dn + fs * ds)
+                        if fn < 0.0:
+                            comp -= fn
+                        n_new += 1
+                        continue
+                energy += 0.5 * (fn * dn + fs * ds)
             # force on B, applied midway between the two anchors
             px = -(fn * nx + fs * tx)
             py = -(fn * ny + fs * ty)
@@ -271,12 +301,29 @@ def compute_interface_forces(k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho
             fy += py
             tqa -= (cx - xa) * py - (cy - ya) * px
             tqb += (cx - xb) * py - (cy - yb) * px
-        failed[k] = fm
-        if fm == all_mask:
+        # brittle: failed springs are gone; yield, softening: yielded ones carry on until all have
+        if yielding:
+            yielded[k] = ym
+            mask = ym
+        else:
+            failed[k] = fm
+            mask = fm
+        if mask == all_mask:
+            # the crack: the compressive force the springs carried is handed to the contact
+            # (F_res, Eq. 11 sums all N); under yield and softening the springs are disabled
+            # now, their elastic energy released
+            failed[k] = all_mask
             interface_mode[k] = last_mode
             fres[k] = comp
             fres_pending[k] = 1
-        elif fm != 0:
+            if yielding:
+                fracture_energy[k] += energy
+                fx = 0.0
+                fy = 0.0
+                tqa = 0.0
+                tqb = 0.0
+                energy = 0.0
+        elif mask != 0:
             interface_mode[k] = DAMAGED
         out_force[k, 0] = fx
         out_force[k, 1] = fy
@@ -286,83 +333,6 @@ def compute_interface_forces(k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho
             out_energy[k] = energy
         if b < 0:
             platen_work[a] -= fy * vpy * dt
-    return n_new
-
-
-@kernel
-def _plastic_interface(k, law, nsp, all_mask, d0x, d0y, tax, tay, tbx, tby, nx, ny, tx, ty, xa, ya, rax, ray, xb, yb,
-                       rbx, rby, dw, kn_k, ks_k, f_tension, f_cohesion, friction, g_tension, g_shear, failed,
-                       interface_mode, fres, fres_pending, fracture_energy, new_failed, new_shear, yielded,
-                       plastic_normal, plastic_shear, plastic_slip, out_force, out_torque_a, out_torque_b, out_energy,
-                       energies, sigma_t, cohesion_k):
-    """The springs of interface k under the yield or softening law; returns its spring events."""
-    w_c = 2.0 * g_tension / sigma_t if law == SOFTENING else 0.0
-    s_c = 2.0 * g_shear / cohesion_k if law == SOFTENING else 0.0
-    ym = yielded[k]
-    n_new = 0
-    fx = 0.0
-    fy = 0.0
-    tqa = 0.0
-    tqb = 0.0
-    energy = 0.0
-    comp = 0.0
-    last_mode = 0
-    for i in range(nsp):
-        bit = 1 << i
-        o = (i + 0.5 - 0.5 * nsp) * dw
-        dx = d0x + o * (tbx - tax)
-        dy = d0y + o * (tby - tay)
-        dn = dx * nx + dy * ny
-        ds = dx * tx + dy * ty
-        fn, fs, pn, ps, slip, diss, reached = spring_plastic(
-            law, dn, ds, kn_k, ks_k, f_tension, f_cohesion, friction, w_c, s_c, plastic_normal[k, i],
-            plastic_shear[k, i], plastic_slip[k, i])
-        plastic_normal[k, i] = pn
-        plastic_shear[k, i] = ps
-        plastic_slip[k, i] = slip
-        fracture_energy[k] += diss
-        if reached and not ym & bit:
-            ym |= bit
-            new_failed[k] |= bit
-            if reached == CRACKED_SHEAR:
-                new_shear[k] |= bit
-            last_mode = reached
-            n_new += 1
-        if fn < 0.0:
-            comp -= fn
-        # elastic energy: from the plastic offsets (yield), on the secant (softening)
-        e = 0.5 * fs * fs / ks_k
-        if law == YIELD:
-            e += 0.5 * fn * fn / kn_k
-        else:
-            e += 0.5 * fn * dn
-        energy += e
-        px = -(fn * nx + fs * tx)
-        py = -(fn * ny + fs * ty)
-        cx = 0.5 * ((xa + rax + o * tax) + (xb + rbx + o * tbx))
-        cy = 0.5 * ((ya + ray + o * tay) + (yb + rby + o * tby))
-        fx += px
-        fy += py
-        tqa -= (cx - xa) * py - (cy - ya) * px
-        tqb += (cx - xb) * py - (cy - yb) * px
-    yielded[k] = ym
-    if ym == all_mask:
-        # the crack: the springs are disabled, their elastic energy released, and the
-        # compressive force they carried handed to the contact (F_res, Eq. 11 sums all N)
-        failed[k] = all_mask
-        interface_mode[k] = last_mode
-        fres[k] = comp
-        fres_pending[k] = 1
-        fracture_energy[k] += energy
-        return n_new
-    if ym != 0:
-        interface_mode[k] = DAMAGED
-    out_force[k, 0] = fx
-    out_force[k, 1] = fy
-    out_torque_a[k] = tqa
-    out_torque_b[k] = tqb
-    if energies:
-        out_energy[k] = energy
     return n_new
 
 
