@@ -1,6 +1,7 @@
 """Single-core speed of pdem: bonded-regime throughput and the paper job's wall time.
 
     python -m scaling.bench [--blocks 40000] [--steps 300] [--repeats 5] [--paper-repeats 3]
+        [--laws brittle yield softening] [--friction velocity spring] [--contact-blocks 50000]
 
 Bonded regime: a prism of the paper's proportions and block size, scaled to --blocks
 blocks, compressed at the paper job's strain rate (pre-peak: no spring has failed);
@@ -11,6 +12,12 @@ History sample: `Simulation.sample` after a tallied step of the --blocks specime
 sums), median of --repeats calls.
 Memory: peak resident set size of a process that builds and steps the --blocks specimen,
 divided by the block count, and the bytes of the state arrays per block.
+Interface laws (--laws): the bonded specimen once per material.interface_law (softening with
+G_I = 100 and G_II = 1000 J/m^2), the laws' runs of --steps steps taken in turn, --repeats
+rounds, so that the machine's drift falls on all alike; each law's median time per step and
+the median over the rounds of its ratio to the first law's.
+Friction models (--friction): the same in the contact regime (`scaling.steps`: every
+interface cracked first) of a --contact-blocks specimen, once per contact.friction_model.
 Results are printed and written to scaling/results/bench.json.
 """
 
@@ -30,13 +37,13 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PAPER_JOB = os.path.join(ROOT, "jobs", "paper-compression-lubricated.toml")
 
 
-def bonded_job(n_blocks: int):
+def bonded_job(n_blocks: int, sets=()):
     from pdem.config import load_job
     area = 0.15 * 0.30 * n_blocks / 626.0  # keep the paper's block size
     width = (area / 2.0) ** 0.5
     return load_job(PAPER_JOB, overrides=[f"specimen.n_blocks={n_blocks}", f"specimen.width={width}",
                                           f"specimen.height={2 * width}", "output.history_every=1000000",
-                                          "solver.max_steps=100000000"])
+                                          "solver.max_steps=100000000", *sets])
 
 
 def bench_bonded(n_blocks: int, steps: int, repeats: int) -> dict:
@@ -77,6 +84,49 @@ def bench_bonded(n_blocks: int, steps: int, repeats: int) -> dict:
             "peak_rss_bytes_per_block": rss}
 
 
+# the cases of --laws and --friction: their job overrides
+LAW_SETS = {"brittle": [], "yield": ["material.interface_law='yield'"],
+            "softening": ["material.interface_law='softening'", "material.fracture_energy=100",
+                          "material.shear_fracture_energy=1000"]}
+FRICTION_SETS = {"velocity": ["contact.friction_model='velocity'"], "spring": ["contact.friction_model='spring'"]}
+
+
+def bench_in_turn(n_blocks: int, steps: int, repeats: int, cases: dict, regime: str = "bonded") -> dict:
+    """Time per step of the bonded (or contact) specimen under each case's overrides, the
+    cases' runs of ``steps`` steps taken in turn, ``repeats`` rounds."""
+    from pdem.simulation import Simulation
+    from scaling.steps import crack_everything
+    sims = {}
+    for name, sets in cases.items():
+        job = bonded_job(n_blocks, sets)
+        sims[name] = Simulation(job)
+        if regime == "contact":
+            crack_everything(sims[name])
+        for _ in range(3):
+            sims[name].step(tally=False)
+    times = {name: [] for name in cases}
+    for _ in range(repeats):
+        for name, sim in sims.items():
+            t = time.perf_counter()
+            for _ in range(steps):
+                sim.step(tally=False)
+            times[name].append((time.perf_counter() - t) / steps)
+    first = next(iter(cases))
+    out = {"n_blocks": n_blocks, "regime": regime, "steps_per_run": steps, "repeats": repeats, "cases": {}}
+    for name, sim in sims.items():
+        f = sim.model.ifaces
+        t = statistics.median(times[name])
+        ratios = [x / y for x, y in zip(times[name], times[first])]
+        mem = sim.memory()
+        out["cases"][name] = {
+            "set": cases[name], "time_per_step_s_median": t, "time_per_step_s_all": times[name],
+            "block_steps_per_s_median": n_blocks / t, f"ratio_to_{first}_median": statistics.median(ratios),
+            f"ratio_to_{first}_all": ratios, "any_spring_failed": bool(f.failed[f.breakable == 1].any()
+                                                                      if regime == "bonded" else False),
+            "any_spring_yielded": bool(f.yielded.any()), "array_bytes_per_block": sum(mem.values()) / n_blocks}
+    return out
+
+
 def bench_paper(repeats: int) -> dict:
     walls, summaries = [], []
     for r in range(repeats + 1):  # the first run warms the numba cache and is not counted
@@ -102,17 +152,34 @@ def main(argv=None):
     p.add_argument("--steps", type=int, default=300)
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--paper-repeats", type=int, default=3)
+    p.add_argument("--laws", nargs="+", choices=tuple(LAW_SETS),
+                   help="also time the bonded specimen under these interface laws, in turn (the first is the reference)")
+    p.add_argument("--friction", nargs="+", choices=tuple(FRICTION_SETS),
+                   help="also time the contact regime under these friction models, in turn")
+    p.add_argument("--contact-blocks", type=int, default=50000, help="blocks of the --friction specimen")
+    p.add_argument("--no-bonded", action="store_true", help="skip the plain bonded-regime run")
     p.add_argument("--out", default=os.path.join(ROOT, "scaling", "results", "bench.json"))
     a = p.parse_args(argv)
     res = {"machine": {"platform": platform.platform(), "processor": platform.processor(),
                        "cpus": os.cpu_count(), "python": platform.python_version()},
            "date": time.strftime("%Y-%m-%d %H:%M:%S")}
-    res["bonded"] = bench_bonded(a.blocks, a.steps, a.repeats)
-    b = res["bonded"]
-    print(f"bonded regime, {b['n_blocks']} blocks: {b['block_steps_per_s_median'] / 1e6:.2f} M block-steps/s "
-          f"(median of {a.repeats}), {b['peak_rss_bytes_per_block']:.0f} B peak RSS per block, "
-          f"{b['array_bytes_per_block']:.0f} B of arrays per block; "
-          f"a history sample {b['sample_s_median'] * 1e3:.2f} ms")
+    if not a.no_bonded:
+        res["bonded"] = bench_bonded(a.blocks, a.steps, a.repeats)
+        b = res["bonded"]
+        print(f"bonded regime, {b['n_blocks']} blocks: {b['block_steps_per_s_median'] / 1e6:.2f} M block-steps/s "
+              f"(median of {a.repeats}), {b['peak_rss_bytes_per_block']:.0f} B peak RSS per block, "
+              f"{b['array_bytes_per_block']:.0f} B of arrays per block; "
+              f"a history sample {b['sample_s_median'] * 1e3:.2f} ms")
+    for key, names, table, blocks, regime in (("laws", a.laws, LAW_SETS, a.blocks, "bonded"),
+                                              ("friction", a.friction, FRICTION_SETS, a.contact_blocks, "contact")):
+        if not names:
+            continue
+        res[key] = r = bench_in_turn(blocks, a.steps, a.repeats, {n: table[n] for n in names}, regime)
+        for name, c in r["cases"].items():
+            ratio = c[f"ratio_to_{names[0]}_median"]
+            print(f"{regime} regime, {blocks} blocks, {name}: {c['time_per_step_s_median'] * 1e3:.2f} ms/step, "
+                  f"{c['block_steps_per_s_median'] / 1e6:.2f} M block-steps/s, {ratio:.3f} x {names[0]} "
+                  f"(medians of {a.repeats} rounds), {c['array_bytes_per_block']:.0f} B of arrays per block")
     if a.paper_repeats:
         res["paper"] = bench_paper(a.paper_repeats)
         q = res["paper"]
