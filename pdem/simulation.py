@@ -32,7 +32,7 @@ from .groups import history_fields as group_history_fields, tables as group_tabl
 from .kernels.contacts import bind_contact_forces, bind_crack_contacts, compute_contact_forces, compute_crack_contacts
 from .kernels.geometry import MAXV
 from .kernels.motion import advance_blocks, bind_advance_blocks
-from .kernels.springs import bind_interface_forces, compute_interface_forces
+from .kernels.springs import LAWS, bind_interface_forces, interface_kernel
 from .parallel import comm as mpi
 from .state import EVENT_KEYS, EVENT_TYPES, blocks_from_records, ifaces_from_records  # noqa: F401 (EVENT_TYPES)
 from .validate import build_checked_model
@@ -176,6 +176,7 @@ class Simulation:
         friction = (con.friction, spring, con.tangential_stiffness_ratio, m.dt)
         damping = (m.alpha, m.local_damping)
         pair = (self.pair_force, self.pair_ta, self.pair_tb)
+        self.interface_forces = interface_kernel(LAWS[job.material.interface_law])  # compiled for the law
         self.bound = {
             "interfaces": bind_interface_forces(b, f, pl, self.nsp, th, job.material, m.dt, *pair,
                                                 self.new_failed, self.new_shear),
@@ -264,14 +265,14 @@ class Simulation:
         t0 = time.perf_counter()
         reqs = self.strips.start_exchange(b, b.rot, self.moved)
         t1 = time.perf_counter()
-        n_new = compute_interface_forces(0, self.n_if_inner, vmid, energy, *bound["interfaces"])
+        n_new = self.interface_forces(0, self.n_if_inner, vmid, energy, *bound["interfaces"])
         t2 = time.perf_counter()
         n_touch, worst, worst_c = compute_contact_forces(0, c.n_inner, *bound["contacts"])
         t3 = time.perf_counter()
         self.strips.finish_exchange(reqs, b, b.rot, self.moved)
         t4 = time.perf_counter()
         if self.n_if_inner < f.n:
-            n_new += compute_interface_forces(self.n_if_inner, f.n, vmid, energy, *bound["interfaces"])
+            n_new += self.interface_forces(self.n_if_inner, f.n, vmid, energy, *bound["interfaces"])
         if n_new:
             cracked = record_failures(self.events, b, f, self.new_failed, self.new_shear, self.nsp, n_new,
                                       self.step_count + 1, self.time)

@@ -36,12 +36,14 @@ def spring_plastic(law, dn, ds, kn, ks, f_tension, f_cohesion, friction, w_c, s_
     opening and slip [m]; ``pn``, ``ps``, ``slip``: its state (yield: plastic normal offset;
     softening: largest inelastic opening w), plastic shear offset, accumulated slip [m].
     Returns (fn, fs, pn, ps, slip, dissipated [J], reached: 0 or the mode by which the
-    spring reached the surface (yield) or became fully softened (softening)).
+    spring reached the surface (yield) or became fully softened (softening), changed: whether
+    the state (pn, ps, slip) was updated).
     """
     reached = 0
     dissipated = 0.0
     if law == YIELD:
         # elastic-perfectly plastic in tension, from the plastic offset
+        changed = False
         fn = kn * (dn - pn)
         if fn >= f_tension:
             dp = (dn - pn) - f_tension / kn
@@ -49,6 +51,7 @@ def spring_plastic(law, dn, ds, kn, ks, f_tension, f_cohesion, friction, w_c, s_
             pn += dp
             fn = f_tension
             reached = CRACKED_TENSION
+            changed = True
         cap = f_cohesion - friction * fn
         if cap < 0.0:
             cap = 0.0
@@ -60,12 +63,23 @@ def spring_plastic(law, dn, ds, kn, ks, f_tension, f_cohesion, friction, w_c, s_
             ps += sgn * dp
             slip += dp
             fs = sgn * cap
+            changed = True
             if reached == 0:
                 reached = CRACKED_SHEAR
-        return fn, fs, pn, ps, slip, dissipated, reached
+        return fn, fs, pn, ps, slip, dissipated, reached, changed
     # softening: secant damage in tension (w = pn, the largest inelastic opening), linear
     # from (d0, f_t) to (w_c, 0); cohesion (1 - w/w_c)(1 - slip/s_c) C_s A, friction kept
     d0 = f_tension / kn
+    if pn == 0.0 and slip == 0.0 and w_c > 0.0 and s_c > 0.0 and not dn > d0:
+        # an intact spring that stays intact in tension (most of them): the general branch
+        # below at w = slip = 0 (cohesion C_s A exactly), in fewer operations
+        fn = kn * dn
+        cap = f_cohesion - friction * fn
+        if cap < 0.0:
+            cap = 0.0
+        fs = ks * (ds - ps)
+        if not abs(fs) > cap:
+            return fn, fs, pn, ps, slip, dissipated, reached, False
     if dn > 0.0 and pn < w_c and (pn > 0.0 or dn > d0):
         env = d0 * (1.0 - pn / w_c) + pn  # the envelope point at the present damage
         if dn > env:
@@ -133,10 +147,224 @@ def spring_plastic(law, dn, ds, kn, ks, f_tension, f_cohesion, friction, w_c, s_
         reached = CRACKED_SHEAR
     elif pn >= w_c:
         reached = CRACKED_TENSION
-    return fn, fs, pn, ps, slip, dissipated, reached
+    return fn, fs, pn, ps, slip, dissipated, reached, True
 
 
-@kernel
+def _interface_forces(LAW):
+    """The interface kernel compiled for one law: ``LAW`` is a constant in it, so the brittle
+    kernel carries none of the other laws' code (that was 12 % of its time as a branch per
+    spring) and each law's springs are inlined in the one loop."""
+
+    @kernel
+    def compute_interface_forces(k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho_b, tangent, width, kn, ks,
+                                 breakable, failed, interface_mode, fres, fres_pending, position, rot, platen_level,
+                                 springs_per_interface, thickness, tensile_strength, cohesion, friction, dt,
+                                 out_force, out_torque_a, out_torque_b, platen_work, fracture_energy, new_failed,
+                                 new_shear, law, yielded, plastic_normal, plastic_shear, plastic_slip, g_tension,
+                                 g_shear):
+        """`compute_interface_forces` under the interface law ``LAW`` (a compile-time constant)."""
+        all_mask = (1 << springs_per_interface) - 1
+        n_new = 0
+        energies = out_energy.shape[0] > 0
+        plastic = LAW != BRITTLE
+        last = np.empty((springs_per_interface if plastic else 0, 3))  # each spring's fn, fs, dn (yield, softening)
+        for k in range(k0, k1):
+            fm = failed[k]
+            if fm == all_mask:
+                out_force[k, 0] = 0.0
+                out_force[k, 1] = 0.0
+                out_torque_a[k] = 0.0
+                out_torque_b[k] = 0.0
+                if energies:
+                    out_energy[k] = 0.0
+                continue
+            a = ia[k]
+            b = ib[k]
+            xa = position[a, 0]
+            ya = position[a, 1]
+            ca = rot[a, 0]
+            sa = rot[a, 1]
+            if b >= 0:
+                xb = position[b, 0]
+                yb = position[b, 1]
+                cb = rot[b, 0]
+                sb = rot[b, 1]
+                vpy = 0.0
+            else:
+                xb = 0.0
+                yb = platen_level[-1 - b]
+                cb = 1.0
+                sb = 0.0
+                vpy = platen_vmid[-1 - b]
+            t0x = tangent[k, 0]
+            t0y = tangent[k, 1]
+            # rectangle centre seen from each body, and the shear direction carried by each
+            rax = ca * rho_a[k, 0] - sa * rho_a[k, 1]
+            ray = sa * rho_a[k, 0] + ca * rho_a[k, 1]
+            rbx = cb * rho_b[k, 0] - sb * rho_b[k, 1]
+            rby = sb * rho_b[k, 0] + cb * rho_b[k, 1]
+            tax = ca * t0x - sa * t0y
+            tay = sa * t0x + ca * t0y
+            tbx = cb * t0x - sb * t0y
+            tby = sb * t0x + cb * t0y
+            # frame at the mean angle: the normalised sum of the two rotations
+            cm = ca + cb
+            sm = sa + sb
+            inv = 1.0 / math.sqrt(cm * cm + sm * sm)
+            cm *= inv
+            sm *= inv
+            tx = cm * t0x - sm * t0y
+            ty = sm * t0x + cm * t0y
+            nx = -ty
+            ny = tx
+            d0x = (xb + rbx) - (xa + rax)
+            d0y = (yb + rby) - (ya + ray)
+            w = width[k]
+            dw = w / springs_per_interface
+            area = dw * thickness
+            sigma_t = tensile_strength[k]
+            c_s = cohesion[k]
+            f_tension = sigma_t * area
+            f_cohesion = c_s * area
+            kn_k = kn[k]
+            ks_k = ks[k]
+            brk = breakable[k] != 0
+            # the yield and softening laws on a breakable interface; platen bonds stay elastic
+            yielding = plastic and brk
+            ym = 0
+            w_c = 0.0
+            s_c = 0.0
+            if yielding:
+                ym = yielded[k]
+                if LAW == SOFTENING:
+                    w_c = 2.0 * g_tension / sigma_t
+                    s_c = 2.0 * g_shear / c_s
+            fx = 0.0
+            fy = 0.0
+            tqa = 0.0
+            tqb = 0.0
+            energy = 0.0
+            comp = 0.0
+            last_mode = 0
+            for i in range(springs_per_interface):
+                bit = 1 << i
+                if fm & bit:
+                    continue
+                o = (i + 0.5 - 0.5 * springs_per_interface) * dw
+                dx = d0x + o * (tbx - tax)
+                dy = d0y + o * (tby - tay)
+                dn = dx * nx + dy * ny
+                ds = dx * tx + dy * ty
+                if yielding:
+                    fn, fs, pn, ps, slip, diss, reached, changed = spring_plastic(
+                        LAW, dn, ds, kn_k, ks_k, f_tension, f_cohesion, friction, w_c, s_c, plastic_normal[k, i],
+                        plastic_shear[k, i], plastic_slip[k, i])
+                    if changed:
+                        plastic_normal[k, i] = pn
+                        plastic_shear[k, i] = ps
+                        plastic_slip[k, i] = slip
+                        fracture_energy[k] += diss
+                    if reached and not ym & bit:
+                        ym |= bit
+                        new_failed[k] |= bit
+                        if reached == CRACKED_SHEAR:
+                            new_shear[k] |= bit
+                        last_mode = reached
+                        n_new += 1
+                    if fn < 0.0:
+                        comp -= fn
+                    # the elastic energy is summed after the loop, where it is needed
+                    last[i, 0] = fn
+                    last[i, 1] = fs
+                    last[i, 2] = dn
+                else:
+                    fn = kn_k * dn
+                    fs = ks_k * ds
+                    if brk:
+                        # sigma >= sigma_t, or |tau| >= C_s - friction sigma, with stresses = force / (W t / N)
+                        broke = 0
+                        if fn >= f_tension:
+                            broke = CRACKED_TENSION
+                        elif abs(fs) >= f_cohesion - friction * fn:
+                            broke = CRACKED_SHEAR
+                        if broke:
+                            fm |= bit
+                            new_failed[k] |= bit
+                            if broke == CRACKED_SHEAR:
+                                new_shear[k] |= bit
+                            last_mode = broke
+                            fracture_energy[k] += 0.5 * (fn * dn + fs * ds)
+                            if fn < 0.0:
+                                comp -= fn
+                            n_new += 1
+                            continue
+                    energy += 0.5 * (fn * dn + fs * ds)
+                # force on B, applied midway between the two anchors
+                px = -(fn * nx + fs * tx)
+                py = -(fn * ny + fs * ty)
+                cx = 0.5 * ((xa + rax + o * tax) + (xb + rbx + o * tbx))
+                cy = 0.5 * ((ya + ray + o * tay) + (yb + rby + o * tby))
+                fx += px
+                fy += py
+                tqa -= (cx - xa) * py - (cy - ya) * px
+                tqb += (cx - xb) * py - (cy - yb) * px
+            # brittle: failed springs are gone; yield, softening: yielded ones carry on until all have
+            if yielding:
+                yielded[k] = ym
+                mask = ym
+                if energies or ym == all_mask:
+                    # elastic energy: from the plastic offsets (yield), on the secant (softening)
+                    for i in range(springs_per_interface):
+                        fn = last[i, 0]
+                        fs = last[i, 1]
+                        e = 0.5 * fs * fs / ks_k
+                        if LAW == YIELD:
+                            e += 0.5 * fn * fn / kn_k
+                        else:
+                            e += 0.5 * fn * last[i, 2]
+                        energy += e
+            else:
+                failed[k] = fm
+                mask = fm
+            if mask == all_mask:
+                # the crack: the compressive force the springs carried is handed to the contact
+                # (F_res, Eq. 11 sums all N); under yield and softening the springs are disabled
+                # now, their elastic energy released
+                failed[k] = all_mask
+                interface_mode[k] = last_mode
+                fres[k] = comp
+                fres_pending[k] = 1
+                if yielding:
+                    fracture_energy[k] += energy
+                    fx = 0.0
+                    fy = 0.0
+                    tqa = 0.0
+                    tqb = 0.0
+                    energy = 0.0
+            elif mask != 0:
+                interface_mode[k] = DAMAGED
+            out_force[k, 0] = fx
+            out_force[k, 1] = fy
+            out_torque_a[k] = tqa
+            out_torque_b[k] = tqb
+            if energies:
+                out_energy[k] = energy
+            if b < 0:
+                platen_work[a] -= fy * vpy * dt
+        return n_new
+
+    return compute_interface_forces
+
+
+# one compiled kernel per law (each compiled and cached when first called)
+INTERFACE_KERNELS = {law: _interface_forces(law) for law in (BRITTLE, YIELD, SOFTENING)}
+
+
+def interface_kernel(law: int):
+    """`compute_interface_forces` compiled for ``law`` (BRITTLE, YIELD, SOFTENING): what a step calls."""
+    return INTERFACE_KERNELS[law]
+
+
 def compute_interface_forces(k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho_b, tangent, width, kn, ks, breakable,
                              failed, interface_mode, fres, fres_pending, position, rot, platen_level,
                              springs_per_interface, thickness, tensile_strength, cohesion, friction, dt, out_force,
@@ -155,185 +383,11 @@ def compute_interface_forces(k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho
     full softening (softening) is its event in ``new_failed``, and ``failed`` is all ones once
     the interface is cracked.
     """
-    all_mask = (1 << springs_per_interface) - 1
-    n_new = 0
-    energies = out_energy.shape[0] > 0
-    plastic = law != BRITTLE
-    for k in range(k0, k1):
-        fm = failed[k]
-        if fm == all_mask:
-            out_force[k, 0] = 0.0
-            out_force[k, 1] = 0.0
-            out_torque_a[k] = 0.0
-            out_torque_b[k] = 0.0
-            if energies:
-                out_energy[k] = 0.0
-            continue
-        a = ia[k]
-        b = ib[k]
-        xa = position[a, 0]
-        ya = position[a, 1]
-        ca = rot[a, 0]
-        sa = rot[a, 1]
-        if b >= 0:
-            xb = position[b, 0]
-            yb = position[b, 1]
-            cb = rot[b, 0]
-            sb = rot[b, 1]
-            vpy = 0.0
-        else:
-            xb = 0.0
-            yb = platen_level[-1 - b]
-            cb = 1.0
-            sb = 0.0
-            vpy = platen_vmid[-1 - b]
-        t0x = tangent[k, 0]
-        t0y = tangent[k, 1]
-        # rectangle centre seen from each body, and the shear direction carried by each
-        rax = ca * rho_a[k, 0] - sa * rho_a[k, 1]
-        ray = sa * rho_a[k, 0] + ca * rho_a[k, 1]
-        rbx = cb * rho_b[k, 0] - sb * rho_b[k, 1]
-        rby = sb * rho_b[k, 0] + cb * rho_b[k, 1]
-        tax = ca * t0x - sa * t0y
-        tay = sa * t0x + ca * t0y
-        tbx = cb * t0x - sb * t0y
-        tby = sb * t0x + cb * t0y
-        # frame at the mean angle: the normalised sum of the two rotations
-        cm = ca + cb
-        sm = sa + sb
-        inv = 1.0 / math.sqrt(cm * cm + sm * sm)
-        cm *= inv
-        sm *= inv
-        tx = cm * t0x - sm * t0y
-        ty = sm * t0x + cm * t0y
-        nx = -ty
-        ny = tx
-        d0x = (xb + rbx) - (xa + rax)
-        d0y = (yb + rby) - (ya + ray)
-        w = width[k]
-        dw = w / springs_per_interface
-        area = dw * thickness
-        sigma_t = tensile_strength[k]
-        c_s = cohesion[k]
-        f_tension = sigma_t * area
-        f_cohesion = c_s * area
-        kn_k = kn[k]
-        ks_k = ks[k]
-        brk = breakable[k] != 0
-        # the yield and softening laws on a breakable interface; platen bonds stay elastic
-        yielding = plastic and brk
-        ym = 0
-        w_c = 0.0
-        s_c = 0.0
-        if yielding:
-            ym = yielded[k]
-            if law == SOFTENING:
-                w_c = 2.0 * g_tension / sigma_t
-                s_c = 2.0 * g_shear / c_s
-        fx = 0.0
-        fy = 0.0
-        tqa = 0.0
-        tqb = 0.0
-        energy = 0.0
-        comp = 0.0
-        last_mode = 0
-        for i in range(springs_per_interface):
-            bit = 1 << i
-            if fm & bit:
-                continue
-            o = (i + 0.5 - 0.5 * springs_per_interface) * dw
-            dx = d0x + o * (tbx - tax)
-            dy = d0y + o * (tby - tay)
-            dn = dx * nx + dy * ny
-            ds = dx * tx + dy * ty
-            if yielding:
-                fn, fs, pn, ps, slip, diss, reached = spring_plastic(
-                    law, dn, ds, kn_k, ks_k, f_tension, f_cohesion, friction, w_c, s_c, plastic_normal[k, i],
-                    plastic_shear[k, i], plastic_slip[k, i])
-                plastic_normal[k, i] = pn
-                plastic_shear[k, i] = ps
-                plastic_slip[k, i] = slip
-                fracture_energy[k] += diss
-                if reached and not ym & bit:
-                    ym |= bit
-                    new_failed[k] |= bit
-                    if reached == CRACKED_SHEAR:
-                        new_shear[k] |= bit
-                    last_mode = reached
-                    n_new += 1
-                if fn < 0.0:
-                    comp -= fn
-                # elastic energy: from the plastic offsets (yield), on the secant (softening)
-                e = 0.5 * fs * fs / ks_k
-                if law == YIELD:
-                    e += 0.5 * fn * fn / kn_k
-                else:
-                    e += 0.5 * fn * dn
-                energy += e
-            else:
-                fn = kn_k * dn
-                fs = ks_k * ds
-                if brk:
-                    # sigma >= sigma_t, or |tau| >= C_s - friction sigma, with stresses = force / (W t / N)
-                    broke = 0
-                    if fn >= f_tension:
-                        broke = CRACKED_TENSION
-                    elif abs(fs) >= f_cohesion - friction * fn:
-                        broke = CRACKED_SHEAR
-                    if broke:
-                        fm |= bit
-                        new_failed[k] |= bit
-                        if broke == CRACKED_SHEAR:
-                            new_shear[k] |= bit
-                        last_mode = broke
-                        fracture_energy[k] += 0.5 * (fn * dn + fs * ds)
-                        if fn < 0.0:
-                            comp -= fn
-                        n_new += 1
-                        continue
-                energy += 0.5 * (fn * dn + fs * ds)
-            # force on B, applied midway between the two anchors
-            px = -(fn * nx + fs * tx)
-            py = -(fn * ny + fs * ty)
-            cx = 0.5 * ((xa + rax + o * tax) + (xb + rbx + o * tbx))
-            cy = 0.5 * ((ya + ray + o * tay) + (yb + rby + o * tby))
-            fx += px
-            fy += py
-            tqa -= (cx - xa) * py - (cy - ya) * px
-            tqb += (cx - xb) * py - (cy - yb) * px
-        # brittle: failed springs are gone; yield, softening: yielded ones carry on until all have
-        if yielding:
-            yielded[k] = ym
-            mask = ym
-        else:
-            failed[k] = fm
-            mask = fm
-        if mask == all_mask:
-            # the crack: the compressive force the springs carried is handed to the contact
-            # (F_res, Eq. 11 sums all N); under yield and softening the springs are disabled
-            # now, their elastic energy released
-            failed[k] = all_mask
-            interface_mode[k] = last_mode
-            fres[k] = comp
-            fres_pending[k] = 1
-            if yielding:
-                fracture_energy[k] += energy
-                fx = 0.0
-                fy = 0.0
-                tqa = 0.0
-                tqb = 0.0
-                energy = 0.0
-        elif mask != 0:
-            interface_mode[k] = DAMAGED
-        out_force[k, 0] = fx
-        out_force[k, 1] = fy
-        out_torque_a[k] = tqa
-        out_torque_b[k] = tqb
-        if energies:
-            out_energy[k] = energy
-        if b < 0:
-            platen_work[a] -= fy * vpy * dt
-    return n_new
+    return INTERFACE_KERNELS[law](k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho_b, tangent, width, kn, ks,
+                                  breakable, failed, interface_mode, fres, fres_pending, position, rot, platen_level,
+                                  springs_per_interface, thickness, tensile_strength, cohesion, friction, dt, out_force,
+                                  out_torque_a, out_torque_b, platen_work, fracture_energy, new_failed, new_shear, law,
+                                  yielded, plastic_normal, plastic_shear, plastic_slip, g_tension, g_shear)
 
 
 def bind_interface_forces(blocks, ifaces, platens, springs_per_interface, thickness, material, dt, out_force,
