@@ -15,7 +15,8 @@ divided by the block count, and the bytes of the state arrays per block.
 Interface laws (--laws): the bonded specimen once per material.interface_law (softening with
 G_I = 100 and G_II = 1000 J/m^2), the laws' runs of --steps steps taken in turn, --repeats
 rounds, so that the machine's drift falls on all alike; each law's median time per step and
-the median over the rounds of its ratio to the first law's.
+the median over the rounds of its ratio to the first law's, in wall time and in the process's
+CPU time (which a busy machine disturbs less).
 Friction models (--friction): the same in the contact regime (`scaling.steps`: every
 interface cracked first) of a --contact-blocks specimen, once per contact.friction_model.
 Results are printed and written to scaling/results/bench.json.
@@ -105,23 +106,28 @@ def bench_in_turn(n_blocks: int, steps: int, repeats: int, cases: dict, regime: 
         for _ in range(3):
             sims[name].step(tally=False)
     times = {name: [] for name in cases}
+    cpu = {name: [] for name in cases}
     for _ in range(repeats):
         for name, sim in sims.items():
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             for _ in range(steps):
                 sim.step(tally=False)
             times[name].append((time.perf_counter() - t) / steps)
+            cpu[name].append((time.process_time() - c) / steps)
     first = next(iter(cases))
     out = {"n_blocks": n_blocks, "regime": regime, "steps_per_run": steps, "repeats": repeats, "cases": {}}
     for name, sim in sims.items():
         f = sim.model.ifaces
         t = statistics.median(times[name])
         ratios = [x / y for x, y in zip(times[name], times[first])]
+        cpu_ratios = [x / y for x, y in zip(cpu[name], cpu[first])]
         mem = sim.memory()
         out["cases"][name] = {
             "set": cases[name], "time_per_step_s_median": t, "time_per_step_s_all": times[name],
             "block_steps_per_s_median": n_blocks / t, f"ratio_to_{first}_median": statistics.median(ratios),
-            f"ratio_to_{first}_all": ratios, "any_spring_failed": bool(f.failed[f.breakable == 1].any()
+            f"ratio_to_{first}_all": ratios, "cpu_s_per_step_median": statistics.median(cpu[name]),
+            "cpu_s_per_step_all": cpu[name], f"cpu_ratio_to_{first}_median": statistics.median(cpu_ratios),
+            "block_steps_per_cpu_s_median": n_blocks / statistics.median(cpu[name]), "any_spring_failed": bool(f.failed[f.breakable == 1].any()
                                                                       if regime == "bonded" else False),
             "any_spring_yielded": bool(f.yielded.any()), "array_bytes_per_block": sum(mem.values()) / n_blocks}
     return out
@@ -178,8 +184,9 @@ def main(argv=None):
         for name, c in r["cases"].items():
             ratio = c[f"ratio_to_{names[0]}_median"]
             print(f"{regime} regime, {blocks} blocks, {name}: {c['time_per_step_s_median'] * 1e3:.2f} ms/step, "
-                  f"{c['block_steps_per_s_median'] / 1e6:.2f} M block-steps/s, {ratio:.3f} x {names[0]} "
-                  f"(medians of {a.repeats} rounds), {c['array_bytes_per_block']:.0f} B of arrays per block")
+                  f"{c['block_steps_per_s_median'] / 1e6:.2f} M block-steps/s, {ratio:.3f} x {names[0]}; CPU time "
+                  f"{c['cpu_s_per_step_median'] * 1e3:.2f} ms/step, {c[f'cpu_ratio_to_{names[0]}_median']:.3f} x "
+                  f"(medians of {a.repeats} rounds); {c['array_bytes_per_block']:.0f} B of arrays per block")
     if a.paper_repeats:
         res["paper"] = bench_paper(a.paper_repeats)
         q = res["paper"]
