@@ -33,8 +33,23 @@ EVENT_SPRING, EVENT_CRACK = 0, 1
 EVENT_TENSION, EVENT_SHEAR = 0, 1
 
 
-# a trailing dimension that is the job's per-spring width (`spring_slots`), not a constant
-SPRINGS = "springs"
+# What a job uses beyond the defaults (brittle springs, no strength spread, velocity
+# friction), `job_features`: the fields that only such a job needs have a trailing dimension
+# `FeatureDim(feature, size)`, of ``size`` when the job uses the feature and 0 when it does not,
+# so that they take no memory and no time unless used, while every field keeps one row per
+# block or interface (records, migration and checkpoints stay aligned)
+PLASTIC = "plastic"  # material.interface_law = 'yield' or 'softening'
+SPREAD = "spread"  # material.strength_spread > 0
+STICK = "stick"  # contact.friction_model = 'spring'
+SPRINGS = "springs"  # as a FeatureDim's size: springs_per_interface
+
+
+@dataclass(frozen=True)
+class FeatureDim:
+    """A trailing dimension of ``size`` (an int, or SPRINGS: the job's springs per interface)
+    where the job uses ``feature`` (PLASTIC, SPREAD, STICK), of 0 where it does not."""
+    feature: str
+    size: object = 1
 
 
 @dataclass(frozen=True)
@@ -73,8 +88,8 @@ BLOCK_FIELDS = (
     Field("platen_work", F8, (), "J", "work of the platens on the block so far (its contacts, or its bond)"),
     Field("platen_amax", F8, (2,), "m^2", "A_max of the contact with the bottom, top platen"),
     Field("platen_fnmax", F8, (2,), "N", "Fn_max of that contact"),
-    Field("platen_ut", F8, (2,), "m", "tangential spring displacement (along x) of that contact (friction_model = "
-          "'spring')"),
+    Field("platen_ut", F8, (FeatureDim(STICK, 2),), "m", "tangential spring displacement (along x) of that contact "
+          "(friction_model = 'spring'; (n, 0) otherwise)"),
     Field("group", I32, (), "", "index of the block's [[groups]] table, -1 for none"),
     Field("prescribed", I8, (), "", "bits: 1 x velocity, 2 y velocity prescribed, 4 external force"),
     Field("initial_position", F8, (2,), "m", "centroid at t = 0", static=True),
@@ -102,18 +117,21 @@ INTERFACE_FIELDS = (
     Field("fres_pending", I8, (), "", "1 until the first contact evaluation after cracking"),
     Field("contact_amax", F8, (), "m^2", "A_max of the crack contact"),
     Field("contact_fnmax", F8, (), "N", "Fn_max of the crack contact"),
-    Field("contact_ut", F8, (), "m", "tangential spring displacement of the crack contact (friction_model = 'spring')"),
+    Field("contact_ut", F8, (FeatureDim(STICK),), "m", "tangential spring displacement of the crack contact "
+          "(friction_model = 'spring'; (k, 0) otherwise)"),
     Field("fracture_energy", F8, (), "J", "energy dissipated by its springs: the elastic energy released by failed "
           "springs (brittle), the plastic and softening work (yield, softening)"),
-    Field("tensile_strength", F8, (), "Pa", "sigma_t of its springs (the material's, or drawn with strength_spread)"),
-    Field("cohesion", F8, (), "Pa", "C_s of its springs (the material's, or drawn with strength_spread)"),
-    Field("yielded", I32, (), "", "bit mask of the springs that have yielded (yield) or fully softened (softening)"),
+    Field("strength_factor", F8, (FeatureDim(SPREAD),), "", "factor of the material's tensile strength and cohesion "
+          "drawn for the interface (strength_spread > 0; (k, 0) otherwise: the material values)"),
+    Field("yielded", I32, (FeatureDim(PLASTIC),), "", "bit mask of the springs that have yielded (yield) or fully "
+          "softened (softening); (k, 0) under brittle"),
     # per-spring state of the yield and softening laws: (k, N) with N = springs_per_interface
     # under those laws, (k, 0) under brittle (no memory, never read)
-    Field("plastic_normal", F8, (SPRINGS,), "m", "per spring: plastic normal offset (yield), largest inelastic "
-          "opening w (softening)"),
-    Field("plastic_shear", F8, (SPRINGS,), "m", "per spring: plastic shear offset"),
-    Field("plastic_slip", F8, (SPRINGS,), "m", "per spring: accumulated plastic slip |ds_p| (softening)"),
+    Field("plastic_normal", F8, (FeatureDim(PLASTIC, SPRINGS),), "m", "per spring: plastic normal offset (yield), "
+          "largest inelastic opening w (softening)"),
+    Field("plastic_shear", F8, (FeatureDim(PLASTIC, SPRINGS),), "m", "per spring: plastic shear offset"),
+    Field("plastic_slip", F8, (FeatureDim(PLASTIC, SPRINGS),), "m", "per spring: accumulated plastic slip |ds_p| "
+          "(softening)"),
 )
 
 EVENT_FIELDS = (
@@ -135,6 +153,7 @@ BLOCK_DTYPES = {f.name: f.dtype for f in BLOCK_FIELDS}
 IFACE_DTYPES = {f.name: f.dtype for f in INTERFACE_FIELDS}
 BLOCK_SHAPES = {f.name: f.shape for f in BLOCK_FIELDS}
 IFACE_SHAPES = {f.name: f.shape for f in INTERFACE_FIELDS}
+FIELDS = {f.name: f for f in BLOCK_FIELDS + INTERFACE_FIELDS}
 # what results.h5 holds of them: once (/blocks, /interfaces) and in every frame (/frames/<k>)
 BLOCK_STATIC = tuple(f for f in BLOCK_FIELDS if f.static)
 IFACE_STATIC = tuple(f for f in INTERFACE_FIELDS if f.static)
@@ -142,24 +161,47 @@ BLOCK_FRAME = tuple(f for f in BLOCK_FIELDS if f.frame)
 IFACE_FRAME = tuple(f for f in INTERFACE_FIELDS if f.frame)
 
 
-def spring_slots(interface_law: str, springs_per_interface: int) -> int:
-    """Width of the per-spring fields: N under the yield and softening laws, 0 under brittle."""
-    return 0 if interface_law == "brittle" else springs_per_interface
+def job_features(interface_law: str = "brittle", strength_spread: float = 0.0,
+                 friction_model: str = "velocity", springs_per_interface: int = 0) -> dict:
+    """The sizes of the `FeatureDim` dimensions of a job: {feature: used, SPRINGS: N}."""
+    return {PLASTIC: interface_law != "brittle", SPREAD: strength_spread > 0.0, STICK: friction_model == "spring",
+            SPRINGS: springs_per_interface}
 
 
-def trailing(field: Field, springs: int = 0) -> tuple:
-    """The trailing shape of ``field`` with its per-spring dimension set to ``springs``."""
-    return tuple(springs if d == SPRINGS else d for d in field.shape)
+def features_of(job) -> dict:
+    """`job_features` of a job (its [material] and [contact])."""
+    mat, con = job.material, job.contact
+    return job_features(mat.interface_law, mat.strength_spread, con.friction_model, mat.springs_per_interface)
 
 
-def empty(fields, n: int = 0, springs: int = 0) -> dict:
-    """Zero-filled arrays of ``n`` rows for each field (per-spring fields ``springs`` wide)."""
-    return {f.name: np.zeros((n,) + trailing(f, springs), dtype=f.dtype) for f in fields}
+def trailing(field: Field, features: dict = None) -> tuple:
+    """The trailing shape of ``field`` in a job of ``features`` (`job_features`; None: the
+    defaults, every `FeatureDim` 0)."""
+    return tuple(_size(d, features) for d in field.shape)
+
+
+def _size(d, features) -> int:
+    if not isinstance(d, FeatureDim):
+        return d
+    if not features or not features.get(d.feature):
+        return 0
+    return features[SPRINGS] if d.size == SPRINGS else d.size
+
+
+def empty(fields, n: int = 0, features: dict = None) -> dict:
+    """Zero-filled arrays of ``n`` rows for each field, shaped for a job of ``features``."""
+    return {f.name: np.zeros((n,) + trailing(f, features), dtype=f.dtype) for f in fields}
+
+
+def zeros(name: str, n: int, features: dict = None) -> np.ndarray:
+    """A zero-filled array of ``n`` rows of the block or interface field ``name``."""
+    return empty((FIELDS[name],), n, features)[name]
 
 
 def concat_rows(parts: list) -> np.ndarray:
-    """Row-wise concatenation of ``parts`` that skips empty ones (a rank with no interfaces
-    may hold (0, 0) per-spring arrays beside another's (k, N)); the first part if all are empty."""
+    """Row-wise concatenation of ``parts`` that skips empty ones (a rank with no blocks or
+    interfaces may hold (0, 0) arrays of a `FeatureDim` beside another's (k, N)); the
+    first part if all are empty."""
     full = [p for p in parts if len(p)]
     return np.concatenate(full) if full else parts[0]
 

@@ -84,6 +84,7 @@ class Simulation:
         self.events = {key: [] for key in EVENT_KEYS}
         self.contacts = None
         self.carried = None  # contact history (key, amax, fnmax, ut) for the first candidate list
+        self.stick = job.contact.friction_model == "spring"  # contacts keep a tangential displacement
         if checkpoint is not None:
             self.restore(checkpoint)
         self.start_step = self.step_count
@@ -134,7 +135,7 @@ class Simulation:
     def decompose(self):
         """Cut the strips, keep this rank's blocks and interfaces, and build the candidate list."""
         decomposition.decompose(self)
-        history, self.carried = self.carried or empty_history(), None
+        history, self.carried = self.carried or empty_history(self.stick), None
         self.rebuild_candidates(history)
 
     def localize(self):
@@ -157,7 +158,7 @@ class Simulation:
         b, f, c = self.model.blocks, self.model.ifaces, self.contacts
         if history is None:
             history = (c.key, c.amax, c.fnmax, c.ut)
-        self.contacts = rebuild_contacts(b, f, history, self.skin, self.n_global, self.work)
+        self.contacts = rebuild_contacts(b, f, history, self.skin, self.n_global, self.work, self.stick)
         self.moved[:] = 0.0
         self.ref_position = b.position.copy()
         self.ref_angle = b.angle.copy()

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
-from .fields import BLOCK_ARRAYS, BLOCK_DTYPES, BLOCK_FIELDS, INTERFACE_FIELDS, empty, spring_slots
+from .fields import BLOCK_ARRAYS, BLOCK_DTYPES, BLOCK_FIELDS, INTERFACE_FIELDS, empty, features_of, zeros
 # re-exported: the modules that import the codes and the schema from the state
 from .fields import (BOTTOM, CRACKED, CRACKED_SHEAR, CRACKED_TENSION, DAMAGED, EVENT_KEYS,  # noqa: F401
                      EVENT_TYPES, EXTERNAL_FORCE, IFACE_ARRAYS, INTACT, PRESCRIBED_X, PRESCRIBED_Y, TOP)
@@ -55,7 +55,8 @@ class Blocks:
     platen_work: np.ndarray  # (n,) [J] work of the platens on the block so far (its contacts, or its bond)
     platen_amax: np.ndarray  # (n, 2) [m^2] A_max of the contact with the bottom / top platen
     platen_fnmax: np.ndarray  # (n, 2) [N] Fn_max of that contact
-    platen_ut: np.ndarray  # (n, 2) [m] tangential spring displacement of that contact (along x)
+    platen_ut: np.ndarray  # (n, 2) [m] tangential spring displacement of that contact (along x); (n, 0) unless
+    # friction_model = 'spring' (a field of a `fields.FeatureDim`: zero-width where the job does not use it)
     group: np.ndarray  # (n,) int32 index of the block's [[groups]] table, -1 for none
     prescribed: np.ndarray  # (n,) int8 bits: PRESCRIBED_X, PRESCRIBED_Y (moved kinematically), EXTERNAL_FORCE
     # (the prescribed velocity and force are the group's, pdem/groups.py: GroupInfo)
@@ -90,12 +91,11 @@ class Interfaces:
     fres_pending: np.ndarray  # (k,) int8: 1 until the first contact evaluation after cracking
     contact_amax: np.ndarray  # (k,) [m^2] A_max of the contact of a cracked interface
     contact_fnmax: np.ndarray  # (k,) [N] Fn_max of that contact
-    contact_ut: np.ndarray  # (k,) [m] tangential spring displacement of that contact
+    contact_ut: np.ndarray  # (k, 1) [m] tangential spring displacement of that contact; (k, 0) unless 'spring'
     fracture_energy: np.ndarray  # (k,) [J] energy dissipated by its springs
-    tensile_strength: np.ndarray  # (k,) [Pa] sigma_t of its springs
-    cohesion: np.ndarray  # (k,) [Pa] C_s of its springs
-    yielded: np.ndarray  # (k,) int32 bit mask of yielded (yield) or fully softened (softening) springs
-    plastic_normal: np.ndarray  # (k, N) [m] per spring (k, 0) under brittle: plastic offset / inelastic opening
+    strength_factor: np.ndarray  # (k, 1) factor of sigma_t and C_s of its springs; (k, 0) without strength_spread
+    yielded: np.ndarray  # (k, 1) int32 bit mask of yielded (yield) or fully softened (softening) springs; (k, 0)
+    plastic_normal: np.ndarray  # (k, N) [m] per spring ((k, 0) under brittle): plastic offset / inelastic opening
     plastic_shear: np.ndarray  # (k, N) [m] per spring: plastic shear offset
     plastic_slip: np.ndarray  # (k, N) [m] per spring: accumulated plastic slip
 
@@ -114,7 +114,8 @@ class Contacts:
     key: np.ndarray  # (m,) int64 block_a * n_global + block_b, the pair's identity
     amax: np.ndarray  # (m,) [m^2] A_max of the contact (history)
     fnmax: np.ndarray  # (m,) [N] Fn_max of the contact (history)
-    ut: np.ndarray  # (m,) [m] tangential spring displacement along the tangent (history; friction_model = 'spring')
+    ut: np.ndarray  # (m, 1) [m] tangential spring displacement along the tangent (history; friction_model =
+    # 'spring'), (m, 0) otherwise
     gap: np.ndarray  # (m,) [m] separation bound at the rebuild
     force: np.ndarray  # (m, 2) [N] force on B
     ta: np.ndarray  # (m,) [N m] torque on A about its centroid
@@ -162,7 +163,8 @@ def build_blocks(asm, job) -> Blocks:
         mass=rho * t * asm.area, inertia=rho * t * asm.polar_moment, radius=radius, area=asm.area.copy(),
         fixed=asm.fixed.astype(np.int8).copy(), shape_ptr=shape_ptr, shape_xy=shape_xy,
         damping_energy=np.zeros(n), gravity_work=np.zeros(n), contact_work=np.zeros(n), platen_work=np.zeros(n),
-        platen_amax=np.zeros((n, 2)), platen_fnmax=np.zeros((n, 2)), platen_ut=np.zeros((n, 2)),
+        platen_amax=np.zeros((n, 2)), platen_fnmax=np.zeros((n, 2)),
+        platen_ut=zeros("platen_ut", n, features_of(job)),
         group=-np.ones(n, dtype=np.int32),
         prescribed=np.zeros(n, dtype=np.int8), initial_position=asm.centroid.copy(), group_work=np.zeros(n), n_owned=n)
 
@@ -202,19 +204,19 @@ def build_interfaces(asm, job, platen_edges=None) -> Interfaces:
     k = len(ia_all)
     kn = e * width * t / (length * nsp)
     ks = g * width * t / (length * nsp)
-    # one Weibull factor per interface id (1.0 exactly without spread: the material values)
-    spread = strength_factors(spec.seed, np.arange(k), mat.strength_spread)
-    slots = spring_slots(mat.interface_law, nsp)
+    feats = features_of(job)
+    # the job's optional fields: zero-width where it does not use them (pdem/fields.py)
+    opt = {name: zeros(name, k, feats) for name in ("contact_ut", "strength_factor", "yielded", "plastic_normal",
+                                                    "plastic_shear", "plastic_slip")}
+    if mat.strength_spread > 0:  # one Weibull factor per interface id
+        opt["strength_factor"][:, 0] = strength_factors(spec.seed, np.arange(k), mat.strength_spread)
     return Interfaces(
         interface_id=np.arange(k, dtype=np.int64), ia=ia_all.astype(np.int32), ib=ib_all.astype(np.int32),
         block_a=ia_all.astype(np.int64), block_b=ib_all.astype(np.int64),
         rho_a=cat(2), rho_b=cat(3), tangent=geo_cat["tangent"], length=length, width=width, kn=kn, ks=ks,
         breakable=cat(5), failed=np.zeros(k, dtype=np.int32), interface_mode=np.zeros(k, dtype=np.int8),
         fres=np.zeros(k), fres_pending=np.zeros(k, dtype=np.int8), contact_amax=np.zeros(k),
-        contact_fnmax=np.zeros(k), contact_ut=np.zeros(k), fracture_energy=np.zeros(k),
-        tensile_strength=mat.tensile_strength * spread, cohesion=mat.cohesion * spread,
-        yielded=np.zeros(k, dtype=np.int32), plastic_normal=np.zeros((k, slots)), plastic_shear=np.zeros((k, slots)),
-        plastic_slip=np.zeros((k, slots)))
+        contact_fnmax=np.zeros(k), fracture_energy=np.zeros(k), **opt)
 
 
 # ---------------------------------------------------------------------- records

@@ -15,16 +15,19 @@ from ..kernels.contacts import build_candidates, candidate_gaps
 from ..state import Contacts
 
 
-def empty_history() -> tuple:
-    """(key, amax, fnmax, ut) of no contact."""
-    return np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0), np.zeros(0)
+def empty_history(stick: bool) -> tuple:
+    """(key, amax, fnmax, ut) of no contact; ``stick``: friction_model = 'spring' (ut (0, 1), else (0, 0))."""
+    return np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0), np.zeros((0, int(stick)))
 
 
-def rebuild_contacts(blocks, ifaces, history: tuple, skin: float, n_global: int, work: np.ndarray) -> Contacts:
+def rebuild_contacts(blocks, ifaces, history: tuple, skin: float, n_global: int, work: np.ndarray,
+                     stick: bool) -> Contacts:
     """The candidate pairs of the local ``blocks`` within ``skin`` [m] of each other.
 
     ``history`` is (key, amax, fnmax, ut) of the pairs known so far (any order); a pair found
-    again keeps its A_max, Fn_max and tangential spring displacement. ``work`` is the kernels' scratch (4, MAXV, 2)."""
+    again keeps its A_max, Fn_max and tangential spring displacement. ``work`` is the kernels'
+    scratch (4, MAXV, 2); ``stick``: friction_model = 'spring', whose pairs keep a tangential
+    displacement ut (m, 1) (without it ut is (m, 0))."""
     b, f = blocks, ifaces
     cap = max(64, 12 * b.n)
     while True:
@@ -50,7 +53,7 @@ def rebuild_contacts(blocks, ifaces, history: tuple, skin: float, n_global: int,
     old_key, old_amax, old_fnmax, old_ut = history
     amax = np.zeros(m)
     fnmax = np.zeros(m)
-    ut = np.zeros(m)
+    ut = np.zeros((m, int(stick)))
     if len(old_key):
         okeys = np.argsort(old_key, kind="stable")
         sorted_old = old_key[okeys]
@@ -58,7 +61,8 @@ def rebuild_contacts(blocks, ifaces, history: tuple, skin: float, n_global: int,
         same = sorted_old[p] == key
         amax[same] = old_amax[okeys[p[same]]]
         fnmax[same] = old_fnmax[okeys[p[same]]]
-        ut[same] = old_ut[okeys[p[same]]]
+        if stick:
+            ut[same] = old_ut[okeys[p[same]]]
     # interior pairs (both blocks owned) first, as for the interfaces
     inner = (ca < b.n_owned) & (cb < b.n_owned)
     perm = np.concatenate([np.nonzero(inner)[0], np.nonzero(~inner)[0]])

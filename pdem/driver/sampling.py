@@ -45,12 +45,13 @@ def sample(sim) -> dict:
     touching = float(np.count_nonzero((c.amax > 0) & (c.ia < no))
                      + np.count_nonzero((f.contact_amax[sim.cracked] > 0) & canon[sim.cracked]))
     bonded = sim.bonded[:no] == 1  # the platens' work on these went through their bonds
+    yielded = np.bitwise_or.reduce(f.yielded[canon], axis=1)  # (k, 1) under yield and softening, (k, 0): zeros
     cols = [
         ke, sim.pair_energy[canon], b.damping_energy[:no], f.fracture_energy[canon],
         b.contact_work[:no], b.platen_work[:no][~bonded], b.platen_work[:no][bonded],
         b.gravity_work[:no], pf[:, 1], bond_fy[0], pf[:, 3], bond_fy[1],
         pf[:, 0], bond_fx[0], pf[:, 2], bond_fx[1],
-        failed_count(f.failed[canon] | f.yielded[canon]).astype(float), (f.failed[canon] == all_mask).astype(float),
+        failed_count(f.failed[canon] | yielded).astype(float), (f.failed[canon] == all_mask).astype(float),
         np.array([touching]),
     ]
     groups = m.groups

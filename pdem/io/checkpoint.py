@@ -35,10 +35,12 @@ from ..fields import BLOCK_ARRAYS, IFACE_ARRAYS, concat_rows
 from ..state import take_blocks, take_ifaces
 from .outdir import write_atomically
 
-FORMAT = 5  # 2: with the sha256 digest of the content; 3: the scalars of `Simulation.scalars`, all of them;
+FORMAT = 6  # 2: with the sha256 digest of the content; 3: the scalars of `Simulation.scalars`, all of them;
 # 4: the arrays under the names of pdem/fields.py (block_id, interface_id, block_a, ...); 5: the tangential
 # springs' displacements (platen_ut, contact_ut, contacts/ut) and the interface laws' state (tensile_strength,
-# cohesion, yielded, plastic_normal, plastic_shear, plastic_slip)
+# cohesion, yielded, plastic_normal, plastic_shear, plastic_slip); 6: the fields of a `fields.FeatureDim`
+# zero-width where the job does not use them (platen_ut, contact_ut, contacts/ut (m, 1) or (m, 0), yielded),
+# strength_factor in place of tensile_strength and cohesion
 CONTACT_KEYS = ("key", "amax", "fnmax", "ut")  # the history of the touching candidate pairs
 SAME_SECTIONS = ("specimen", "material", "contact")
 GROUPS = ("blocks", "interfaces", "contacts", "platens", "history", "events")
@@ -88,10 +90,9 @@ def _content(sim, allp, events) -> dict:
     attrs.update(sim.scalars())
     return {
         "attrs": attrs,
-        "blocks": {key: np.concatenate([p[0][key] for p in allp])
-                   for key in BLOCK_ARRAYS + ("shape_count", "shape_xy")},
+        "blocks": {key: concat_rows([p[0][key] for p in allp]) for key in BLOCK_ARRAYS + ("shape_count", "shape_xy")},
         "interfaces": {key: concat_rows([p[1][key] for p in allp]) for key in IFACE_ARRAYS},
-        "contacts": {key: np.concatenate([p[2][j] for p in allp]) for j, key in enumerate(CONTACT_KEYS)},
+        "contacts": {key: concat_rows([p[2][j] for p in allp]) for j, key in enumerate(CONTACT_KEYS)},
         "platens": {"level": np.asarray(sim.model.platens.level), "velocity": np.asarray(sim.model.platens.velocity)},
         "history": {key: np.asarray(vals, dtype=float) for key, vals in sim.history.items()},
         "events": {key: np.asarray(vals) for key, vals in events.items()},

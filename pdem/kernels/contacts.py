@@ -203,7 +203,8 @@ def compute_contact_forces(c0, c1, ca, cb, gap, moved, amax, fnmax, ut, position
     (``moved``: |dx| + r |dtheta|) cannot touch and is skipped without geometry.
     ``work`` is scratch of shape (4, MAXV, 2); ``hints`` (int8, per pair) the separating edges
     of the last evaluation (`geometry.separating_axis`). With ``spring`` (contact.friction_model =
-    'spring'), ``ut`` [m] is each pair's tangential spring displacement, reset when it separates."""
+    'spring'), ``ut`` (m, 1) [m] is each pair's tangential spring displacement, reset when it
+    separates; (m, 0) and never read otherwise."""
     cross = np.empty((MAXV, 2))  # two convex blocks cross at most 2 x 32 times
     n_touch = 0
     worst = 0.0
@@ -216,12 +217,15 @@ def compute_contact_forces(c0, c1, ca, cb, gap, moved, amax, fnmax, ut, position
             out_torque_b[c] = 0.0
             amax[c] = 0.0
             fnmax[c] = 0.0
-            ut[c] = 0.0
+            if spring:
+                ut[c, 0] = 0.0
             continue
-        touch, fx, fy, ta, tb, am, fm, ratio, _, ut[c], hints[c] = hinted_contact(
+        touch, fx, fy, ta, tb, am, fm, ratio, _, u, hints[c] = hinted_contact(
             ca[c], cb[c], amax[c], fnmax[c], 0.0, position, rot, velocity, angular_velocity, radius, area, shape_ptr,
             shape_xy, thickness, a1, a2, reference_length, unloading_factor, contact_friction, spring, kt_ratio, dt,
-            ut[c], work, cross, hints[c])
+            ut[c, 0] if spring else 0.0, work, cross, hints[c])
+        if spring:
+            ut[c, 0] = u
         out_force[c, 0] = fx
         out_force[c, 1] = fy
         out_torque_a[c] = ta
@@ -246,7 +250,7 @@ def compute_crack_contacts(cracked, ia, ib, amax, fnmax, fres, fres_pending, ut,
     F_res (the springs' compression at cracking) enters the loading law and is released
     when the pair separates. Returns (touching pairs, largest overlap ratio, its interface).
     ``hints`` (int8, per interface): separating edges, and ``ut`` the tangential spring
-    displacements, as for `compute_contact_forces`.
+    displacements ((k, 1), or (k, 0) without ``spring``), as for `compute_contact_forces`.
     """
     cross = np.empty((MAXV, 2))  # two convex blocks cross at most 2 x 32 times
     n_touch = 0
@@ -255,10 +259,12 @@ def compute_crack_contacts(cracked, ia, ib, amax, fnmax, fres, fres_pending, ut,
     for j in range(cracked.shape[0]):
         k = cracked[j]
         f0 = -fres[k] if fres_pending[k] else fres[k]
-        touch, fx, fy, ta, tb, am, fm, ratio, fr, ut[k], hints[k] = hinted_contact(
+        touch, fx, fy, ta, tb, am, fm, ratio, fr, u, hints[k] = hinted_contact(
             ia[k], ib[k], amax[k], fnmax[k], f0, position, rot, velocity, angular_velocity, radius, area, shape_ptr,
             shape_xy, thickness, a1, a2, reference_length, unloading_factor, contact_friction, spring, kt_ratio, dt,
-            ut[k], work, cross, hints[k])
+            ut[k, 0] if spring else 0.0, work, cross, hints[k])
+        if spring:
+            ut[k, 0] = u
         out_force[k, 0] = fx
         out_force[k, 1] = fy
         out_torque_a[k] = ta

@@ -37,8 +37,9 @@ def platen_contact(i, k, position, rot, velocity, angular_velocity, area, shape_
     """Contact of block i with platen k (0 bottom, 1 top), the half-plane beyond its level.
 
     Updates the contact's history (platen_amax, platen_fnmax, and with ``spring`` the tangential
-    spring's displacement platen_ut along x) and returns (touching, fx, fy, torque, overlap /
-    block area) of the force the platen exerts on the block."""
+    spring's displacement platen_ut along x; platen_ut is (n, 0) and never read without) and
+    returns (touching, fx, fy, torque, overlap / block area) of the force the platen exerts on
+    the block."""
     lev = platen_level[k]
     side = 1.0 if k == 0 else -1.0  # platen normal, pointing into the specimen; the half-plane is side (y - lev) < 0
     nv = world_vertices(i, position, rot, shape_ptr, shape_xy, pv)
@@ -67,7 +68,8 @@ def platen_contact(i, k, position, rot, velocity, angular_velocity, area, shape_
     if ar <= 0.0:
         platen_amax[i, k] = 0.0
         platen_fnmax[i, k] = 0.0
-        platen_ut[i, k] = 0.0
+        if spring:
+            platen_ut[i, k] = 0.0
         return False, 0.0, 0.0, 0.0, 0.0
     ratio = ar / area[i]
     fn, platen_amax[i, k], platen_fnmax[i, k] = normal_force(ar, platen_amax[i, k], platen_fnmax[i, k], 0.0, thickness,
@@ -150,7 +152,8 @@ def advance_blocks(platen_vel, platen_vmid, pscale, first_step, tally_force, tal
                 if bonded[i] or side * (y - platen_level[k]) >= r:
                     platen_amax[i, k] = 0.0
                     platen_fnmax[i, k] = 0.0
-                    platen_ut[i, k] = 0.0
+                    if spring:
+                        platen_ut[i, k] = 0.0
                     continue
                 touch, fxk, fyk, tqk, ratio = platen_contact(i, k, position, rot, velocity, angular_velocity, area,
                                                              shape_ptr, shape_xy, platen_level, platen_vel, platen_amax,

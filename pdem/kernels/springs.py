@@ -158,15 +158,16 @@ def _interface_forces(LAW):
     @kernel
     def compute_interface_forces(k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho_b, tangent, width, kn, ks,
                                  breakable, failed, interface_mode, fres, fres_pending, position, rot, platen_level,
-                                 springs_per_interface, thickness, tensile_strength, cohesion, friction, dt,
-                                 out_force, out_torque_a, out_torque_b, platen_work, fracture_energy, new_failed,
-                                 new_shear, law, yielded, plastic_normal, plastic_shear, plastic_slip, g_tension,
-                                 g_shear):
+                                 springs_per_interface, thickness, tensile_strength, cohesion, strength_factor,
+                                 friction, dt, out_force, out_torque_a, out_torque_b, platen_work, fracture_energy,
+                                 new_failed, new_shear, law, yielded, plastic_normal, plastic_shear, plastic_slip,
+                                 g_tension, g_shear):
         """`compute_interface_forces` under the interface law ``LAW`` (a compile-time constant)."""
         all_mask = (1 << springs_per_interface) - 1
         n_new = 0
         energies = out_energy.shape[0] > 0
         plastic = LAW != BRITTLE
+        spread = strength_factor.shape[1] > 0
         last = np.empty((springs_per_interface if plastic else 0, 3))  # each spring's fn, fs, dn (yield, softening)
         for k in range(k0, k1):
             fm = failed[k]
@@ -222,8 +223,11 @@ def _interface_forces(LAW):
             w = width[k]
             dw = w / springs_per_interface
             area = dw * thickness
-            sigma_t = tensile_strength[k]
-            c_s = cohesion[k]
+            sigma_t = tensile_strength
+            c_s = cohesion
+            if spread:
+                sigma_t = tensile_strength * strength_factor[k, 0]
+                c_s = cohesion * strength_factor[k, 0]
             f_tension = sigma_t * area
             f_cohesion = c_s * area
             kn_k = kn[k]
@@ -235,7 +239,7 @@ def _interface_forces(LAW):
             w_c = 0.0
             s_c = 0.0
             if yielding:
-                ym = yielded[k]
+                ym = yielded[k, 0]
                 if LAW == SOFTENING:
                     w_c = 2.0 * g_tension / sigma_t
                     s_c = 2.0 * g_shear / c_s
@@ -310,7 +314,7 @@ def _interface_forces(LAW):
                 tqb += (cx - xb) * py - (cy - yb) * px
             # brittle: failed springs are gone; yield, softening: yielded ones carry on until all have
             if yielding:
-                yielded[k] = ym
+                yielded[k, 0] = ym
                 mask = ym
                 if energies or ym == all_mask:
                     # elastic energy: from the plastic offsets (yield), on the secant (softening)
@@ -367,27 +371,29 @@ def interface_kernel(law: int):
 
 def compute_interface_forces(k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho_b, tangent, width, kn, ks, breakable,
                              failed, interface_mode, fres, fres_pending, position, rot, platen_level,
-                             springs_per_interface, thickness, tensile_strength, cohesion, friction, dt, out_force,
-                             out_torque_a, out_torque_b, platen_work, fracture_energy, new_failed, new_shear,
-                             law, yielded, plastic_normal, plastic_shear, plastic_slip, g_tension, g_shear):
+                             springs_per_interface, thickness, tensile_strength, cohesion, strength_factor, friction,
+                             dt, out_force, out_torque_a, out_torque_b, platen_work, fracture_energy, new_failed,
+                             new_shear, law, yielded, plastic_normal, plastic_shear, plastic_slip, g_tension, g_shear):
     """Forces of the interfaces k0 <= k < k1; returns the number of springs that failed in this call.
 
     out_force[k] is the force on body B [N]; the force on A is its opposite. Torques [N m]
     are about each body's centroid. out_energy[k] is the elastic energy of the intact springs
     [J] (pass an empty array on steps that do not need it); ``platen_work`` (per block)
     accumulates the work done by a platen on block A through its bond (platen bonds) [J].
-    ``tensile_strength``, ``cohesion`` [Pa] are per interface. ``law`` is BRITTLE, YIELD or
-    SOFTENING; the per-spring state (``yielded``, the plastic fields (k, N); (k, 0) under
-    brittle) and the fracture energies g_tension = G_I, g_shear = G_II [J/m^2] are read under
-    the last two only. Under those, a spring's reaching the surface (yield) or its
+    ``tensile_strength``, ``cohesion`` [Pa] are the material's; an interface's are them times
+    its ``strength_factor`` with a strength spread ((k, 1); (k, 0) without). ``law`` is BRITTLE,
+    YIELD or SOFTENING; the per-spring state (``yielded`` (k, 1), the plastic fields (k, N);
+    (k, 0) under brittle) and the fracture energies g_tension = G_I, g_shear = G_II [J/m^2]
+    are read under the last two only. Under those, a spring's reaching the surface (yield) or its
     full softening (softening) is its event in ``new_failed``, and ``failed`` is all ones once
     the interface is cracked.
     """
     return INTERFACE_KERNELS[law](k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho_b, tangent, width, kn, ks,
                                   breakable, failed, interface_mode, fres, fres_pending, position, rot, platen_level,
-                                  springs_per_interface, thickness, tensile_strength, cohesion, friction, dt, out_force,
-                                  out_torque_a, out_torque_b, platen_work, fracture_energy, new_failed, new_shear, law,
-                                  yielded, plastic_normal, plastic_shear, plastic_slip, g_tension, g_shear)
+                                  springs_per_interface, thickness, tensile_strength, cohesion, strength_factor,
+                                  friction, dt, out_force, out_torque_a, out_torque_b, platen_work, fracture_energy,
+                                  new_failed, new_shear, law, yielded, plastic_normal, plastic_shear, plastic_slip,
+                                  g_tension, g_shear)
 
 
 def bind_interface_forces(blocks, ifaces, platens, springs_per_interface, thickness, material, dt, out_force,
@@ -398,12 +404,12 @@ def bind_interface_forces(blocks, ifaces, platens, springs_per_interface, thickn
         ia=f.ia, ib=f.ib, rho_a=f.rho_a, rho_b=f.rho_b, tangent=f.tangent, width=f.width, kn=f.kn, ks=f.ks,
         breakable=f.breakable, failed=f.failed, interface_mode=f.interface_mode, fres=f.fres,
         fres_pending=f.fres_pending, position=b.position, rot=b.rot, platen_level=platens.level,
-        springs_per_interface=springs_per_interface, thickness=thickness, tensile_strength=f.tensile_strength,
-        cohesion=f.cohesion, friction=mat.friction, dt=dt, out_force=out_force, out_torque_a=out_torque_a,
-        out_torque_b=out_torque_b, platen_work=b.platen_work, fracture_energy=f.fracture_energy, new_failed=new_failed,
-        new_shear=new_shear, law=LAWS[mat.interface_law], yielded=f.yielded, plastic_normal=f.plastic_normal,
-        plastic_shear=f.plastic_shear, plastic_slip=f.plastic_slip, g_tension=mat.fracture_energy,
-        g_shear=mat.shear_fracture_energy))
+        springs_per_interface=springs_per_interface, thickness=thickness, tensile_strength=mat.tensile_strength,
+        cohesion=mat.cohesion, strength_factor=f.strength_factor, friction=mat.friction, dt=dt, out_force=out_force,
+        out_torque_a=out_torque_a, out_torque_b=out_torque_b, platen_work=b.platen_work,
+        fracture_energy=f.fracture_energy, new_failed=new_failed, new_shear=new_shear, law=LAWS[mat.interface_law],
+        yielded=f.yielded, plastic_normal=f.plastic_normal, plastic_shear=f.plastic_shear,
+        plastic_slip=f.plastic_slip, g_tension=mat.fracture_energy, g_shear=mat.shear_fracture_energy))
 
 
 @kernel

@@ -1,10 +1,10 @@
-"""The bytes a run keeps per block (`Simulation.memory`): the budget of 1,088 B per block.
+"""The bytes a run keeps per block (`Simulation.memory`): the budget of 1,024 B per block.
 
-1 KiB until the per-interface strengths and yield mask (interface laws, strength spread) and
-the tangential-spring displacements (contact.friction_model) were added: about 30 B per
-block over it under the defaults (1,054 B at this specimen), which allocate them although
-brittle springs and velocity friction do not need them; allocating them only when used
-would bring it back under 1 KiB.
+The fields that only some jobs use (the per-interface strength factors of a strength spread,
+the yield mask and plastic state of the yield and softening laws, the tangential-spring
+displacements of contact.friction_model = 'spring') are zero-width under the defaults
+(pdem/fields.py, `FeatureDim`); while they were allocated for every job, the budget had been
+raised to 1,088 B (1,054 B at this specimen).
 
 The figures themselves are measured by `scaling/` at 10^4 to 10^6 blocks; this test keeps
 the budget from creeping back: an array added per block or per interface shows here."""
@@ -30,7 +30,7 @@ def test_a_run_keeps_at_most_its_budget_per_block():
     n = sim.n_global
     per_block = {k: v / n for k, v in parts.items()}
     assert per_block["tallies"] == 0.0
-    assert sum(per_block.values()) <= 1088.0, per_block
+    assert sum(per_block.values()) <= 1024.0, per_block
     # every interface array, and the per-interface work arrays, counted
     f = sim.model.ifaces
     assert parts["interfaces"] == sum(v.nbytes for v in vars(f).values() if isinstance(v, np.ndarray))

@@ -59,7 +59,7 @@ def test_a_block_below_the_friction_angle(model):
         c = sim.contacts
         # the spring carries the slope's pull: kt ut = m g sin(theta)
         m = sim.model.blocks.mass[1]
-        assert sim.contacts.n == 1 and c.ut[0] != 0.0
+        assert sim.contacts.n == 1 and c.ut[0, 0] != 0.0
         assert abs(c.force[0, 0]) == pytest.approx(m * G * math.sin(math.radians(10.0)), rel=1e-6)
     else:
         assert drift > 1e3 * 1e-9  # micrometres: creep, at about this mean speed
@@ -98,7 +98,7 @@ def test_spring_action_equals_reaction_and_rigid_motion_makes_no_tangential_forc
     sim.step()
     # the velocities are those of a rigid motion: no relative sliding at the contact point, to round-off
     # (after a few steps they are not exactly: the free blocks keep their velocities while they turn)
-    assert sim.n_touch == 1 and abs(sim.contacts.ut[0]) < 1e-22
+    assert sim.n_touch == 1 and abs(sim.contacts.ut[0, 0]) < 1e-22
     for _ in range(50):
         x = b.position.copy()  # where the forces act
         sim.step()
@@ -109,10 +109,10 @@ def test_spring_action_equals_reaction_and_rigid_motion_makes_no_tangential_forc
         fn = np.abs(f).max()
     assert fn > 0
     # a relative sliding velocity of 1 m/s loads it by 1 m/s x dt per step
-    u0 = sim.contacts.ut[0]
+    u0 = sim.contacts.ut[0, 0]
     b.velocity[1] += [1.0, 0.0]
     sim.step()
-    assert abs(sim.contacts.ut[0] - u0) == pytest.approx(1e-9, rel=1e-3)
+    assert abs(sim.contacts.ut[0, 0] - u0) == pytest.approx(1e-9, rel=1e-3)
 
 
 def test_platen_spring_sticks_and_then_slides():

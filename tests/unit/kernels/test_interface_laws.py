@@ -40,10 +40,10 @@ class Interface:
             ks=np.array([KS]), breakable=np.ones(1, dtype=np.int8), failed=np.zeros(1, dtype=np.int32),
             interface_mode=np.zeros(1, dtype=np.int8), fres=np.zeros(1), fres_pending=np.zeros(1, dtype=np.int8),
             platen_level=np.zeros(2), platen_vmid=np.zeros(2), springs_per_interface=N, thickness=T,
-            tensile_strength=np.array([SIG_T]), cohesion=np.array([COH]), friction=mu, dt=1e-6,
+            tensile_strength=SIG_T, cohesion=COH, strength_factor=np.zeros((1, 0)), friction=mu, dt=1e-6,
             out_force=np.zeros((1, 2)), out_torque_a=np.zeros(1), out_torque_b=np.zeros(1), out_energy=np.zeros(1),
             platen_work=np.zeros(2), fracture_energy=np.zeros(1), new_failed=np.zeros(1, dtype=np.uint16),
-            new_shear=np.zeros(1, dtype=np.uint16), law=law, yielded=np.zeros(1, dtype=np.int32),
+            new_shear=np.zeros(1, dtype=np.uint16), law=law, yielded=np.zeros((1, 0 if law == BRITTLE else 1), dtype=np.int32),
             plastic_normal=np.zeros((1, slots)), plastic_shear=np.zeros((1, slots)),
             plastic_slip=np.zeros((1, slots)), g_tension=g_tension, g_shear=g_shear)
         self.events = 0
@@ -69,6 +69,11 @@ class Interface:
     def __getitem__(self, name):
         return self.v[name]
 
+    @property
+    def yielded(self) -> int:
+        """The bit mask of yielded springs ((1, 1) under yield and softening)."""
+        return int(self.v["yielded"][0, 0])
+
 
 def _opening(dn, theta):
     return dn + 2.0 * math.sin(theta / 2.0) * OFFSETS
@@ -89,8 +94,8 @@ def test_yield_tension_plateau_and_crack_when_the_last_spring_yields():
         # elastic up to sigma_t A, then the plateau; compression elastic
         assert fn == pytest.approx(np.sum(np.minimum(KN * d, SIG_T)), rel=1e-9, abs=1e-12)
         assert abs(fs) < 1e-12
-        assert f["yielded"][0] == sum(1 << i for i in range(N) if KN * d[i] >= SIG_T)
-        assert f["interface_mode"][0] == (DAMAGED if f["yielded"][0] else 0)
+        assert f.yielded == sum(1 << i for i in range(N) if KN * d[i] >= SIG_T)
+        assert f["interface_mode"][0] == (DAMAGED if f.yielded else 0)
     # the crack forms when the least opened spring (o = -1.5) reaches the cut-off: d = dn - 0.3 = d0
     assert cracked_at is not None and cracked_at - 0.3 >= 0.5 > cracked_at - 0.3 - 0.01
     assert fn == 0.0 and fs == 0.0
@@ -110,7 +115,7 @@ def test_yield_unloading_is_elastic_from_the_plastic_offset():
         f.load(dn, theta=theta)
     dmax = _opening(0.7, theta)
     offset = np.maximum(dmax - SIG_T / KN, 0.0)
-    assert f["yielded"][0] == 0b1110 and f["failed"][0] == 0
+    assert f.yielded == 0b1110 and f["failed"][0] == 0
     np.testing.assert_allclose(f["plastic_normal"][0], offset, rtol=1e-9, atol=1e-15)
     for dn in (0.5, 0.2, -0.1):
         fn, _ = f.load(dn, theta=theta)
@@ -183,7 +188,7 @@ def test_softening_tension_unloads_through_the_origin():
         assert f["fracture_energy"][0] == dissipated
     fn, _ = f.load(-0.1)  # a closed crack carries compression at the full stiffness
     assert fn == pytest.approx(N * KN * -0.1, rel=1e-12)
-    assert f["yielded"][0] == 0 and f["failed"][0] == 0
+    assert f.yielded == 0 and f["failed"][0] == 0
 
 
 def test_softening_shear_curve_and_fracture_energy_with_zero_normal_force():
@@ -206,7 +211,7 @@ def test_softening_shear_unloads_from_the_plastic_offset():
     for ds in np.arange(0.0, 3.5001, 0.01):
         f.load(0.0, ds)
     ps = f["plastic_shear"][0].copy()
-    assert np.all(ps > 0) and f["yielded"][0] == 0
+    assert np.all(ps > 0) and f.yielded == 0
     np.testing.assert_allclose(f["plastic_slip"][0], ps, rtol=1e-12)
     for ds in (3.0, 1.0, 0.6):  # within ps +- the remaining cohesion
         _, fs = f.load(0.0, ds)
@@ -225,7 +230,7 @@ def test_brittle_disables_each_spring_at_the_surface():
     d = _opening(0.45, theta)
     assert f["failed"][0] == 0b1100
     assert fn == pytest.approx(np.sum(np.where(KN * d >= SIG_T, 0.0, KN * d)), rel=1e-12)
-    assert f["yielded"][0] == 0 and f["plastic_normal"].shape == (1, 0)
+    assert f["yielded"].shape == (1, 0) and f["plastic_normal"].shape == (1, 0)
 
 
 # ----------------------------------------------------------------------------- job keys

@@ -680,7 +680,7 @@ def _loop_contact(pa, pb):
     radius = np.array([np.hypot(*s.T).max() * (1 + 1e-12) for s in shapes])
     force = np.zeros((1, 2))
     compute_contact_forces(0, 1, np.array([0]), np.array([1]), np.zeros(1), np.zeros(2), np.zeros(1), np.zeros(1),
-                           np.zeros(1), position, np.array([[1.0, 0.0], [1.0, 0.0]]), np.zeros((2, 2)), np.zeros(2),
+                           np.zeros((1, 0)), position, np.array([[1.0, 0.0], [1.0, 0.0]]), np.zeros((2, 2)), np.zeros(2),
                            radius, r["area"], shape_ptr, np.ascontiguousarray(np.vstack(shapes)), T, A1, A2, L0, KFAC,
                            0.0, False, 0.0, 0.0, force, np.zeros(1), np.zeros(1), np.zeros((4, MAXV, 2)), np.zeros(1, dtype=np.int8))
     return force[0]

@@ -181,7 +181,7 @@ SIG_T, COH, MU = 1.0, 3.0, 0.4
 
 
 def _run_single(call_kernel, dn=0.0, ds=0.0, theta_b=0.0, failed=0, sig_t=SIG_T, cohesion=COH, mu=MU,
-                breakable=1, mode=0):
+                breakable=1, mode=0, strength_factor=None):
     t0 = np.array([0.0, -1.0])
     n0 = np.array([-t0[1], t0[0]])  # (1, 0): from A to B
     centre = np.array([0.5, 0.0])
@@ -196,11 +196,13 @@ def _run_single(call_kernel, dn=0.0, ds=0.0, theta_b=0.0, failed=0, sig_t=SIG_T,
              dtype=np.int32), interface_mode=np.array([mode], dtype=np.int8), fres=np.zeros(1), fres_pending=np.zeros(1,
              dtype=np.int8), position=position, angle=angle, rot=np.column_stack([np.cos(angle), np.sin(angle)]),
              platen_level=np.zeros(2), platen_vmid=np.zeros(2), springs_per_interface=N_SPRINGS, thickness=T,
-             tensile_strength=np.array([sig_t]), cohesion=np.array([cohesion]), friction=mu, dt=1e-6,
+             tensile_strength=sig_t, cohesion=cohesion,
+             strength_factor=np.zeros((1, 0)) if strength_factor is None else np.array([[strength_factor]]),
+             friction=mu, dt=1e-6,
              out_force=np.zeros((1, 2)),
              out_torque_a=np.zeros(1), out_torque_b=np.zeros(1), out_energy=np.zeros(1), platen_work=np.zeros(2),
              fracture_energy=np.zeros(1), new_failed=np.zeros(1, dtype=np.uint16), new_shear=np.zeros(1,
-             dtype=np.uint16), law=0, yielded=np.zeros(1, dtype=np.int32), plastic_normal=np.zeros((1, 0)),
+             dtype=np.uint16), law=0, yielded=np.zeros((1, 0), dtype=np.int32), plastic_normal=np.zeros((1, 0)),
              plastic_shear=np.zeros((1, 0)), plastic_slip=np.zeros((1, 0)), g_tension=0.0, g_shear=0.0)
     n_new = call_kernel(compute_interface_forces, v)
     v["n_new"] = n_new
@@ -237,6 +239,15 @@ def test_tension_cut_off(load, factor, broken):
         assert v["fracture_energy"][0] == pytest.approx(N_SPRINGS * 0.5 * KN * dn * dn, rel=1e-12)
     else:
         assert v["failed"][0] == 0 and v["interface_mode"][0] == 0 and v["n_new"] == 0
+
+
+@pytest.mark.parametrize("factor,broken", [(1 - EPS, False), (1 + EPS, True)])
+def test_an_interface_strength_factor_scales_both_strengths(load, factor, broken):
+    # strength_spread: the interface's sigma_t and C_s are the material's times its factor (0.6)
+    v = load(dn=factor * 0.6 * SIG_T / KN, strength_factor=0.6)
+    assert v["failed"][0] == (ALL if broken else 0)
+    v = load(ds=factor * 0.6 * COH / KS, strength_factor=0.6)
+    assert v["failed"][0] == (ALL if broken else 0) and v["new_shear"][0] == (ALL if broken else 0)
 
 
 @pytest.mark.parametrize("sign", [1.0, -1.0])

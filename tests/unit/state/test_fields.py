@@ -28,11 +28,32 @@ def test_the_dataclasses_hold_the_fields_of_the_table(cls, table):
 
 def test_the_state_has_the_table_dtypes_and_shapes():
     from pdem.simulation import Simulation
-    sim = Simulation(default_job(["specimen.n_blocks=60", "specimen.width=0.05", "specimen.height=0.1"]))
-    for obj, table in ((sim.model.blocks, fields.BLOCK_FIELDS), (sim.model.ifaces, fields.INTERFACE_FIELDS)):
-        for f in table:
-            a = getattr(obj, f.name)
-            assert a.dtype == np.dtype(f.dtype) and a.shape[1:] == fields.trailing(f, 0), f.name
+    for extra in ([], ["material.interface_law='softening'", "material.fracture_energy=100",
+                       "material.shear_fracture_energy=1000", "material.strength_spread=0.2",
+                       "contact.friction_model='spring'"]):
+        job = default_job(["specimen.n_blocks=60", "specimen.width=0.05", "specimen.height=0.1", *extra])
+        sim = Simulation(job)
+        feats = fields.features_of(job)
+        for obj, table in ((sim.model.blocks, fields.BLOCK_FIELDS), (sim.model.ifaces, fields.INTERFACE_FIELDS)):
+            for f in table:
+                a = getattr(obj, f.name)
+                assert a.dtype == np.dtype(f.dtype) and a.shape[1:] == fields.trailing(f, feats), f.name
+                # a field of a feature the job does not use takes no memory
+                optional = any(isinstance(d, fields.FeatureDim) for d in f.shape)
+                assert (a.nbytes > 0 or not len(a)) if extra else (a.nbytes == 0 or not optional), f.name
+        assert sim.contacts.ut.shape == (sim.contacts.n, 1 if extra else 0)
+
+
+def test_a_job_has_the_optional_fields_of_the_features_it_uses():
+    feats = fields.job_features("softening", 0.0, "velocity", 4)
+    shape = {f.name: fields.trailing(f, feats) for f in fields.INTERFACE_FIELDS + fields.BLOCK_FIELDS}
+    assert shape["plastic_normal"] == (4,) and shape["yielded"] == (1,)
+    assert shape["strength_factor"] == (0,) and shape["contact_ut"] == (0,) and shape["platen_ut"] == (0,)
+    feats = fields.job_features("brittle", 0.1, "spring", 4)
+    shape = {f.name: fields.trailing(f, feats) for f in fields.INTERFACE_FIELDS + fields.BLOCK_FIELDS}
+    assert shape["plastic_normal"] == (0,) and shape["yielded"] == (0,)
+    assert shape["strength_factor"] == (1,) and shape["contact_ut"] == (1,) and shape["platen_ut"] == (2,)
+    assert fields.trailing(fields.FIELDS["position"]) == (2,)
 
 
 def test_docs_tables_are_those_of_the_table():

@@ -27,14 +27,11 @@ def test_mean_and_coefficient_of_variation(cv):
     assert np.all(f > 0)
 
 
-def test_the_model_holds_the_drawn_strengths_and_none_without_spread():
+def test_the_model_holds_the_drawn_factors_and_none_without_spread():
     job = default_job(SMALL + ("material.strength_spread=0.2",))
-    m = build_model(job)
-    f = m.ifaces
-    mat = job.material
+    f = build_model(job).ifaces
     factor = strength_factors(job.specimen.seed, f.interface_id, 0.2)
-    np.testing.assert_array_equal(f.tensile_strength, mat.tensile_strength * factor)
-    np.testing.assert_array_equal(f.cohesion, mat.cohesion * factor)
-    # no spread: the material's values, exactly
+    np.testing.assert_array_equal(f.strength_factor, factor[:, None])
+    # no spread: no per-interface strengths at all (the kernel takes the material's values)
     f0 = build_model(default_job(SMALL)).ifaces
-    assert np.all(f0.tensile_strength == mat.tensile_strength) and np.all(f0.cohesion == mat.cohesion)
+    assert f0.strength_factor.shape == (f0.n, 0) and f0.strength_factor.nbytes == 0
