@@ -125,6 +125,9 @@ INTERFACE_FIELDS = (
           "drawn for the interface (strength_spread > 0; (k, 0) otherwise: the material values)"),
     Field("yielded", I32, (FeatureDim(PLASTIC),), "", "bit mask of the springs that have yielded (yield) or fully "
           "softened (softening); (k, 0) under brittle"),
+    Field("inelastic", I8, (FeatureDim(PLASTIC),), "", "1 once a spring of the interface has left the elastic "
+          "state (a plastic offset, damage or slip): its per-spring state is read from then on (yield, softening; "
+          "(k, 0) under brittle)"),
     # per-spring state of the yield and softening laws: (k, N) with N = springs_per_interface
     # under those laws, (k, 0) under brittle (no memory, never read)
     Field("plastic_normal", F8, (FeatureDim(PLASTIC, SPRINGS),), "m", "per spring: plastic normal offset (yield), "

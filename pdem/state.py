@@ -95,6 +95,7 @@ class Interfaces:
     fracture_energy: np.ndarray  # (k,) [J] energy dissipated by its springs
     strength_factor: np.ndarray  # (k, 1) factor of sigma_t and C_s of its springs; (k, 0) without strength_spread
     yielded: np.ndarray  # (k, 1) int32 bit mask of yielded (yield) or fully softened (softening) springs; (k, 0)
+    inelastic: np.ndarray  # (k, 1) int8: 1 once a spring has plastic state (yield, softening); (k, 0)
     plastic_normal: np.ndarray  # (k, N) [m] per spring ((k, 0) under brittle): plastic offset / inelastic opening
     plastic_shear: np.ndarray  # (k, N) [m] per spring: plastic shear offset
     plastic_slip: np.ndarray  # (k, N) [m] per spring: accumulated plastic slip
@@ -206,8 +207,8 @@ def build_interfaces(asm, job, platen_edges=None) -> Interfaces:
     ks = g * width * t / (length * nsp)
     feats = features_of(job)
     # the job's optional fields: zero-width where it does not use them (pdem/fields.py)
-    opt = {name: zeros(name, k, feats) for name in ("contact_ut", "strength_factor", "yielded", "plastic_normal",
-                                                    "plastic_shear", "plastic_slip")}
+    opt = {name: zeros(name, k, feats) for name in ("contact_ut", "strength_factor", "yielded", "inelastic",
+                                                    "plastic_normal", "plastic_shear", "plastic_slip")}
     if mat.strength_spread > 0:  # one Weibull factor per interface id
         opt["strength_factor"][:, 0] = strength_factors(spec.seed, np.arange(k), mat.strength_spread)
     return Interfaces(

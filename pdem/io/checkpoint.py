@@ -39,8 +39,8 @@ FORMAT = 6  # 2: with the sha256 digest of the content; 3: the scalars of `Simul
 # 4: the arrays under the names of pdem/fields.py (block_id, interface_id, block_a, ...); 5: the tangential
 # springs' displacements (platen_ut, contact_ut, contacts/ut) and the interface laws' state (tensile_strength,
 # cohesion, yielded, plastic_normal, plastic_shear, plastic_slip); 6: the fields of a `fields.FeatureDim`
-# zero-width where the job does not use them (platen_ut, contact_ut, contacts/ut (m, 1) or (m, 0), yielded),
-# strength_factor in place of tensile_strength and cohesion
+# zero-width where the job does not use them (platen_ut, contact_ut, contacts/ut (m, 1) or (m, 0), yielded,
+# inelastic), strength_factor in place of tensile_strength and cohesion
 CONTACT_KEYS = ("key", "amax", "fnmax", "ut")  # the history of the touching candidate pairs
 SAME_SECTIONS = ("specimen", "material", "contact")
 GROUPS = ("blocks", "interfaces", "contacts", "platens", "history", "events")

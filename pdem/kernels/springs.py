@@ -25,6 +25,9 @@ from .jit import Bound, inline_kernel, kernel
 # material.interface_law, as the kernel's ``law``
 BRITTLE, YIELD, SOFTENING = 0, 1, 2
 LAWS = {"brittle": BRITTLE, "yield": YIELD, "softening": SOFTENING}
+# softening: kn d < f_t (1 - 2^-50), as rounded, implies d < f_t / kn as rounded (three roundings of
+# at most 2^-53 each), so that a spring below it has not opened past the tensile strength
+SAFE = 1.0 - 2.0 ** -50
 
 
 @inline_kernel
@@ -70,16 +73,6 @@ def spring_plastic(law, dn, ds, kn, ks, f_tension, f_cohesion, friction, w_c, s_
     # softening: secant damage in tension (w = pn, the largest inelastic opening), linear
     # from (d0, f_t) to (w_c, 0); cohesion (1 - w/w_c)(1 - slip/s_c) C_s A, friction kept
     d0 = f_tension / kn
-    if pn == 0.0 and slip == 0.0 and w_c > 0.0 and s_c > 0.0 and not dn > d0:
-        # an intact spring that stays intact in tension (most of them): the general branch
-        # below at w = slip = 0 (cohesion C_s A exactly), in fewer operations
-        fn = kn * dn
-        cap = f_cohesion - friction * fn
-        if cap < 0.0:
-            cap = 0.0
-        fs = ks * (ds - ps)
-        if not abs(fs) > cap:
-            return fn, fs, pn, ps, slip, dissipated, reached, False
     if dn > 0.0 and pn < w_c and (pn > 0.0 or dn > d0):
         env = d0 * (1.0 - pn / w_c) + pn  # the envelope point at the present damage
         if dn > env:
@@ -160,15 +153,17 @@ def _interface_forces(LAW):
                                  breakable, failed, interface_mode, fres, fres_pending, position, rot, platen_level,
                                  springs_per_interface, thickness, tensile_strength, cohesion, strength_factor,
                                  friction, dt, out_force, out_torque_a, out_torque_b, platen_work, fracture_energy,
-                                 new_failed, new_shear, law, yielded, plastic_normal, plastic_shear, plastic_slip,
-                                 g_tension, g_shear):
+                                 new_failed, new_shear, law, yielded, inelastic, plastic_normal, plastic_shear,
+                                 plastic_slip, g_tension, g_shear):
         """`compute_interface_forces` under the interface law ``LAW`` (a compile-time constant)."""
         all_mask = (1 << springs_per_interface) - 1
         n_new = 0
         energies = out_energy.shape[0] > 0
         plastic = LAW != BRITTLE
         spread = strength_factor.shape[1] > 0
-        last = np.empty((springs_per_interface if plastic else 0, 3))  # each spring's fn, fs, dn (yield, softening)
+        # the softening opening and slip: the material's, or each interface's with a spread
+        w_c0 = 2.0 * g_tension / tensile_strength if LAW == SOFTENING else 0.0
+        s_c0 = 2.0 * g_shear / cohesion if LAW == SOFTENING else 0.0
         for k in range(k0, k1):
             fm = failed[k]
             if fm == all_mask:
@@ -236,13 +231,22 @@ def _interface_forces(LAW):
             # the yield and softening laws on a breakable interface; platen bonds stay elastic
             yielding = plastic and brk
             ym = 0
-            w_c = 0.0
-            s_c = 0.0
+            w_c = w_c0
+            s_c = s_c0
+            f_elastic = 0.0
+            active = False  # some spring has plastic state: read it (else it is all zeros)
+            touched = False
             if yielding:
                 ym = yielded[k, 0]
+                active = inelastic[k, 0] != 0
+                # below f_elastic a spring at zero state is surely elastic in tension
+                f_elastic = f_tension
                 if LAW == SOFTENING:
-                    w_c = 2.0 * g_tension / sigma_t
-                    s_c = 2.0 * g_shear / c_s
+                    if spread:
+                        w_c = 2.0 * g_tension / sigma_t
+                        s_c = 2.0 * g_shear / c_s
+                    # (at zero state the cohesion is C_s A exactly: (1 - 0 / w_c)(1 - 0 / s_c) = 1)
+                    f_elastic = f_tension * SAFE if w_c > 0.0 and s_c > 0.0 else -math.inf
             fx = 0.0
             fy = 0.0
             tqa = 0.0
@@ -260,14 +264,35 @@ def _interface_forces(LAW):
                 dn = dx * nx + dy * ny
                 ds = dx * tx + dy * ty
                 if yielding:
-                    fn, fs, pn, ps, slip, diss, reached, changed = spring_plastic(
-                        LAW, dn, ds, kn_k, ks_k, f_tension, f_cohesion, friction, w_c, s_c, plastic_normal[k, i],
-                        plastic_shear[k, i], plastic_slip[k, i])
-                    if changed:
-                        plastic_normal[k, i] = pn
-                        plastic_shear[k, i] = ps
-                        plastic_slip[k, i] = slip
-                        fracture_energy[k] += diss
+                    elastic = False
+                    if not active:
+                        # no spring of this interface has plastic state yet (most, before the peak):
+                        # the elastic trial with the expressions of `spring_plastic` at zero state,
+                        # and `spring_plastic` itself only for a spring that may leave the elastic
+                        # range (under both laws the shear stays elastic below the cap)
+                        fn = kn_k * dn
+                        fs = ks_k * ds
+                        cap = f_cohesion - friction * fn
+                        if cap < 0.0:
+                            cap = 0.0
+                        elastic = fn < f_elastic and not (abs(fs) >= cap and abs(fs) > 0.0)
+                    reached = 0
+                    if not elastic:
+                        pn = 0.0
+                        ps = 0.0
+                        slip = 0.0
+                        if active:
+                            pn = plastic_normal[k, i]
+                            ps = plastic_shear[k, i]
+                            slip = plastic_slip[k, i]
+                        fn, fs, pn, ps, slip, diss, reached, changed = spring_plastic(
+                            LAW, dn, ds, kn_k, ks_k, f_tension, f_cohesion, friction, w_c, s_c, pn, ps, slip)
+                        if changed:
+                            plastic_normal[k, i] = pn
+                            plastic_shear[k, i] = ps
+                            plastic_slip[k, i] = slip
+                            fracture_energy[k] += diss
+                            touched = True
                     if reached and not ym & bit:
                         ym |= bit
                         new_failed[k] |= bit
@@ -277,10 +302,17 @@ def _interface_forces(LAW):
                         n_new += 1
                     if fn < 0.0:
                         comp -= fn
-                    # the elastic energy is summed after the loop, where it is needed
-                    last[i, 0] = fn
-                    last[i, 1] = fs
-                    last[i, 2] = dn
+                    below = (bit << 1) - 1  # springs 0..i
+                    if energies or ym & below == below:
+                        # the elastic energy, where it is needed: sampled, or while the crack this
+                        # step (all N yielded) is still possible (the same sum, in the same order);
+                        # from the plastic offsets (yield), on the secant (softening)
+                        e = 0.5 * fs * fs / ks_k
+                        if LAW == YIELD:
+                            e += 0.5 * fn * fn / kn_k
+                        else:
+                            e += 0.5 * fn * dn
+                        energy += e
                 else:
                     fn = kn_k * dn
                     fs = ks_k * ds
@@ -314,19 +346,11 @@ def _interface_forces(LAW):
                 tqb += (cx - xb) * py - (cy - yb) * px
             # brittle: failed springs are gone; yield, softening: yielded ones carry on until all have
             if yielding:
-                yielded[k, 0] = ym
+                if ym != yielded[k, 0]:
+                    yielded[k, 0] = ym
+                if touched and not active:
+                    inelastic[k, 0] = 1
                 mask = ym
-                if energies or ym == all_mask:
-                    # elastic energy: from the plastic offsets (yield), on the secant (softening)
-                    for i in range(springs_per_interface):
-                        fn = last[i, 0]
-                        fs = last[i, 1]
-                        e = 0.5 * fs * fs / ks_k
-                        if LAW == YIELD:
-                            e += 0.5 * fn * fn / kn_k
-                        else:
-                            e += 0.5 * fn * last[i, 2]
-                        energy += e
             else:
                 failed[k] = fm
                 mask = fm
@@ -373,7 +397,8 @@ def compute_interface_forces(k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho
                              failed, interface_mode, fres, fres_pending, position, rot, platen_level,
                              springs_per_interface, thickness, tensile_strength, cohesion, strength_factor, friction,
                              dt, out_force, out_torque_a, out_torque_b, platen_work, fracture_energy, new_failed,
-                             new_shear, law, yielded, plastic_normal, plastic_shear, plastic_slip, g_tension, g_shear):
+                             new_shear, law, yielded, inelastic, plastic_normal, plastic_shear, plastic_slip, g_tension,
+                             g_shear):
     """Forces of the interfaces k0 <= k < k1; returns the number of springs that failed in this call.
 
     out_force[k] is the force on body B [N]; the force on A is its opposite. Torques [N m]
@@ -382,18 +407,19 @@ def compute_interface_forces(k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho
     accumulates the work done by a platen on block A through its bond (platen bonds) [J].
     ``tensile_strength``, ``cohesion`` [Pa] are the material's; an interface's are them times
     its ``strength_factor`` with a strength spread ((k, 1); (k, 0) without). ``law`` is BRITTLE,
-    YIELD or SOFTENING; the per-spring state (``yielded`` (k, 1), the plastic fields (k, N);
-    (k, 0) under brittle) and the fracture energies g_tension = G_I, g_shear = G_II [J/m^2]
-    are read under the last two only. Under those, a spring's reaching the surface (yield) or its
-    full softening (softening) is its event in ``new_failed``, and ``failed`` is all ones once
-    the interface is cracked.
+    YIELD or SOFTENING; the laws' state (``yielded``, ``inelastic`` (k, 1), the plastic fields
+    (k, N); (k, 0) under brittle) and the fracture energies g_tension = G_I, g_shear = G_II
+    [J/m^2] are read under the last two only. Under those, a spring's reaching the surface
+    (yield) or its full softening (softening) is its event in ``new_failed``, and ``failed`` is
+    all ones once the interface is cracked; the per-spring state of an interface is read only
+    once it is ``inelastic`` (until then it is zero).
     """
     return INTERFACE_KERNELS[law](k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho_b, tangent, width, kn, ks,
                                   breakable, failed, interface_mode, fres, fres_pending, position, rot, platen_level,
                                   springs_per_interface, thickness, tensile_strength, cohesion, strength_factor,
                                   friction, dt, out_force, out_torque_a, out_torque_b, platen_work, fracture_energy,
-                                  new_failed, new_shear, law, yielded, plastic_normal, plastic_shear, plastic_slip,
-                                  g_tension, g_shear)
+                                  new_failed, new_shear, law, yielded, inelastic, plastic_normal, plastic_shear,
+                                  plastic_slip, g_tension, g_shear)
 
 
 def bind_interface_forces(blocks, ifaces, platens, springs_per_interface, thickness, material, dt, out_force,
@@ -408,7 +434,7 @@ def bind_interface_forces(blocks, ifaces, platens, springs_per_interface, thickn
         cohesion=mat.cohesion, strength_factor=f.strength_factor, friction=mat.friction, dt=dt, out_force=out_force,
         out_torque_a=out_torque_a, out_torque_b=out_torque_b, platen_work=b.platen_work,
         fracture_energy=f.fracture_energy, new_failed=new_failed, new_shear=new_shear, law=LAWS[mat.interface_law],
-        yielded=f.yielded, plastic_normal=f.plastic_normal, plastic_shear=f.plastic_shear,
+        yielded=f.yielded, inelastic=f.inelastic, plastic_normal=f.plastic_normal, plastic_shear=f.plastic_shear,
         plastic_slip=f.plastic_slip, g_tension=mat.fracture_energy, g_shear=mat.shear_fracture_energy))
 
 

@@ -117,8 +117,9 @@ def interface_forces(sim, position=None, angle=None, failed=None):
              out_force=np.zeros((k, 2)), out_torque_a=np.zeros(k), out_torque_b=np.zeros(k),
              out_energy=np.zeros(k), platen_work=np.zeros(len(position)), fracture_energy=np.zeros(k),
              new_failed=np.zeros(k, dtype=np.uint16), new_shear=np.zeros(k, dtype=np.uint16),
-             law=LAWS[mat.interface_law], yielded=f.yielded.copy(), plastic_normal=f.plastic_normal.copy(),
-             plastic_shear=f.plastic_shear.copy(), plastic_slip=f.plastic_slip.copy(),
+             law=LAWS[mat.interface_law], yielded=f.yielded.copy(), inelastic=f.inelastic.copy(),
+             plastic_normal=f.plastic_normal.copy(), plastic_shear=f.plastic_shear.copy(),
+             plastic_slip=f.plastic_slip.copy(),
              g_tension=mat.fracture_energy, g_shear=mat.shear_fracture_energy)
     n_new = call_kernel(compute_interface_forces, v)
     return dict(force=v["out_force"], torque_a=v["out_torque_a"], torque_b=v["out_torque_b"],

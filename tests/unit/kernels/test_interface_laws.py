@@ -34,6 +34,7 @@ class Interface:
 
     def __init__(self, law, g_tension=0.0, g_shear=0.0, mu=MU):
         slots = 0 if law == BRITTLE else N
+        one = 0 if law == BRITTLE else 1  # the laws' per-interface state: (k, 1), (k, 0) under brittle
         self.v = dict(
             ia=np.array([0], dtype=np.int32), ib=np.array([1], dtype=np.int32), rho_a=np.array([[0.5, 0.0]]),
             rho_b=np.array([[-0.5, 0.0]]), tangent=np.array([[0.0, -1.0]]), width=np.array([W]), kn=np.array([KN]),
@@ -43,7 +44,8 @@ class Interface:
             tensile_strength=SIG_T, cohesion=COH, strength_factor=np.zeros((1, 0)), friction=mu, dt=1e-6,
             out_force=np.zeros((1, 2)), out_torque_a=np.zeros(1), out_torque_b=np.zeros(1), out_energy=np.zeros(1),
             platen_work=np.zeros(2), fracture_energy=np.zeros(1), new_failed=np.zeros(1, dtype=np.uint16),
-            new_shear=np.zeros(1, dtype=np.uint16), law=law, yielded=np.zeros((1, 0 if law == BRITTLE else 1), dtype=np.int32),
+            new_shear=np.zeros(1, dtype=np.uint16), law=law, yielded=np.zeros((1, one), dtype=np.int32),
+            inelastic=np.zeros((1, one), dtype=np.int8),
             plastic_normal=np.zeros((1, slots)), plastic_shear=np.zeros((1, slots)),
             plastic_slip=np.zeros((1, slots)), g_tension=g_tension, g_shear=g_shear)
         self.events = 0

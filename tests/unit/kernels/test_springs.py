@@ -202,7 +202,8 @@ def _run_single(call_kernel, dn=0.0, ds=0.0, theta_b=0.0, failed=0, sig_t=SIG_T,
              out_force=np.zeros((1, 2)),
              out_torque_a=np.zeros(1), out_torque_b=np.zeros(1), out_energy=np.zeros(1), platen_work=np.zeros(2),
              fracture_energy=np.zeros(1), new_failed=np.zeros(1, dtype=np.uint16), new_shear=np.zeros(1,
-             dtype=np.uint16), law=0, yielded=np.zeros((1, 0), dtype=np.int32), plastic_normal=np.zeros((1, 0)),
+             dtype=np.uint16), law=0, yielded=np.zeros((1, 0), dtype=np.int32),
+             inelastic=np.zeros((1, 0), dtype=np.int8), plastic_normal=np.zeros((1, 0)),
              plastic_shear=np.zeros((1, 0)), plastic_slip=np.zeros((1, 0)), g_tension=0.0, g_shear=0.0)
     n_new = call_kernel(compute_interface_forces, v)
     v["n_new"] = n_new
