@@ -8,6 +8,8 @@ blocks, compressed at the paper job's strain rate (pre-peak: no spring has faile
 the figure is the median over --repeats runs of --steps steps (JIT compiled beforehand).
 Paper job: `jobs/paper-compression-lubricated.toml` from the first step to complete
 failure (the run's own stop criterion), median of --paper-repeats runs, numba cache warm.
+Both also in CPU time (of this process, of the `pdem run` process), which other jobs on a
+shared machine disturb less than wall time.
 History sample: `Simulation.sample` after a tallied step of the --blocks specimen (its exact
 sums), median of --repeats calls.
 Memory: peak resident set size of a process that builds and steps the --blocks specimen,
@@ -54,14 +56,15 @@ def bench_bonded(n_blocks: int, steps: int, repeats: int) -> dict:
     setup = time.perf_counter() - t0
     for _ in range(3):
         sim.step(tally=False)
-    rates, phases = [], []
+    rates, cpu_rates, phases = [], [], []
     for _ in range(repeats):
         sim.timers.clear()
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         for _ in range(steps):
             sim.step(tally=False)  # as `Simulation.run` steps between history samples
-        dt = time.perf_counter() - t
+        dt, dc = time.perf_counter() - t, time.process_time() - c
         rates.append(n_blocks * steps / dt)
+        cpu_rates.append(n_blocks * steps / dc)
         phases.append({k: v / steps for k, v in sim.timers.items()})
     failed = int(sim.model.ifaces.failed.any())
     mem = sim.memory()
@@ -78,6 +81,7 @@ def bench_bonded(n_blocks: int, steps: int, repeats: int) -> dict:
     mid = phases[rates.index(sorted(rates)[len(rates) // 2])]
     return {"n_blocks": n_blocks, "n_interfaces": int(sim.model.ifaces.n), "steps_per_run": steps,
             "repeats": repeats, "block_steps_per_s_median": med, "block_steps_per_s_all": rates,
+            "block_steps_per_cpu_s_median": statistics.median(cpu_rates), "block_steps_per_cpu_s_all": cpu_rates,
             "time_per_step_s_by_phase": mid, "sample_s_median": statistics.median(samples),
             "sample_s_all": samples, "setup_s": setup, "any_spring_failed": bool(failed),
             "array_bytes_per_block": sum(mem.values()) / n_blocks,
@@ -94,7 +98,8 @@ FRICTION_SETS = {"velocity": ["contact.friction_model='velocity'"], "spring": ["
 
 def bench_in_turn(n_blocks: int, steps: int, repeats: int, cases: dict, regime: str = "bonded") -> dict:
     """Time per step of the bonded (or contact) specimen under each case's overrides, the
-    cases' runs of ``steps`` steps taken in turn, ``repeats`` rounds."""
+    cases' runs of ``steps`` steps taken in turn (in reverse order every other round),
+    ``repeats`` rounds."""
     from pdem.simulation import Simulation
     from scaling.steps import crack_everything
     sims = {}
@@ -107,8 +112,9 @@ def bench_in_turn(n_blocks: int, steps: int, repeats: int, cases: dict, regime: 
             sims[name].step(tally=False)
     times = {name: [] for name in cases}
     cpu = {name: [] for name in cases}
-    for _ in range(repeats):
-        for name, sim in sims.items():
+    order = list(sims.items())
+    for r in range(repeats):
+        for name, sim in (order if r % 2 == 0 else order[::-1]):  # alternating order: no case always first
             t, c = time.perf_counter(), time.process_time()
             for _ in range(steps):
                 sim.step(tally=False)
@@ -134,19 +140,24 @@ def bench_in_turn(n_blocks: int, steps: int, repeats: int, cases: dict, regime: 
 
 
 def bench_paper(repeats: int) -> dict:
-    walls, summaries = [], []
+    walls, cpus, summaries = [], [], []
     for r in range(repeats + 1):  # the first run warms the numba cache and is not counted
         out = os.path.join(ROOT, "scaling", "runs", "paper")
         t = time.perf_counter()
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         subprocess.run([sys.executable, "-m", "pdem.cli", "run", PAPER_JOB, "--out", out, "--overwrite",
                         "--quiet"], check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
         wall = time.perf_counter() - t
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
         s = json.load(open(os.path.join(out, "summary.json")))
         if r:
             walls.append(wall)
+            cpus.append(cpu)
             summaries.append(s)
     s = summaries[-1]
     return {"process_wall_s_median": statistics.median(walls), "process_wall_s_all": walls,
+            "process_cpu_s_median": statistics.median(cpus), "process_cpu_s_all": cpus,
             "run_wall_s_median": statistics.median(x["wall_s"] for x in summaries), "steps": s["steps"],
             "stop_reason": s["stop_reason"], "peak_stress_Pa": s["peak_stress_Pa"],
             "cracked_interfaces": s["cracked_interfaces"], "block_steps_per_s": s["block_steps_per_s"]}
