@@ -197,6 +197,8 @@ def markdown(num, el):
                 lines.append(f"- {n}: {100 * (num[n]['peak_MPa'] / base - 1):+.2f} %")
         for end in ("lubricated", "frictional", "fixed"):
             pk = [num[m]["peak_MPa"] for m in [end] + [f"{end}-seed{s}" for s in SEEDS] if m in num]
+            if not pk:
+                continue
             lines.append(f"- {end}, seeds 1-{len(pk)}: peaks " + ", ".join(f"{p:.2f}" for p in pk)
                          + f" MPa, mean {sum(pk) / len(pk):.2f} MPa")
         if "tension" in num:
