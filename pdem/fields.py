@@ -31,6 +31,9 @@ FREE, PRESCRIBED_X, PRESCRIBED_Y, PRESCRIBED_VELOCITY, EXTERNAL_FORCE = 0, 1, 2,
 # crack events: `kind` and `mode` columns
 EVENT_SPRING, EVENT_CRACK = 0, 1
 EVENT_TENSION, EVENT_SHEAR = 0, 1
+# the lateral gauge (field `gauge`): a block of the left face, of the right face, in the band
+# around mid-height (docs/model.md, "Platens")
+GAUGE_LEFT, GAUGE_RIGHT = -1, 1
 
 
 # a trailing dimension that is the job's per-spring width (`spring_slots`), not a constant
@@ -79,6 +82,8 @@ BLOCK_FIELDS = (
     Field("prescribed", I8, (), "", "bits: 1 x velocity, 2 y velocity prescribed, 4 external force"),
     Field("initial_position", F8, (2,), "m", "centroid at t = 0", static=True),
     Field("group_work", F8, (), "J", "work of the block's group condition so far"),
+    Field("gauge", I8, (), "", "lateral gauge: -1 a block of the left face x = xmin, +1 of the right face x = xmax, "
+          "with its initial centroid in the band loading.lateral_band around mid-height; 0 the others", static=True),
 )
 
 INTERFACE_FIELDS = (

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
+from .fields import GAUGE_LEFT, GAUGE_RIGHT
 from .groups import apply_groups
 from .kernels.springs import stable_time_step_bound
 from .specimen import make_assembly
@@ -57,6 +58,20 @@ def interface_adjacency(ia, ib, block_a, block_b, n_owned, n_global):
     return ptr.astype(np.int32), (2 * pairs[order] + sides[order]).astype(np.int32)
 
 
+def lateral_gauge(asm, band: float, tol: float) -> np.ndarray:
+    """The `gauge` field of the assembly's cells: GAUGE_LEFT (GAUGE_RIGHT) for a cell with an edge on
+    the left face x = xmin (right face x = xmax) whose centroid lies within band * height / 2 of
+    mid-height, 0 for the others. From the assembly alone, so every rank and rank count picks
+    the same blocks (a cell on both faces, only in a one-cell-wide specimen, counts as right)."""
+    x0, y0, x1, y1 = asm.bounds
+    near = np.abs(asm.centroid[:, 1] - 0.5 * (y0 + y1)) <= 0.5 * band * (y1 - y0)
+    gauge = np.zeros(asm.n_cells, dtype=np.int8)
+    for level, code in ((x0, GAUGE_LEFT), (x1, GAUGE_RIGHT)):
+        cells = np.unique(asm.boundary_edges(level, tol, axis=0)[0])
+        gauge[cells[near[cells]]] = code
+    return gauge
+
+
 def build_model(job, assembly=None) -> Model:
     """The initial model of a job; ``assembly`` replaces the job's specimen (tests, API).
 
@@ -79,6 +94,7 @@ def build_model(job, assembly=None) -> Model:
                                  f"{'bottom' if k == BOTTOM else 'top'} face y = {level:g}")
             platen_edges.append((k, cells, p, q, outward))
     blocks = build_blocks(asm, job)
+    blocks.gauge[:] = lateral_gauge(asm, load.lateral_band, tol)
     groups = apply_groups(job, blocks, getattr(asm, "cell_data", None))
     ifaces = build_interfaces(asm, job, platen_edges)
     friction = 0.0 if load.platens == "lubricated" else load.platen_friction

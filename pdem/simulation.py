@@ -28,6 +28,7 @@ from .driver.gather import gathered_events, gathered_state, state_sha256
 from .driver.loading import SpeedControl
 from .driver.sampling import HISTORY_FIELDS
 from .errors import InputError, SimulationError
+from .fields import GAUGE_LEFT, GAUGE_RIGHT
 from .groups import history_fields as group_history_fields, tables as group_tables
 from .kernels.contacts import bind_contact_forces, bind_crack_contacts, compute_contact_forces, compute_crack_contacts
 from .kernels.geometry import MAXV
@@ -87,6 +88,8 @@ class Simulation:
         if checkpoint is not None:
             self.restore(checkpoint)
         self.start_step = self.step_count
+        gauge = self.model.blocks.gauge  # every block, before the decomposition
+        self.gauge_counts = (int(np.count_nonzero(gauge == GAUGE_LEFT)), int(np.count_nonzero(gauge == GAUGE_RIGHT)))
         self.decompose()
         self.timers["setup"] += time.perf_counter() - t0
         self.last_sample = None

@@ -61,6 +61,7 @@ class Blocks:
     # (the prescribed velocity and force are the group's, pdem/groups.py: GroupInfo)
     initial_position: np.ndarray  # (n, 2) [m] initial centroid (group displacements)
     group_work: np.ndarray  # (n,) [J] work of the group condition on the block so far
+    gauge: np.ndarray  # (n,) int8 GAUGE_LEFT, GAUGE_RIGHT: a block of the lateral gauge (pdem/model.py), else 0
     n_owned: int
     n_ghost: int = 0
 
@@ -164,7 +165,8 @@ def build_blocks(asm, job) -> Blocks:
         damping_energy=np.zeros(n), gravity_work=np.zeros(n), contact_work=np.zeros(n), platen_work=np.zeros(n),
         platen_amax=np.zeros((n, 2)), platen_fnmax=np.zeros((n, 2)), platen_ut=np.zeros((n, 2)),
         group=-np.ones(n, dtype=np.int32),
-        prescribed=np.zeros(n, dtype=np.int8), initial_position=asm.centroid.copy(), group_work=np.zeros(n), n_owned=n)
+        prescribed=np.zeros(n, dtype=np.int8), initial_position=asm.centroid.copy(), group_work=np.zeros(n),
+        gauge=np.zeros(n, dtype=np.int8), n_owned=n)
 
 
 def build_interfaces(asm, job, platen_edges=None) -> Interfaces:

@@ -89,6 +89,7 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
         Key("speed_cut", "float", 0.5, "-", "adaptive control: smallest speed factor per update", lo=0.0, hi=1.0, lo_open=True, hi_open=True),
         Key("min_speed", "float", 0.0, "m/s", "adaptive control: lowest relative platen speed (0: the constant protocol's speed, strain_rate*height or platen_velocity)", lo=0.0),
         Key("max_speed", "float", 0.0, "m/s", "adaptive control: highest relative platen speed (0: 20 times the constant protocol's speed)", lo=0.0),
+        Key("lateral_band", "float", 0.2, "-", "height of the lateral gauge's band around mid-height, as a fraction of the specimen's height: the blocks of the left and right faces whose initial centroid lies in it make the gauge (history lateral_expansion)", lo=0.0, hi=1.0, lo_open=True),
     ),
     "solver": (
         Key("damping", "float-or-auto", "auto", "1/s", "mass-proportional damping alpha (C = alpha M, D = alpha I); 'auto' = 2 damping_ratio omega_1 with omega_1 = pi c / (2 height); 'local' = no viscous damping but non-viscous local damping (local_damping), which does not depend on the specimen's size", choices=("local",), lo=0.0),

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import SimulationError
+from ..fields import GAUGE_LEFT, GAUGE_RIGHT
 from ..kernels.motion import kinetic_energy
 from ..parallel import comm as mpi
 from ..parallel.reduce import exact_sums
@@ -16,7 +17,7 @@ HISTORY_FIELDS = (
     "step", "time", "platen_displacement", "strain", "stress", "force_top", "force_bottom", "shear_top",
     "shear_bottom", "kinetic_energy", "elastic_energy", "dissipated_energy", "damping_energy",
     "fracture_energy", "contact_energy", "platen_work", "gravity_work", "energy_error", "failed_springs",
-    "cracked_interfaces", "contacts", "platen_speed", "kinetic_ratio",
+    "cracked_interfaces", "contacts", "platen_speed", "kinetic_ratio", "lateral_expansion",
 )
 
 
@@ -51,7 +52,7 @@ def sample(sim) -> dict:
         b.gravity_work[:no], pf[:, 1], bond_fy[0], pf[:, 3], bond_fy[1],
         pf[:, 0], bond_fx[0], pf[:, 2], bond_fx[1],
         failed_count(f.failed[canon] | f.yielded[canon]).astype(float), (f.failed[canon] == all_mask).astype(float),
-        np.array([touching]),
+        np.array([touching]), *gauge_columns(b),
     ]
     groups = m.groups
     nb = len(cols)
@@ -59,7 +60,7 @@ def sample(sim) -> dict:
         cols += group_columns(b, groups, job, sim.tallied("force"))
     sums = exact_sums(sim.comm, cols)
     (ke, e_el, e_damp, e_frac, w_c, w_pc, w_pb, w_g, fyb_c, fyb_b, fyt_c, fyt_b, fxb_c, fxb_b, fxt_c, fxt_b,
-     nfail, ncrack, ntouch) = sums[:nb]
+     nfail, ncrack, ntouch, ux_left, ux_right) = sums[:nb]
     platen_work = w_pc + w_pb
     contact_energy = w_pc - w_c
     dissipated = e_damp + e_frac + contact_energy
@@ -89,7 +90,8 @@ def sample(sim) -> dict:
                 contact_energy=contact_energy, platen_work=platen_work, gravity_work=w_g,
                 energy_error=err, failed_springs=nfail, cracked_interfaces=ncrack,
                 contacts=ntouch, platen_speed=sim.loading.speed_at(sim.time) if pl.active else 0.0,
-                kinetic_ratio=ke / e_el if e_el > 0 else 0.0, **extra)
+                kinetic_ratio=ke / e_el if e_el > 0 else 0.0,
+                lateral_expansion=gauge_value(sim.gauge_counts, ux_left, ux_right), **extra)
 
 
 def group_columns(blocks, groups, job, force) -> list:
@@ -117,6 +119,31 @@ def group_columns(blocks, groups, job, force) -> list:
         p, p0 = b.position, b.initial_position
         cols += [fx, fy, p[idx, 0] - p0[idx, 0], p[idx, 1] - p0[idx, 1]]
     return cols
+
+
+def gauge_columns(blocks) -> list:
+    """Per-block columns of the lateral gauge, for `exact_sums`: the x displacements of the owned
+    blocks of the left face, then of the right face (field `gauge`)."""
+    b = blocks
+    no = b.n_owned
+    ux = b.position[:no, 0] - b.initial_position[:no, 0]
+    side = b.gauge[:no]
+    return [ux[side == GAUGE_LEFT], ux[side == GAUGE_RIGHT]]
+
+
+def gauge_value(counts, ux_left: float, ux_right: float) -> float:
+    """The lateral expansion at mid-height [m] from the gauge's exact sums: mean x displacement of
+    the right-face blocks minus that of the left-face blocks, i.e. (mean x right - mean x left)
+    minus its initial value; 0 when a face has no gauge block. ``counts``: (left, right)."""
+    n_left, n_right = counts
+    if n_left == 0 or n_right == 0:
+        return 0.0
+    return ux_right / n_right - ux_left / n_left
+
+
+def lateral_expansion(sim) -> float:
+    """The gauge between history samples (collective; the same exact sums as `sample` takes)."""
+    return gauge_value(sim.gauge_counts, *exact_sums(sim.comm, gauge_columns(sim.model.blocks)))
 
 
 def control_energies(sim) -> tuple:

@@ -72,12 +72,13 @@ class Assembly:
     def vertex_counts(self) -> np.ndarray:
         return np.diff(self.vert_ptr)
 
-    def boundary_edges(self, y: float, tol: float):
-        """Cell edges lying on the line y = const: arrays (cell, P, Q)."""
+    def boundary_edges(self, level: float, tol: float, axis: int = 1):
+        """Cell edges lying on the line y = level (``axis`` 1) or x = level (``axis`` 0):
+        arrays (cell, P, Q)."""
         counts = self.vertex_counts
         owner = np.repeat(np.arange(self.n_cells, dtype=np.int64), counts)
         nxt = np.arange(len(self.verts)) + 1
         nxt[self.vert_ptr[1:][counts > 0] - 1] = self.vert_ptr[:-1][counts > 0]
         p, q = self.verts, self.verts[nxt]
-        on = np.nonzero((np.abs(p[:, 1] - y) < tol) & (np.abs(q[:, 1] - y) < tol))[0]
+        on = np.nonzero((np.abs(p[:, axis] - level) < tol) & (np.abs(q[:, axis] - level) < tol))[0]
         return owner[on], p[on].reshape(-1, 2), q[on].reshape(-1, 2)
