@@ -25,7 +25,7 @@ from .driver import decomposition, sampling
 from .driver.detection import empty_history, rebuild_contacts
 from .driver.events import record_failures
 from .driver.gather import gathered_events, gathered_state, state_sha256
-from .driver.loading import SpeedControl
+from .driver.loading import SpeedControl, lateral_setting
 from .driver.sampling import HISTORY_FIELDS
 from .errors import InputError, SimulationError
 from .fields import GAUGE_LEFT, GAUGE_RIGHT
@@ -78,7 +78,8 @@ class Simulation:
         self.peak_stress = 0.0
         self.strain_at_peak = 0.0
         self.step_at_peak = 0
-        self.loading = SpeedControl(job.loading, m.platen_speed, m.load_sign, m.platens.active)
+        self.loading = SpeedControl(job.loading, m.platen_speed, m.load_sign, m.platens.active,
+                                    lateral_setting(job, m.platen_speed, m.width, m.height))
         self.group_tables = group_tables(m.groups)
         self.history_fields = HISTORY_FIELDS + group_history_fields(job.groups)
         self.history = {key: [] for key in self.history_fields}
@@ -104,7 +105,7 @@ class Simulation:
                 "strain_at_peak": self.strain_at_peak, "step_at_peak": self.step_at_peak,
                 "e0": 0.0 if self.e0 is None else self.e0, "e0_set": self.e0 is not None,
                 "next_frame_strain": self.next_frame_strain, "framed_first_crack": self.framed_first_crack,
-                "framed_peak_step": self.framed_peak_step, "control_speed": self.loading.speed}
+                "framed_peak_step": self.framed_peak_step, **self.loading.state}
 
     def restore(self, ck):
         """Replace the fresh model's state by a checkpoint's (`io.checkpoint.read_checkpoint`),
@@ -124,7 +125,7 @@ class Simulation:
         self.time, self.peak_stress = float(a["time"]), float(a["peak_stress"])
         self.strain_at_peak, self.next_frame_strain = float(a["strain_at_peak"]), float(a["next_frame_strain"])
         self.e0 = float(a["e0"]) if a["e0_set"] else None
-        self.loading.speed = float(a["control_speed"])
+        self.loading.state = a
         hist = ck["history"]
         self.history = {key: list(hist.get(key, [])) for key in self.history_fields}
         if self.rank == 0:
@@ -247,7 +248,7 @@ class Simulation:
         dt = m.dt
         timers = self.timers
         t_now = self.time
-        if job.loading.control == "adaptive":  # the speed may have changed since the last half step
+        if job.loading.control != "constant":  # the speed may have changed since the last half step
             v_prev = pl.velocity.copy() if t_now > 0 else np.zeros(2)
         else:
             v_prev = self.loading.velocities(t_now - 0.5 * dt) if t_now > 0 else np.zeros(2)
@@ -366,22 +367,18 @@ class Simulation:
             if self.writer:
                 self.writer.resume(self)
         last_ckpt_step, last_ckpt_wall = self.step_count, t_start
-        adaptive = job.loading.control == "adaptive"
+        control = job.loading.control
+        adaptive = control == "adaptive"  # reads the step's elastic energy: a tally
         every = job.loading.control_every
         while True:
             n = self.step_count + 1
             self.step(tally=n % out.history_every == 0 or n >= sol.max_steps or (adaptive and n % every == 0))
             sampled = self.step_count % out.history_every == 0 or self.step_count >= sol.max_steps
-            if adaptive and self.step_count % every == 0:
+            s = self.sample() if sampled else None
+            if control != "constant" and self.step_count % every == 0:
                 # the history row keeps the speed that led to it; the new speed acts from the next step
-                if sampled:
-                    s = self.sample()
-                    self.loading.control(self.time, s["kinetic_energy"], s["elastic_energy"])
-                else:
-                    self.loading.control(self.time, *sampling.control_energies(self))
+                self.control(s)
             if sampled:
-                if not (adaptive and self.step_count % every == 0):
-                    s = self.sample()
                 self.sampled(history, s)
                 t0 = time.perf_counter()
                 if self.writer and out.frames:
@@ -404,7 +401,7 @@ class Simulation:
                 if self.progress:
                     self.progress(self, s)
                 reason = sampling.stop_reason(job, self.model.platens.active, s, self.step_count, self.peak_stress,
-                                                self.strain_at_peak)
+                                                self.step_at_peak)
                 # signals and wall-clock checkpoints: one agreed decision for all ranks
                 now = time.perf_counter()
                 flags = mpi.allreduce_max(self.comm, np.array([
@@ -422,6 +419,16 @@ class Simulation:
                     break
         self.wall = time.perf_counter() - t_start
         return history
+
+    def control(self, s=None):
+        """One update of the platen speed's controller (collective), from the history row ``s`` of
+        this step or, between rows, from the same exact sums taken for it alone."""
+        if self.job.loading.control == "adaptive":
+            ke, e_el = (s["kinetic_energy"], s["elastic_energy"]) if s else sampling.control_energies(self)
+            self.loading.control(self.time, ke, e_el)
+        elif self.job.loading.control == "lateral":
+            gauge = s["lateral_expansion"] if s else sampling.lateral_expansion(self)
+            self.loading.lateral(self.time, gauge)
 
     # ----------------------------------------------------------------- sampling and results
     def sample(self) -> dict:

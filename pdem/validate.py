@@ -4,11 +4,13 @@ What needs the built specimen, reported at once, one line per problem naming the
 key, the value and what was expected (docs/jobs.md, "Validation"):
 
 - a numeric ``solver.time_step`` against the stable limit of this specimen;
+- a fracture energy below the elastic energy a spring stores at its strength (softening);
+- lateral control without a gauge block on the left or the right face;
 - the strip decomposition at a rank count against the halo width (`plan_strips`, the
   plan `Simulation.decompose` cuts).
 
-`check_model` does both: `pdem validate` calls it, and `api.run` before the first step,
-then runs the model it checked. `build_checked_model` is the time-step part alone, for a
+`check_model` does all: `pdem validate` calls it, and `api.run` before the first step,
+then runs the model it checked. `build_checked_model` is all but the strips, for a
 `Simulation` that builds its own model. The rules between keys of the job file, which need
 no geometry, are in `pdem.config.rules`.
 """
@@ -17,8 +19,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from .config import mesh_file_errors
 from .errors import InputError
+from .fields import GAUGE_LEFT, GAUGE_RIGHT
 from .model import Model, build_model
 from .parallel.strips import balanced_cuts, narrowest_if_too_narrow, plan_strips
 from .specimen import make_assembly
@@ -69,11 +74,26 @@ def fracture_energy_errors(job, model: Model) -> list[str]:
     return errors
 
 
+def gauge_errors(job, model: Model) -> list[str]:
+    """Lateral control without a block of the left or the right face in the gauge band."""
+    if job.loading.control != "lateral":
+        return []
+    x0, _, x1, _ = model.asm.bounds
+    errors = []
+    for code, face, level in ((GAUGE_LEFT, "left", x0), (GAUGE_RIGHT, "right", x1)):
+        if not np.any(model.blocks.gauge == code):
+            errors.append(f"{job.source}: [loading] lateral_band = {job.loading.lateral_band:g}: no block of the "
+                          f"{face} face x = {level:g} has its centroid in the band around mid-height, so "
+                          "control = 'lateral' has no gauge; expected a wider band (or a specimen with straight "
+                          "vertical sides)")
+    return errors
+
+
 def build_checked_model(job, assembly=None) -> Model:
     """`build_model`, refusing a numeric time step above the stable limit and a fracture
     energy below its bound (`InputError`)."""
     model = build_model(job, assembly)
-    errors = time_step_errors(job, model) + fracture_energy_errors(job, model)
+    errors = time_step_errors(job, model) + fracture_energy_errors(job, model) + gauge_errors(job, model)
     if errors:
         raise InputError(errors)
     return model
@@ -106,7 +126,7 @@ def check_model(job, ranks: int = 1, assembly=None, strips: bool = True) -> Mode
                 raise InputError(missing)
         assembly = make_assembly(job)
     m = build_model(job, assembly)
-    errors = time_step_errors(job, m) + fracture_energy_errors(job, m)
+    errors = time_step_errors(job, m) + fracture_energy_errors(job, m) + gauge_errors(job, m)
     plan = plan_strips(m, job, ranks if strips else 1)
     name = "xy"[plan.axis]
     usable = usable_ranks(plan.coord, plan.weight, plan.halo)

@@ -51,10 +51,13 @@ def cross_key_errors(s: dict, where, given=frozenset(), base_dir: str = ".", bad
         errors.append(f"{where('contact', 'a1')} = 0: with a2 = 0 too the contact law carries no force, and "
                       f"{load['platens']} platens load the specimen through contact; expected a1 > 0 or a2 > 0")
 
-    # adaptive platen speed (docs/model.md, Platens)
+    # adaptive and lateral platen speed (docs/model.md, Platens)
     if ok("loading.control", "loading.test") and load["control"] == "adaptive" and not active:
         errors.append(f"{where('loading', 'control')} = 'adaptive': controls the platen speed, and test = 'none' "
                       "has no platens; expected 'constant' or a compression or tension test")
+    if ok("loading.control", "loading.test") and load["control"] == "lateral" and load["test"] != "compression":
+        errors.append(f"{where('loading', 'control')} = 'lateral': servo-controls the lateral expansion of a "
+                      f"compression test, and test = {load['test']!r}; expected test = 'compression'")
     if (ok("loading.min_speed", "loading.max_speed") and load["min_speed"] > 0 and load["max_speed"] > 0
             and load["min_speed"] > load["max_speed"]):
         errors.append(f"{where('loading', 'min_speed')} = {_g(load['min_speed'])}: above max_speed = "

@@ -180,15 +180,19 @@ def fastest_block(comm, blocks) -> str:
 
 
 def stop_reason(job, platens_active: bool, s: dict, step_count: int, peak_stress: float,
-                strain_at_peak: float) -> str:
-    """Why the run stops after row ``s`` ("max_steps", "max_strain", "softened"), or ""."""
+                step_at_peak: int) -> str:
+    """Why the run stops after row ``s`` ("max_steps", "max_strain", "softened"), or "".
+
+    "softened" counts only rows after the peak's: by step, not by strain, since under lateral
+    control the strain may go back after the peak (snap-back); with a platen speed that stays
+    positive (constant and adaptive control) the two are the same."""
     load, sol = job.loading, job.solver
     if step_count >= sol.max_steps:
         return "max_steps"
     if platens_active:
         if s["strain"] >= load.max_strain:
             return "max_strain"
-        if (load.stop_fraction > 0 and peak_stress > 0 and s["strain"] > strain_at_peak
+        if (load.stop_fraction > 0 and peak_stress > 0 and s["step"] > step_at_peak
                 and s["stress"] < load.stop_fraction * peak_stress):
             return "softened"
     return ""

@@ -35,10 +35,11 @@ from ..fields import BLOCK_ARRAYS, IFACE_ARRAYS, concat_rows
 from ..state import take_blocks, take_ifaces
 from .outdir import write_atomically
 
-FORMAT = 5  # 2: with the sha256 digest of the content; 3: the scalars of `Simulation.scalars`, all of them;
+FORMAT = 6  # 2: with the sha256 digest of the content; 3: the scalars of `Simulation.scalars`, all of them;
 # 4: the arrays under the names of pdem/fields.py (block_id, interface_id, block_a, ...); 5: the tangential
 # springs' displacements (platen_ut, contact_ut, contacts/ut) and the interface laws' state (tensile_strength,
-# cohesion, yielded, plastic_normal, plastic_shear, plastic_slip)
+# cohesion, yielded, plastic_normal, plastic_shear, plastic_slip); 6: the lateral gauge (blocks/gauge) and the
+# state of lateral control (control_gauge, control_time, control_error, control_updates)
 CONTACT_KEYS = ("key", "amax", "fnmax", "ut")  # the history of the touching candidate pairs
 SAME_SECTIONS = ("specimen", "material", "contact")
 GROUPS = ("blocks", "interfaces", "contacts", "platens", "history", "events")
