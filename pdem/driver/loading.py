@@ -74,15 +74,14 @@ class SpeedControl:
         return min(max(start, lo), hi)
 
     def bounds(self) -> tuple:
-        """(lowest, highest) controlled speed [m/s]. Adaptive: (min_speed, max_speed), 0 in the job:
-        the constant speed, 20 times it. Lateral: (-max_speed, the lower of max_speed and the
-        constant speed), max_speed 0: 3 times the constant speed; it unloads at most that fast
+        """(lowest, highest) controlled speed [m/s]; max_speed 0 in the job: 20 times the constant
+        speed. Adaptive: (min_speed, max_speed), min_speed 0: the constant speed. Lateral:
+        (-max_speed, the lower of max_speed and the constant speed): it unloads up to max_speed
         and loads no faster than the constant protocol."""
         load, base = self.loading, self.base
-        if load.control == "lateral":
-            hi = load.max_speed if load.max_speed > 0 else 3.0 * base
-            return -hi, min(hi, base)
         hi = load.max_speed if load.max_speed > 0 else 20.0 * base
+        if load.control == "lateral":
+            return -hi, min(hi, base)
         return (load.min_speed if load.min_speed > 0 else base), hi
 
     def speed_at(self, t: float) -> float:

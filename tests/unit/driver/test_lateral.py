@@ -51,7 +51,7 @@ def follow(ctl, t0, g0, dt, rates):
 
 def test_the_speed_reverses_when_the_gauge_runs_ahead_and_stays_bounded():
     ctl = controller()
-    assert ctl.bounds() == (-0.18, 0.06)  # max_speed 0: unloads at 3 times, loads at most at the constant speed
+    assert ctl.bounds() == (-1.2, 0.06)  # max_speed 0: unloads up to 20 times, loads at most at the constant speed
     assert ctl.speed == 0.06  # r / nu_g = 0.2 m/s, capped at the constant speed
     ctl.lateral(0.5 * RAMP, 1e-6)  # during the ramp: nothing, not even recorded
     assert ctl.updates == 0 and ctl.speed == 0.06
@@ -62,9 +62,9 @@ def test_the_speed_reverses_when_the_gauge_runs_ahead_and_stays_bounded():
     assert on_target == pytest.approx([0.06] * 5, abs=1e-12)  # the gauge at its rate: no change (but round-off)
     ahead = follow(ctl, ctl.time, ctl.gauge, dt, [0.5] * 400)  # the gauge runs ahead (snap-back)
     assert ahead[0] < 0.06 and min(ahead) < 0 and np.all(np.diff(ahead) <= 0)
-    assert ahead[-1] == -0.18  # clipped at -max_speed, no wind-up below it
-    behind = follow(ctl, ctl.time, ctl.gauge, dt, [0.0] * 1000)  # the gauge stops: load again
-    assert behind[0] > -0.18 and np.all(np.diff(behind) >= 0) and behind[-1] == 0.06
+    assert ahead[-1] == -1.2  # clipped at -max_speed, no wind-up below it
+    behind = follow(ctl, ctl.time, ctl.gauge, dt, [0.0] * 4000)  # the gauge stops: load again
+    assert behind[0] > -1.2 and np.all(np.diff(behind) >= 0) and behind[-1] == 0.06
 
 
 def test_the_law_step_by_step():
