@@ -8,6 +8,7 @@ import numpy as np
 
 from .. import gauges
 from ..errors import SimulationError
+from ..fields import GAUGE_LEFT, GAUGE_RIGHT
 from ..kernels.motion import kinetic_energy
 from ..parallel import comm as mpi
 from ..parallel.reduce import exact_sums
@@ -17,7 +18,7 @@ HISTORY_FIELDS = (
     "step", "time", "platen_displacement", "strain", "stress", "force_top", "force_bottom", "shear_top",
     "shear_bottom", "kinetic_energy", "elastic_energy", "dissipated_energy", "damping_energy",
     "fracture_energy", "contact_energy", "platen_work", "gravity_work", "energy_error", "failed_springs",
-    "cracked_interfaces", "contacts", "platen_speed", "kinetic_ratio",
+    "cracked_interfaces", "contacts", "platen_speed", "kinetic_ratio", "lateral_expansion",
 )
 
 
@@ -53,7 +54,7 @@ def sample(sim) -> dict:
         b.gravity_work[:no], pf[:, 1], bond_fy[0], pf[:, 3], bond_fy[1],
         pf[:, 0], bond_fx[0], pf[:, 2], bond_fx[1],
         failed_count(f.failed[canon] | yielded).astype(float), (f.failed[canon] == all_mask).astype(float),
-        np.array([touching]),
+        np.array([touching]), *gauge_columns(b),
     ]
     groups = m.groups
     nb = len(cols)
@@ -64,7 +65,7 @@ def sample(sim) -> dict:
         cols += gauges.gauge_columns(b, m.cmod_gauge)
     sums = exact_sums(sim.comm, cols)
     (ke, e_el, e_damp, e_frac, w_c, w_pc, w_pb, w_g, fyb_c, fyb_b, fyt_c, fyt_b, fxb_c, fxb_b, fxt_c, fxt_b,
-     nfail, ncrack, ntouch) = sums[:nb]
+     nfail, ncrack, ntouch, ux_left, ux_right) = sums[:nb]
     platen_work = w_pc + w_pb
     contact_energy = w_pc - w_c
     dissipated = e_damp + e_frac + contact_energy
@@ -101,7 +102,8 @@ def sample(sim) -> dict:
                 contact_energy=contact_energy, platen_work=platen_work, gravity_work=w_g,
                 energy_error=err, failed_springs=nfail, cracked_interfaces=ncrack,
                 contacts=ntouch, platen_speed=sim.loading.speed_at(sim.time) if pl.active else 0.0,
-                kinetic_ratio=ke / e_el if e_el > 0 else 0.0, **extra)
+                kinetic_ratio=ke / e_el if e_el > 0 else 0.0,
+                lateral_expansion=gauge_value(sim.gauge_counts, ux_left, ux_right), **extra)
 
 
 def group_columns(blocks, groups, job, force) -> list:
@@ -129,6 +131,31 @@ def group_columns(blocks, groups, job, force) -> list:
         p, p0 = b.position, b.initial_position
         cols += [fx, fy, p[idx, 0] - p0[idx, 0], p[idx, 1] - p0[idx, 1]]
     return cols
+
+
+def gauge_columns(blocks) -> list:
+    """Per-block columns of the lateral gauge, for `exact_sums`: the x displacements of the owned
+    blocks of the left face, then of the right face (field `gauge`)."""
+    b = blocks
+    no = b.n_owned
+    ux = b.position[:no, 0] - b.initial_position[:no, 0]
+    side = b.gauge[:no]
+    return [ux[side == GAUGE_LEFT], ux[side == GAUGE_RIGHT]]
+
+
+def gauge_value(counts, ux_left: float, ux_right: float) -> float:
+    """The lateral expansion at mid-height [m] from the gauge's exact sums: mean x displacement of
+    the right-face blocks minus that of the left-face blocks, i.e. (mean x right - mean x left)
+    minus its initial value; 0 when a face has no gauge block. ``counts``: (left, right)."""
+    n_left, n_right = counts
+    if n_left == 0 or n_right == 0:
+        return 0.0
+    return ux_right / n_right - ux_left / n_left
+
+
+def lateral_expansion(sim) -> float:
+    """The gauge between history samples (collective; the same exact sums as `sample` takes)."""
+    return gauge_value(sim.gauge_counts, *exact_sums(sim.comm, gauge_columns(sim.model.blocks)))
 
 
 def control_energies(sim) -> tuple:
@@ -173,12 +200,15 @@ def fastest_block(comm, blocks) -> str:
 
 
 def stop_reason(job, platens_active: bool, s: dict, step_count: int, peak_stress: float,
-                strain_at_peak: float, peak_load: float = 0.0, step_at_peak_load: int = 0, history=None) -> str:
+                step_at_peak: int, peak_load: float = 0.0, step_at_peak_load: int = 0, history=None) -> str:
     """Why the run stops after row ``s`` ("max_steps", "max_strain", "softened"), or "".
 
     "softened": after the peak, the stress (platens) or the load P (a group-loaded test,
     ``s`` has "load"; separation, pdem/gauges.py) is below ``loading.stop_fraction`` of it in
-    the last ``loading.stop_samples`` rows of ``history`` (``s`` the last; None: ``s`` alone)."""
+    the last ``loading.stop_samples`` rows of ``history`` (``s`` the last; None: ``s`` alone).
+    Rows count as after the peak by step, not by strain, since under lateral control the
+    strain may go back after the peak (snap-back); with a platen speed that stays positive
+    (constant and adaptive control) the two are the same."""
     load, sol = job.loading, job.solver
     if step_count >= sol.max_steps:
         return "max_steps"
@@ -187,7 +217,7 @@ def stop_reason(job, platens_active: bool, s: dict, step_count: int, peak_stress
         if s["strain"] >= load.max_strain:
             return "max_strain"
         if load.stop_fraction > 0 and peak_stress > 0 and _last_below(
-                history, s, k, "stress", load.stop_fraction * peak_stress, "strain", strain_at_peak):
+                history, s, k, "stress", load.stop_fraction * peak_stress, "step", step_at_peak):
             return "softened"
     elif "load" in s:
         if load.stop_fraction > 0 and peak_load > 0 and _last_below(
