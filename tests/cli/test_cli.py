@@ -13,7 +13,10 @@ from pdem.api import read_results
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 JOB = os.path.join(ROOT, "jobs", "paper-compression-lubricated.toml")
-SMALL = ["--set", "specimen.n_blocks=150", "--set", "specimen.width=0.075", "--set", "specimen.height=0.15"]
+# the command is under test, not the law: the paper job under `brittle`, whose post-peak collapse is
+# short (under the job's own `yield` a residual plateau takes about six times the steps)
+SMALL = ["--set", "specimen.n_blocks=150", "--set", "specimen.width=0.075", "--set", "specimen.height=0.15",
+         "--set", "material.interface_law='brittle'"]
 
 
 def pdem(*args, timeout=300, cwd=None):

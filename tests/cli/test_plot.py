@@ -12,7 +12,10 @@ from pdem import plot
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 JOB = os.path.join(ROOT, "jobs", "paper-compression-lubricated.toml")
-SMALL = ["--set", "specimen.n_blocks=150", "--set", "specimen.width=0.075", "--set", "specimen.height=0.15"]
+# the command is under test, not the law: the paper job under `brittle`, whose post-peak collapse is
+# short (under the job's own `yield` a residual plateau takes about six times the steps)
+SMALL = ["--set", "specimen.n_blocks=150", "--set", "specimen.width=0.075", "--set", "specimen.height=0.15",
+         "--set", "material.interface_law='brittle'"]
 PNG, PDF = b"\x89PNG\r\n\x1a\n", b"%PDF-"
 
 
