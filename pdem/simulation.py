@@ -29,9 +29,9 @@ from .driver.loading import SpeedControl
 from .driver.sampling import HISTORY_FIELDS
 from .errors import InputError, SimulationError
 from .groups import history_fields as group_history_fields, tables as group_tables
-from .kernels.contacts import bind_contact_forces, bind_crack_contacts, compute_contact_forces, compute_crack_contacts
+from .kernels.contacts import bind_contact_forces, bind_crack_contacts, contact_kernels
 from .kernels.geometry import MAXV
-from .kernels.motion import advance_blocks, bind_advance_blocks
+from .kernels.motion import advance_kernel, bind_advance_blocks
 from .kernels.springs import LAWS, bind_interface_forces, interface_kernel
 from .parallel import comm as mpi
 from .state import EVENT_KEYS, EVENT_TYPES, blocks_from_records, ifaces_from_records  # noqa: F401 (EVENT_TYPES)
@@ -177,7 +177,10 @@ class Simulation:
         friction = (con.friction, spring, con.tangential_stiffness_ratio, m.dt)
         damping = (m.alpha, m.local_damping)
         pair = (self.pair_force, self.pair_ta, self.pair_tb)
-        self.interface_forces = interface_kernel(LAWS[job.material.interface_law])  # compiled for the law
+        # the kernels compiled for this job's interface law, friction model and damping
+        self.interface_forces = interface_kernel(LAWS[job.material.interface_law])
+        self.contact_forces, self.crack_contacts = contact_kernels(spring)
+        self.advance_blocks = advance_kernel(m.local_damping)
         self.bound = {
             "interfaces": bind_interface_forces(b, f, pl, self.nsp, th, job.material, m.dt, *pair,
                                                 self.new_failed, self.new_shear),
@@ -268,7 +271,7 @@ class Simulation:
         t1 = time.perf_counter()
         n_new = self.interface_forces(0, self.n_if_inner, vmid, energy, *bound["interfaces"])
         t2 = time.perf_counter()
-        n_touch, worst, worst_c = compute_contact_forces(0, c.n_inner, *bound["contacts"])
+        n_touch, worst, worst_c = self.contact_forces(0, c.n_inner, *bound["contacts"])
         t3 = time.perf_counter()
         self.strips.finish_exchange(reqs, b, b.rot, self.moved)
         t4 = time.perf_counter()
@@ -281,11 +284,11 @@ class Simulation:
                 self.cracked = np.concatenate([self.cracked, np.array(cracked, dtype=np.int64)])
         t5 = time.perf_counter()
         if c.n_inner < c.n:
-            n2, w2, c2 = compute_contact_forces(c.n_inner, c.n, *bound["contacts"])
+            n2, w2, c2 = self.contact_forces(c.n_inner, c.n, *bound["contacts"])
             n_touch += n2
             if w2 > worst:
                 worst, worst_c = w2, c2
-        n_crack, worst_k_ratio, worst_k = compute_crack_contacts(self.cracked, *bound["cracks"])
+        n_crack, worst_k_ratio, worst_k = self.crack_contacts(self.cracked, *bound["cracks"])
         self.n_touch = n_touch + n_crack
         if worst_k_ratio > worst:
             worst, worst_c = worst_k_ratio, -1 - worst_k
@@ -296,8 +299,8 @@ class Simulation:
         t3 = time.perf_counter()
         ramp = job.loading.ramp_time
         pscale = min(1.0, (t_now + 0.5 * dt) / ramp) if ramp > 0 else 1.0  # group velocities, as the platens
-        dmax, worst_p = advance_blocks(v_prev, vmid, pscale, self.step_count == 0, tforce, ttorque, tplaten,
-                                       *bound["motion"])
+        dmax, worst_p = self.advance_blocks(v_prev, vmid, pscale, self.step_count == 0, tforce, ttorque, tplaten,
+                                            *bound["motion"])
         pl.level += dt * v_next
         pl.velocity[:] = v_next
         self.time = t_now + dt

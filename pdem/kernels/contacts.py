@@ -25,7 +25,7 @@ import numpy as np
 
 from .geometry import (MAXV, boundary_crossings, clip_convex, convex_distance, polygon_area_centroid,
                        separating_axis, vertices_on_boundary, world_vertices)
-from .jit import Bound, inline_kernel, kernel
+from .jit import Bound, inline_kernel, kernel, specialised
 
 
 
@@ -192,95 +192,120 @@ def hinted_contact(a, b, amax, fnmax, fres, position, rot, velocity, angular_vel
     return (True, -fax, -fay, rax * fay - ray * fax, -(rbx * fay - rby * fax), amax, fnmax, ratio, fres, ut, hint)
 
 
-@kernel
-def compute_contact_forces(c0, c1, ca, cb, gap, moved, amax, fnmax, ut, position, rot, velocity, angular_velocity,
-                           radius, area, shape_ptr, shape_xy, thickness, a1, a2, reference_length, unloading_factor,
-                           contact_friction, spring, kt_ratio, dt, out_force, out_torque_a, out_torque_b, work, hints):
-    """Contacts of the candidate pairs c0 <= c < c1 (blocks without an interface). out_force[c] is the force
-    on B [N]. Returns (touching pairs, largest overlap / smaller block area, its pair index).
+def _contact_forces(SPRING):
+    """`compute_contact_forces` compiled for one friction model (`jit.specialised`): ``SPRING``
+    (contact.friction_model = 'spring') is a constant in it, and in the inlined pair law."""
 
-    A pair whose gap at the last rebuild exceeds what its two blocks have moved since
-    (``moved``: |dx| + r |dtheta|) cannot touch and is skipped without geometry.
-    ``work`` is scratch of shape (4, MAXV, 2); ``hints`` (int8, per pair) the separating edges
-    of the last evaluation (`geometry.separating_axis`). With ``spring`` (contact.friction_model =
-    'spring'), ``ut`` (m, 1) [m] is each pair's tangential spring displacement, reset when it
-    separates; (m, 0) and never read otherwise."""
-    cross = np.empty((MAXV, 2))  # two convex blocks cross at most 2 x 32 times
-    n_touch = 0
-    worst = 0.0
-    worst_c = -1
-    for c in range(c0, c1):
-        if moved[ca[c]] + moved[cb[c]] < gap[c]:
-            out_force[c, 0] = 0.0
-            out_force[c, 1] = 0.0
-            out_torque_a[c] = 0.0
-            out_torque_b[c] = 0.0
-            amax[c] = 0.0
-            fnmax[c] = 0.0
-            if spring:
-                ut[c, 0] = 0.0
-            continue
-        touch, fx, fy, ta, tb, am, fm, ratio, _, u, hints[c] = hinted_contact(
-            ca[c], cb[c], amax[c], fnmax[c], 0.0, position, rot, velocity, angular_velocity, radius, area, shape_ptr,
-            shape_xy, thickness, a1, a2, reference_length, unloading_factor, contact_friction, spring, kt_ratio, dt,
-            ut[c, 0] if spring else 0.0, work, cross, hints[c])
-        if spring:
-            ut[c, 0] = u
-        out_force[c, 0] = fx
-        out_force[c, 1] = fy
-        out_torque_a[c] = ta
-        out_torque_b[c] = tb
-        amax[c] = am
-        fnmax[c] = fm
-        if touch:
-            n_touch += 1
-            if ratio > worst:
-                worst = ratio
-                worst_c = c
-    return n_touch, worst, worst_c
+    @kernel
+    def compute_contact_forces(c0, c1, ca, cb, gap, moved, amax, fnmax, ut, position, rot, velocity, angular_velocity,
+                               radius, area, shape_ptr, shape_xy, thickness, a1, a2, reference_length, unloading_factor,
+                               contact_friction, spring, kt_ratio, dt, out_force, out_torque_a, out_torque_b, work,
+                               hints):
+        """Contacts of the candidate pairs c0 <= c < c1 (blocks without an interface). out_force[c] is the force
+        on B [N]. Returns (touching pairs, largest overlap / smaller block area, its pair index).
+
+        A pair whose gap at the last rebuild exceeds what its two blocks have moved since
+        (``moved``: |dx| + r |dtheta|) cannot touch and is skipped without geometry.
+        ``work`` is scratch of shape (4, MAXV, 2); ``hints`` (int8, per pair) the separating edges
+        of the last evaluation (`geometry.separating_axis`). With ``spring`` (contact.friction_model =
+        'spring'), ``ut`` (m, 1) [m] is each pair's tangential spring displacement, reset when it
+        separates; (m, 0) and never read otherwise."""
+        cross = np.empty((MAXV, 2))  # two convex blocks cross at most 2 x 32 times
+        n_touch = 0
+        worst = 0.0
+        worst_c = -1
+        for c in range(c0, c1):
+            if moved[ca[c]] + moved[cb[c]] < gap[c]:
+                out_force[c, 0] = 0.0
+                out_force[c, 1] = 0.0
+                out_torque_a[c] = 0.0
+                out_torque_b[c] = 0.0
+                amax[c] = 0.0
+                fnmax[c] = 0.0
+                if SPRING:
+                    ut[c, 0] = 0.0
+                continue
+            touch, fx, fy, ta, tb, am, fm, ratio, _, u, hints[c] = hinted_contact(
+                ca[c], cb[c], amax[c], fnmax[c], 0.0, position, rot, velocity, angular_velocity, radius, area,
+                shape_ptr, shape_xy, thickness, a1, a2, reference_length, unloading_factor, contact_friction, SPRING,
+                kt_ratio, dt, ut[c, 0] if SPRING else 0.0, work, cross, hints[c])
+            if SPRING:
+                ut[c, 0] = u
+            out_force[c, 0] = fx
+            out_force[c, 1] = fy
+            out_torque_a[c] = ta
+            out_torque_b[c] = tb
+            amax[c] = am
+            fnmax[c] = fm
+            if touch:
+                n_touch += 1
+                if ratio > worst:
+                    worst = ratio
+                    worst_c = c
+        return n_touch, worst, worst_c
+
+    return compute_contact_forces
 
 
-@kernel
-def compute_crack_contacts(cracked, ia, ib, amax, fnmax, fres, fres_pending, ut, position, rot, velocity,
-                           angular_velocity, radius, area, shape_ptr, shape_xy, thickness, a1, a2, reference_length,
-                           unloading_factor, contact_friction, spring, kt_ratio, dt, out_force, out_torque_a,
-                           out_torque_b, work, hints):
-    """Contacts of cracked interfaces, written into the interfaces' own force slots.
+# without and with the tangential springs; compute_contact_forces(...) calls the one of its ``spring``
+compute_contact_forces = specialised(_contact_forces, (False, True), "spring", bool)
 
-    F_res (the springs' compression at cracking) enters the loading law and is released
-    when the pair separates. Returns (touching pairs, largest overlap ratio, its interface).
-    ``hints`` (int8, per interface): separating edges, and ``ut`` the tangential spring
-    displacements ((k, 1), or (k, 0) without ``spring``), as for `compute_contact_forces`.
-    """
-    cross = np.empty((MAXV, 2))  # two convex blocks cross at most 2 x 32 times
-    n_touch = 0
-    worst = 0.0
-    worst_k = -1
-    for j in range(cracked.shape[0]):
-        k = cracked[j]
-        f0 = -fres[k] if fres_pending[k] else fres[k]
-        touch, fx, fy, ta, tb, am, fm, ratio, fr, u, hints[k] = hinted_contact(
-            ia[k], ib[k], amax[k], fnmax[k], f0, position, rot, velocity, angular_velocity, radius, area, shape_ptr,
-            shape_xy, thickness, a1, a2, reference_length, unloading_factor, contact_friction, spring, kt_ratio, dt,
-            ut[k, 0] if spring else 0.0, work, cross, hints[k])
-        if spring:
-            ut[k, 0] = u
-        out_force[k, 0] = fx
-        out_force[k, 1] = fy
-        out_torque_a[k] = ta
-        out_torque_b[k] = tb
-        amax[k] = am
-        fnmax[k] = fm
-        if touch:
-            fres[k] = fr
-            n_touch += 1
-            if ratio > worst:
-                worst = ratio
-                worst_k = k
-        else:
-            fres[k] = 0.0
-        fres_pending[k] = 0
-    return n_touch, worst, worst_k
+
+def _crack_contacts(SPRING):
+    """`compute_crack_contacts` compiled for one friction model, as `_contact_forces`."""
+
+    @kernel
+    def compute_crack_contacts(cracked, ia, ib, amax, fnmax, fres, fres_pending, ut, position, rot, velocity,
+                               angular_velocity, radius, area, shape_ptr, shape_xy, thickness, a1, a2, reference_length,
+                               unloading_factor, contact_friction, spring, kt_ratio, dt, out_force, out_torque_a,
+                               out_torque_b, work, hints):
+        """Contacts of cracked interfaces, written into the interfaces' own force slots.
+
+        F_res (the springs' compression at cracking) enters the loading law and is released
+        when the pair separates. Returns (touching pairs, largest overlap ratio, its interface).
+        ``hints`` (int8, per interface): separating edges, and ``ut`` the tangential spring
+        displacements ((k, 1), or (k, 0) without ``spring``), as for `compute_contact_forces`.
+        """
+        cross = np.empty((MAXV, 2))  # two convex blocks cross at most 2 x 32 times
+        n_touch = 0
+        worst = 0.0
+        worst_k = -1
+        for j in range(cracked.shape[0]):
+            k = cracked[j]
+            f0 = -fres[k] if fres_pending[k] else fres[k]
+            touch, fx, fy, ta, tb, am, fm, ratio, fr, u, hints[k] = hinted_contact(
+                ia[k], ib[k], amax[k], fnmax[k], f0, position, rot, velocity, angular_velocity, radius, area, shape_ptr,
+                shape_xy, thickness, a1, a2, reference_length, unloading_factor, contact_friction, SPRING, kt_ratio, dt,
+                ut[k, 0] if SPRING else 0.0, work, cross, hints[k])
+            if SPRING:
+                ut[k, 0] = u
+            out_force[k, 0] = fx
+            out_force[k, 1] = fy
+            out_torque_a[k] = ta
+            out_torque_b[k] = tb
+            amax[k] = am
+            fnmax[k] = fm
+            if touch:
+                fres[k] = fr
+                n_touch += 1
+                if ratio > worst:
+                    worst = ratio
+                    worst_k = k
+            else:
+                fres[k] = 0.0
+            fres_pending[k] = 0
+        return n_touch, worst, worst_k
+
+    return compute_crack_contacts
+
+
+# without and with the tangential springs; compute_crack_contacts(...) calls the one of its ``spring``
+compute_crack_contacts = specialised(_crack_contacts, (False, True), "spring", bool)
+
+
+def contact_kernels(spring: bool) -> tuple:
+    """(`compute_contact_forces`, `compute_crack_contacts`) compiled for ``spring``: what a step calls."""
+    return compute_contact_forces.kernels[bool(spring)], compute_crack_contacts.kernels[bool(spring)]
 
 
 def bind_contact_forces(blocks, contacts, moved, thickness, law, friction, work) -> Bound:

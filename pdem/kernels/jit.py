@@ -11,8 +11,10 @@ compile in as constants (``$NUMBA_CACHE_DIR`` or ``~/.cache/pdem/numba``, then
 ``<hash>/``), so an edited or upgraded kernel is never served stale.
 """
 
+import functools
 import glob
 import hashlib
+import inspect
 import os
 
 import numba
@@ -59,3 +61,28 @@ def inline_kernel(fn):
     inlining): for small functions called once per pair, whose call would cost more than
     their body (a dozen array arguments, each passed as a struct and reference counted)."""
     return numba.njit(inline="always", **OPTIONS)(fn)
+
+
+def specialised(factory, values, argument: str, key=None):
+    """Kernels compiled once per value of a job constant, and the function that calls the right one.
+
+    ``factory(value)`` returns a kernel in which ``value`` is a closure constant, so numba folds
+    the branches on it away (a branch per pair on a loop-invariant flag is not free: it keeps
+    the other case's values alive and its code in the loop). The result has the kernels'
+    signature and docstring and calls the kernel of ``key(<its argument named argument>)``
+    (tests and scripts call it so); ``.kernels`` maps each value to its kernel, which is what a
+    step calls, picked once per job. Each kernel is compiled (and cached) when first called.
+    """
+    key = key or (lambda v: v)
+    kernels = {v: factory(v) for v in values}
+    first = kernels[values[0]]
+    py = getattr(first, "py_func", first)  # the plain function under NUMBA_DISABLE_JIT=1
+    position = list(inspect.signature(py).parameters).index(argument)
+
+    @functools.wraps(py)
+    def call(*args, **kwargs):
+        value = kwargs[argument] if argument in kwargs else args[position]
+        return kernels[key(value)](*args, **kwargs)
+
+    call.kernels = kernels
+    return call

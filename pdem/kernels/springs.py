@@ -20,7 +20,7 @@ import math
 import numpy as np
 
 from ..fields import CRACKED_SHEAR, CRACKED_TENSION, DAMAGED
-from .jit import Bound, inline_kernel, kernel
+from .jit import Bound, inline_kernel, kernel, specialised
 
 # material.interface_law, as the kernel's ``law``
 BRITTLE, YIELD, SOFTENING = 0, 1, 2
@@ -144,9 +144,9 @@ def spring_plastic(law, dn, ds, kn, ks, f_tension, f_cohesion, friction, w_c, s_
 
 
 def _interface_forces(LAW):
-    """The interface kernel compiled for one law: ``LAW`` is a constant in it, so the brittle
-    kernel carries none of the other laws' code (that was 12 % of its time as a branch per
-    spring) and each law's springs are inlined in the one loop."""
+    """The interface kernel compiled for one law (`jit.specialised`): ``LAW`` is a constant in
+    it, so the brittle kernel carries none of the other laws' code (that was 12 % of its time
+    as a branch per spring) and each law's springs are inlined in the one loop."""
 
     @kernel
     def compute_interface_forces(k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho_b, tangent, width, kn, ks,
@@ -155,7 +155,21 @@ def _interface_forces(LAW):
                                  friction, dt, out_force, out_torque_a, out_torque_b, platen_work, fracture_energy,
                                  new_failed, new_shear, law, yielded, inelastic, plastic_normal, plastic_shear,
                                  plastic_slip, g_tension, g_shear):
-        """`compute_interface_forces` under the interface law ``LAW`` (a compile-time constant)."""
+        """Forces of the interfaces k0 <= k < k1; returns the number of springs that failed in this call.
+
+        out_force[k] is the force on body B [N]; the force on A is its opposite. Torques [N m]
+        are about each body's centroid. out_energy[k] is the elastic energy of the intact springs
+        [J] (pass an empty array on steps that do not need it); ``platen_work`` (per block)
+        accumulates the work done by a platen on block A through its bond (platen bonds) [J].
+        ``tensile_strength``, ``cohesion`` [Pa] are the material's; an interface's are them times
+        its ``strength_factor`` with a strength spread ((k, 1); (k, 0) without). ``law`` is BRITTLE,
+        YIELD or SOFTENING; the laws' state (``yielded``, ``inelastic`` (k, 1), the plastic fields
+        (k, N); (k, 0) under brittle) and the fracture energies g_tension = G_I, g_shear = G_II
+        [J/m^2] are read under the last two only. Under those, a spring's reaching the surface
+        (yield) or its full softening (softening) is its event in ``new_failed``, and ``failed`` is
+        all ones once the interface is cracked; the per-spring state of an interface is read only
+        once it is ``inelastic`` (until then it is zero).
+        """
         all_mask = (1 << springs_per_interface) - 1
         n_new = 0
         energies = out_energy.shape[0] > 0
@@ -384,42 +398,13 @@ def _interface_forces(LAW):
     return compute_interface_forces
 
 
-# one compiled kernel per law (each compiled and cached when first called)
-INTERFACE_KERNELS = {law: _interface_forces(law) for law in (BRITTLE, YIELD, SOFTENING)}
+# one kernel per law; compute_interface_forces(..., law, ...) calls the one of its law
+compute_interface_forces = specialised(_interface_forces, (BRITTLE, YIELD, SOFTENING), "law")
 
 
 def interface_kernel(law: int):
     """`compute_interface_forces` compiled for ``law`` (BRITTLE, YIELD, SOFTENING): what a step calls."""
-    return INTERFACE_KERNELS[law]
-
-
-def compute_interface_forces(k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho_b, tangent, width, kn, ks, breakable,
-                             failed, interface_mode, fres, fres_pending, position, rot, platen_level,
-                             springs_per_interface, thickness, tensile_strength, cohesion, strength_factor, friction,
-                             dt, out_force, out_torque_a, out_torque_b, platen_work, fracture_energy, new_failed,
-                             new_shear, law, yielded, inelastic, plastic_normal, plastic_shear, plastic_slip, g_tension,
-                             g_shear):
-    """Forces of the interfaces k0 <= k < k1; returns the number of springs that failed in this call.
-
-    out_force[k] is the force on body B [N]; the force on A is its opposite. Torques [N m]
-    are about each body's centroid. out_energy[k] is the elastic energy of the intact springs
-    [J] (pass an empty array on steps that do not need it); ``platen_work`` (per block)
-    accumulates the work done by a platen on block A through its bond (platen bonds) [J].
-    ``tensile_strength``, ``cohesion`` [Pa] are the material's; an interface's are them times
-    its ``strength_factor`` with a strength spread ((k, 1); (k, 0) without). ``law`` is BRITTLE,
-    YIELD or SOFTENING; the laws' state (``yielded``, ``inelastic`` (k, 1), the plastic fields
-    (k, N); (k, 0) under brittle) and the fracture energies g_tension = G_I, g_shear = G_II
-    [J/m^2] are read under the last two only. Under those, a spring's reaching the surface
-    (yield) or its full softening (softening) is its event in ``new_failed``, and ``failed`` is
-    all ones once the interface is cracked; the per-spring state of an interface is read only
-    once it is ``inelastic`` (until then it is zero).
-    """
-    return INTERFACE_KERNELS[law](k0, k1, platen_vmid, out_energy, ia, ib, rho_a, rho_b, tangent, width, kn, ks,
-                                  breakable, failed, interface_mode, fres, fres_pending, position, rot, platen_level,
-                                  springs_per_interface, thickness, tensile_strength, cohesion, strength_factor,
-                                  friction, dt, out_force, out_torque_a, out_torque_b, platen_work, fracture_energy,
-                                  new_failed, new_shear, law, yielded, inelastic, plastic_normal, plastic_shear,
-                                  plastic_slip, g_tension, g_shear)
+    return compute_interface_forces.kernels[law]
 
 
 def bind_interface_forces(blocks, ifaces, platens, springs_per_interface, thickness, material, dt, out_force,
