@@ -9,6 +9,10 @@ of --blocks blocks and for the paper job (to complete failure), the median time 
 of each checkout and their ratio (this / base), in wall time and in CPU time (which other
 jobs on a shared machine disturb less; the paper job's is that of its whole process, set-up
 included). Results go to scaling/results/compare.json.
+
+On a machine shared with other jobs, separate processes a minute apart see different loads
+(the ratio of two such runs has moved by 10-30 % here); ``--paired`` also runs `scaling.paired`,
+both checkouts' pdem in one process stepped in turn, whose per-turn ratios share the load.
 """
 
 from __future__ import annotations
@@ -57,6 +61,7 @@ def main(argv=None) -> int:
     p.add_argument("--blocks", type=int, default=100000)
     p.add_argument("--steps", type=int, default=200)
     p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--paired", action="store_true", help="also run scaling.paired (both in one process, in turn)")
     p.add_argument("--out", default=os.path.join(ROOT, "scaling", "results", "compare.json"))
     a = p.parse_args(argv)
     base = os.path.abspath(a.base)
@@ -77,6 +82,13 @@ def main(argv=None) -> int:
         med = {name: statistics.median(x[key] for x in runs[name]) for name in runs}
         res[key] = {**med, "ratio": med["this"] / med["base"]}
         print(f"{key}: base {med['base']:.4g}, this {med['this']:.4g}, this/base {med['this'] / med['base']:.3f}")
+    if a.paired:
+        with tempfile.TemporaryDirectory() as tmp:
+            out = os.path.join(tmp, "paired.json")
+            subprocess.run([sys.executable, "-m", "scaling.paired", "--base", base, "--blocks", str(a.blocks),
+                            "--out", out], cwd=ROOT, check=True)
+            with open(out) as fh:
+                res["paired"] = json.load(fh)
     os.makedirs(os.path.dirname(a.out), exist_ok=True)
     with open(a.out, "w") as fh:
         json.dump(res, fh, indent=2)
