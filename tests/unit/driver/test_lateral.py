@@ -112,7 +112,7 @@ def test_defaults_are_derived_from_the_job():
 
 def test_softened_counts_the_rows_after_the_peak_even_when_the_strain_goes_back():
     job = default_job(["loading.control='lateral'"])
-    row = dict(step=900, strain=1e-4, stress=1e6)
+    row = {"step": 900, "strain": 1e-4, "stress": 1e6}
     assert stop_reason(job, True, row, 900, 10e6, 500) == "softened"  # strain below that of the peak
     assert stop_reason(job, True, dict(row, step=500), 500, 10e6, 500) == ""
     assert stop_reason(job, True, dict(row, stress=3e6), 900, 10e6, 500) == ""
@@ -178,8 +178,8 @@ def test_a_lateral_run_moves_the_platens_back_and_restarts_exactly(tmp_path):
 
 @pytest.mark.parametrize("overrides, message", [
     (["loading.test='tension'", "loading.platens='glued'"],
-     r"control = 'lateral': servo-controls the lateral expansion of a compression test, and test = 'tension'; "
-     r"expected test = 'compression'"),
+     (r"control = 'lateral': servo-controls the lateral expansion of a compression test, and test = 'tension'; "
+      r"expected test = 'compression'")),
     (["loading.test='none'"], r"control = 'lateral'.*test = 'none'"),
     (["loading.lateral_rate=0"], r"\[loading\] lateral_rate = 0: must be > 0"),
     (["loading.lateral_rate=-0.01"], r"lateral_rate = -0.01: must be > 0"),
