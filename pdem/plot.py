@@ -214,13 +214,14 @@ def figure_stress_strain(runs, labels):
     return _curves_done(fig, ax, "strain [10$^{-3}$]", "stress–strain")
 
 
-def figure_post_peak(runs, labels):
-    """Stress [MPa] against displacement beyond the peak [mm] of several runs."""
+def figure_post_peak(runs, labels, styles=None):
+    """Stress [MPa] against displacement beyond the peak [mm] of several runs; ``styles``: one
+    dict of matplotlib line properties per run (e.g. a colour per group), or None."""
     fig = _figure()
     ax = fig.add_subplot()
-    for run, label in zip(runs, labels):
+    for i, (run, label) in enumerate(zip(runs, labels)):
         d, s = post_peak(run.history["platen_displacement"], run.history["stress"])
-        ax.plot(d, s / 1e6, linewidth=1.6, label=label)
+        ax.plot(d, s / 1e6, **{"linewidth": 1.6, **(styles[i] if styles else {})}, label=label)
     return _curves_done(fig, ax, "displacement beyond the peak [mm]", "post-peak response")
 
 

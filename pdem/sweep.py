@@ -244,9 +244,24 @@ def point_state(out: str, point: Point) -> str:
     status, _, _ = point_status(out, point)
     if status == "done":
         return "done"
-    if status in ("stopped", "running") and os.path.exists(os.path.join(out, point.name, "checkpoint.h5")):
+    ckpt = os.path.join(out, point.name, "checkpoint.h5")
+    if status in ("stopped", "running") and os.path.exists(ckpt) and _resumable(ckpt):
         return "resume"
     return "run"
+
+
+def _resumable(path: str) -> bool:
+    """Whether this pdem can continue from the checkpoint at ``path``: one of its own format
+    and version (a point stopped under an earlier pdem starts afresh instead of failing)."""
+    import h5py
+
+    from . import __version__
+    from .io.checkpoint import FORMAT
+    try:
+        with h5py.File(path, "r") as h5:
+            return int(h5.attrs.get("format", -1)) == FORMAT and str(h5.attrs.get("pdem_version", "")) == __version__
+    except (OSError, ValueError, TypeError):
+        return False
 
 
 # ---------------------------------------------------------------- the table

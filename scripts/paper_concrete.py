@@ -24,7 +24,9 @@ TARGETS = {
     "G_F": (75.0, 125.0, "tension: dissipated energy per ligament area within 25 % of G_F = 100 J/m^2"),
     "fric_over_lub": (1.05, float("inf"), "frictional / lubricated mean peak"),
     "size_post50_spread": (0.0, 0.25, "size series: largest deviation of the post-peak displacement to 50 % "
-                                      "from the three heights' mean"),
+                                      "(median over each height's specimens) from the three heights' mean"),
+    "lateral_kinetic_ratio_max": (0.0, 0.01, "lateral control: kinetic_ratio after the peak at most 10 x its "
+                                             "target (1e-3), a continuous branch to 20 %"),
 }
 
 
@@ -39,11 +41,17 @@ def runs() -> dict[str, tuple[str, list[str]]]:
         r["concrete-tension" + (f"-seed{s}" if s > 1 else "")] = (
             "jobs/concrete-tension.toml", [f"specimen.seed={s}"] if s > 1 else [])
     for h in HEIGHTS:
-        r[f"concrete-size-h{h:03d}"] = (f"jobs/concrete-size-h{h:03d}.toml", [])
+        for sd in SEEDS:
+            r[_size(h, sd)] = (f"jobs/concrete-size-h{h:03d}.toml", [f"specimen.seed={sd}"] if sd > 1 else [])
     from pdem.config.schema import SCHEMA
     if "lateral" in next(k for k in SCHEMA["loading"] if k.name == "control").choices:
         r["concrete-lateral"] = ("jobs/concrete-compression-lubricated.toml", ["loading.control='lateral'"])
     return r
+
+
+def _size(h: int, seed: int = 1) -> str:
+    """The run name of the size series' prism of height h [mm] and specimen seed."""
+    return f"concrete-size-h{h:03d}" + (f"-seed{seed}" if seed > 1 else "")
 
 
 def _median(xs):
@@ -126,11 +134,13 @@ def summarize(per: dict) -> dict:
             # cracks per third of the height in the end zones over those of the middle third
             s[f"{end}_ends_over_middle"] = statistics.mean(0.5 * q["ends"]["cracks"] / max(q["middle"]["cracks"], 1)
                                                            for q in z)
-    post = {h: per.get(f"concrete-size-h{h:03d}", {}).get("post_50_mm") for h in HEIGHTS}
+    # per height, the median over its specimens of the displacement from the peak to 50 % of it
+    post = {h: _median(get([_size(h, sd) for sd in SEEDS], "post_50_mm")) for h in HEIGHTS}
     if all(v is not None for v in post.values()):
         mean = statistics.mean(post.values())
         s["size_post50_mm"] = post
         s["size_post50_spread"] = max(abs(v / mean - 1.0) for v in post.values())
+        s["size_specimens"] = {h: sum(_size(h, sd) in per for sd in SEEDS) for h in HEIGHTS}
     lat = per.get("concrete-lateral")
     if lat:
         s["lateral_lowest_after_peak"] = lat["lowest_after_peak"]
@@ -181,15 +191,19 @@ def figures(out: str, figs: str, have, save, run) -> None:
         fig.axes[0].set_title("concrete: direct tension to separation")
         save(fig, "concrete-tension")
         save(plot.figure_cracks(run(ten[0]), "concrete, tension", -1), "cracks-concrete-tension-final")
-    sz = {f"concrete-size-h{h:03d}": f"h = {h} mm" for h in HEIGHTS}
+    sz = {_size(h, sd): f"h = {h} mm" + (f", seed {sd}" if sd > 1 else "") for h in HEIGHTS for sd in SEEDS}
     names = [n for n in sz if n in have]
     if names:
-        fig = plot.figure_post_peak([run(n) for n in names], [sz[n] for n in names])
+        # a colour per height, a line style per specimen
+        colour = {h: f"C{i}" for i, h in enumerate(HEIGHTS)}
+        dash = {sd: ls for sd, ls in zip(SEEDS, ("-", "--", ":"))}
+        styles = [{"color": colour[h], "linestyle": dash[sd]} for h in HEIGHTS for sd in SEEDS if _size(h, sd) in names]
+        fig = plot.figure_post_peak([run(n) for n in names], [sz[n] for n in names], styles)
         fig.axes[0].set_title("concrete size series (100 mm wide): post-peak")
         save(fig, "concrete-size-post-peak")
         fig = Figure(figsize=(6.4, 4.6), layout="constrained")
         ax = fig.add_subplot()
-        for n in names:
+        for n in [n for n in names if "-seed" not in n]:  # one specimen per height: readable
             c = m.interior_curve(run(n))
             k = plot.frame_after_peak(c["step"], run(n).peak_step)
             ax.plot(c["axial"][: k + 1] * 1e3, c["stress"][: k + 1] / 1e6, "o-", ms=3, label=sz[n])

@@ -63,3 +63,28 @@ def test_named_points_and_their_state(tmp_path):
     with pytest.raises(InputError) as e:
         named_points({"bad": (TENSION, {"specimen.n_blocks": 1})}, "paper")
     assert e.value.messages[0].startswith("paper [point bad]: [specimen] n_blocks = 1")
+
+
+def test_a_stopped_point_resumes_only_from_a_checkpoint_this_pdem_can_read(tmp_path):
+    """A point stopped with a checkpoint resumes; one whose checkpoint is of another format (an
+    earlier pdem's) starts afresh instead of failing on the resume."""
+    import json
+
+    import h5py
+
+    from pdem import __version__
+    from pdem.io.checkpoint import FORMAT
+    from pdem.sweep import STAMP
+    s = named_points({"one": (TENSION, {})})
+    p = s.points[0]
+    folder = tmp_path / "one"
+    folder.mkdir()
+    (folder / STAMP).write_text(json.dumps({"effective": p.effective, "status": "stopped"}))
+    assert point_state(str(tmp_path), p) == "run"  # no checkpoint
+    for fmt, version, state in ((FORMAT, __version__, "resume"), (FORMAT - 1, __version__, "run"),
+                                (FORMAT, "0.0.1", "run")):
+        with h5py.File(folder / "checkpoint.h5", "w") as h5:
+            h5.attrs["format"], h5.attrs["pdem_version"] = fmt, version
+        assert point_state(str(tmp_path), p) == state
+    (folder / "checkpoint.h5").write_bytes(b"not HDF5")
+    assert point_state(str(tmp_path), p) == "run"

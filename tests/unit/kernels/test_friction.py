@@ -47,13 +47,14 @@ def run(sim, steps):
 @pytest.mark.parametrize("model", ["spring", "velocity"])
 def test_a_block_below_the_friction_angle(model):
     """tan(theta) = 0.18 < mu: with the spring the block stays put (after its elastic settling), to
-    1e-9 m over 20,000 steps; with Eq. 9 it creeps down the slope."""
+    1e-9 m over 10^5 steps; with Eq. 9 it creeps down the slope."""
     sim = incline(model, 10.0, "solver.damping=2000")
     run(sim, 2000)  # the tangential spring loads and the vibrations die out
     x0 = sim.model.blocks.position[1].copy()
-    run(sim, 20000)
+    steps = 100_000 if model == "spring" else 20_000  # Eq. 9's creep shows well before
+    run(sim, steps)
     drift = np.hypot(*(sim.model.blocks.position[1] - x0))
-    t = 20000 * sim.model.dt
+    t = steps * sim.model.dt
     if model == "spring":
         assert drift < 1e-9
         c = sim.contacts

@@ -1,0 +1,104 @@
+"""Peak resident memory (RSS) of this process per phase of a run: set-up, run, frame, checkpoint, restart.
+
+The kernel keeps one high-water mark of a process's resident set (``VmHWM`` of
+/proc/self/status), and on Linux writing ``5`` to /proc/self/clear_refs sets it back to the
+present RSS. `Phases` uses that to give each phase its own peak: entering a phase books the
+peak so far to the phase it interrupts and resets the mark; leaving it books the phase's peak
+and resets the mark again, so the interrupted phase goes on from there. A phase entered
+several times (every frame) keeps the largest of its peaks. Where the mark cannot be reset
+(not Linux, or /proc not writable) the peaks are those of the process so far
+(``getrusage``'s ``ru_maxrss``), an upper bound, and ``exact`` says so.
+
+Example::
+
+    phases = Phases()
+    with phases("setup"):
+        ...
+    with phases("run"):
+        for step in ...:
+            with phases("frame"):
+                ...
+    phases.peaks  # {"setup": bytes, "run": bytes, "frame": bytes}
+"""
+
+from __future__ import annotations
+
+import resource
+from contextlib import contextmanager
+
+PHASES = ("setup", "restart", "run", "frame", "checkpoint")  # the phases a run books, in order
+_STATUS = "/proc/self/status"
+_CLEAR = "/proc/self/clear_refs"
+
+
+def _status_bytes(key: str) -> int | None:
+    try:
+        with open(_STATUS) as fh:
+            for line in fh:
+                if line.startswith(key + ":"):
+                    return int(line.split()[1]) * 1024  # kB
+    except OSError:
+        return None
+    return None
+
+
+def peak_bytes() -> int:
+    """The process's resident high-water mark [bytes] (since the last reset, where there is one)."""
+    v = _status_bytes("VmHWM")
+    return v if v is not None else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
+def _reset() -> bool:
+    try:
+        with open(_CLEAR, "w") as fh:
+            fh.write("5")
+        return True
+    except OSError:
+        return False
+
+
+class Phases:
+    """Peak RSS per named phase of this process (see the module's text)."""
+
+    def __init__(self):
+        self.peaks: dict[str, int] = {}
+        self._stack: list[str] = []
+        self.exact = _status_bytes("VmHWM") is not None and _reset()
+        self.process_peak = peak_bytes()
+
+    def _book(self, name: str) -> None:
+        p = peak_bytes()
+        self.process_peak = max(self.process_peak, p)
+        self.peaks[name] = max(self.peaks.get(name, 0), p)
+
+    @contextmanager
+    def __call__(self, name: str):
+        if self._stack:
+            self._book(self._stack[-1])
+        if self.exact:
+            _reset()
+        self._stack.append(name)
+        try:
+            yield
+        finally:
+            self._stack.pop()
+            self._book(name)
+            if self.exact:
+                _reset()
+
+    def snapshot(self) -> dict[str, int]:
+        """The peaks so far, the phase that is running included (its peak up to now)."""
+        out = dict(self.peaks)
+        if self._stack:
+            cur = self._stack[-1]
+            out[cur] = max(out.get(cur, 0), peak_bytes())
+        return out
+
+
+def interpreter_bytes() -> int:
+    """This process's present RSS [bytes] (for the interpreter's share: read it before the model exists)."""
+    v = _status_bytes("VmRSS")
+    return v if v is not None else 0
+
+
+__all__ = ["PHASES", "Phases", "peak_bytes", "interpreter_bytes"]
