@@ -149,7 +149,7 @@ height = 0.08
 notch_width = 0.004
 notch_depth = 0.025
 thickness = 1.0
-n_blocks = 600
+n_blocks = 1200
 tessellation = "voronoi"
 seeding = "poisson-disk"
 aggregate_fraction = 0.75
@@ -196,7 +196,9 @@ components = "y"
 """
 BEAM_TITLE = ("Three-point bending of the notched beam of jobs/three-point-bending.toml (320 x 80 mm, span 300 mm,\n"
               "# notch 25 mm) in the concrete, run to separation: the work of fracture G_F (RILEM TC 50-FMC).\n"
-              "# Four blocks at each support and at the load point (two crush), loaded at 20 mm/s.")
+              "# Four blocks at each support and at the load point, loaded at 20 mm/s. 1,200 blocks\n"
+              "# (4.6 mm): the ligament spans 12 of them; at 600 (6.5 mm) and 355 (8.5 mm, the prisms' size) the\n"
+              "# work of fracture measures the block size as much as the material (docs/validation.md, A.6).")
 
 
 def full(params: dict) -> dict:

@@ -145,6 +145,8 @@ def numbers(names):
     from pdem import api
     out = {}
     for n in names:
+        if n == "concrete-beam":
+            continue  # a group-loaded test, measured by its load (scripts/paper_concrete.py)
         r = api.read_results(os.path.join(OUT, n))
         h = r.history
         s, e, d = h["stress"], h["strain"], h["platen_displacement"]

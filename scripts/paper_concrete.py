@@ -14,6 +14,9 @@ import statistics
 SEEDS = (1, 2, 3)
 ENDS = ("lubricated", "frictional", "fixed")
 HEIGHTS = (50, 100, 200)
+# direct tension with the notched beam's block size: its 0.32 x 0.08 m in 1,200 blocks, 0.15 x 0.30 m in as
+# many blocks of that size
+FINE_TENSION_BLOCKS = 2113
 
 # the targets of docs/validation.md: name -> (low, high, what)
 TARGETS = {
@@ -25,6 +28,7 @@ TARGETS = {
     "fric_over_lub": (1.05, float("inf"), "frictional / lubricated mean peak"),
     "size_post50_spread": (0.0, 0.25, "size series: largest deviation of the post-peak displacement to 50 % "
                                       "(median over each height's specimens) from the three heights' mean"),
+    "beam_G_F": (75.0, 125.0, "notched beam: work of fracture per ligament area within 25 % of G_F = 100 J/m^2"),
     "lateral_kinetic_ratio_max": (0.0, 0.01, "lateral control: kinetic_ratio after the peak at most 10 x its "
                                              "target (1e-3), a continuous branch to 20 %"),
 }
@@ -43,6 +47,9 @@ def runs() -> dict[str, tuple[str, list[str]]]:
     for h in HEIGHTS:
         for sd in SEEDS:
             r[_size(h, sd)] = (f"jobs/concrete-size-h{h:03d}.toml", [f"specimen.seed={sd}"] if sd > 1 else [])
+    # the notched beam (work of fracture), and direct tension at the beam's block size (4.6 mm)
+    r["concrete-beam"] = ("jobs/concrete-three-point-bending.toml", [])
+    r["concrete-tension-fine"] = ("jobs/concrete-tension.toml", [f"specimen.n_blocks={FINE_TENSION_BLOCKS}"])
     from pdem.config.schema import SCHEMA
     if "lateral" in next(k for k in SCHEMA["loading"] if k.name == "control").choices:
         r["concrete-lateral"] = ("jobs/concrete-compression-lubricated.toml", ["loading.control='lateral'"])
@@ -68,6 +75,11 @@ def numbers(out: str, have) -> dict:
     per = {}
     for n, r in res.items():
         h = r.history
+        if n == "concrete-beam":  # a group-loaded test: its load, not a platen stress
+            per[n] = {k: r.summary.get(k) for k in ("peak_load_N", "deflection_at_peak_m", "cmod_at_peak_m",
+                                                    "work_of_fracture_J", "specific_fracture_energy_J_per_m2",
+                                                    "steps", "wall_s", "stop_reason", "cracked_interfaces")}
+            continue
         i = m.peak_index(h["stress"])
         row = {"peak_MPa": float(h["stress"][i] / 1e6), "strain_at_peak_nominal": float(h["strain"][i]),
                "steps": r.summary.get("steps"), "wall_s": r.summary.get("wall_s"),
@@ -141,6 +153,13 @@ def summarize(per: dict) -> dict:
         s["size_post50_mm"] = post
         s["size_post50_spread"] = max(abs(v / mean - 1.0) for v in post.values())
         s["size_specimens"] = {h: sum(_size(h, sd) in per for sd in SEEDS) for h in HEIGHTS}
+    beam = per.get("concrete-beam")
+    if beam:
+        s["beam_G_F"] = beam["specific_fracture_energy_J_per_m2"]
+        s["beam_peak_load_kN"] = beam["peak_load_N"] / 1e3
+    fine = per.get("concrete-tension-fine")
+    if fine:
+        s["fine_tension_G_F"], s["fine_tension_ft_MPa"] = fine.get("G_F"), fine["peak_MPa"]
     lat = per.get("concrete-lateral")
     if lat:
         s["lateral_lowest_after_peak"] = lat["lowest_after_peak"]
@@ -160,6 +179,8 @@ def markdown(num: dict) -> str:
               "to 20 % [mm] | lowest / peak | cracks | steps | wall [s] |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     f = lambda v, p=3: "-" if v is None else f"{v:.{p}g}"  # noqa: E731
     for n, r in num["runs"].items():
+        if "peak_MPa" not in r:
+            continue  # the beam: by its load, in "Also"
         lines.append(f"| {n} | {f(r['peak_MPa'])} | {f(r.get('E_GPa'))} | {f(r.get('nu'))} | "
                      f"{f(r.get('strain_at_peak_1e3'))} | {f(r.get('post_50_mm'))} | {f(r.get('post_20_mm'))} | "
                      f"{f(r['lowest_after_peak'], 2)} | {r['cracks']} | {r['steps']} | {f(r['wall_s'], 4)} |")
@@ -215,6 +236,10 @@ def figures(out: str, figs: str, have, save, run) -> None:
         ax.legend(frameon=False)
         ax.set_title("concrete size series: pre-peak, interior strain")
         save(fig, "concrete-size-gauge")
+    if "concrete-beam" in have:
+        save(plot.figure_load_deflection([run("concrete-beam")], ["concrete, notched beam"]), "concrete-beam-load-deflection")
+        save(plot.figure_load_cmod([run("concrete-beam")], ["concrete, notched beam"]), "concrete-beam-load-cmod")
+        save(plot.figure_cracks(run("concrete-beam"), "concrete, notched beam", -1), "cracks-concrete-beam-final")
     if "concrete-lateral" in have:
         r = run("concrete-lateral")
         fig = plot.figure_stress_strain([r, run("concrete-lubricated")] if "concrete-lubricated" in have else [r],
