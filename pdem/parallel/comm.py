@@ -8,12 +8,18 @@ communicator of several ranks is used, so ``import pdem`` does no MPI work.
 
 The object collectives (`allgather`, `gather`, `bcast`) pickle; they are meant for small
 messages (a line of text, a few numbers per rank). Arrays of O(N/P) rows go through the
-buffer-based functions of this package (`reduce`, `rows`, `strips`).
+buffer-based functions: `alltoallv_rows` (rows of a NumPy structured array to their
+ranks, counted in rows, so no byte count overflows 32 bits before 2^31 rows) and
+`send_rows` / `recv_rows` (one rank's rows to another in pieces of at most `PIECE_BYTES`),
+and through the packages `reduce`, `rows` and `strips` built on them.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+TAG_ROWS = 21  # `send_rows` / `recv_rows`: a row count, then pieces of rows
+PIECE_BYTES = 64 << 20  # the largest message `send_rows` sends
 
 
 def normalise(comm):
@@ -81,6 +87,84 @@ def allreduce_sum(comm, values: np.ndarray) -> np.ndarray:
     out = np.empty_like(values)
     comm.Allreduce(values, out, op=MPI.SUM)
     return out
+
+
+def allreduce_min(comm, values: np.ndarray) -> np.ndarray:
+    """Element-wise minimum over ranks of a small array (one collective)."""
+    if size(comm) == 1:
+        return values
+    from mpi4py import MPI
+    out = np.empty_like(values)
+    comm.Allreduce(values, out, op=MPI.MIN)
+    return out
+
+
+def _row_type(itemsize: int):
+    from mpi4py import MPI
+    return MPI.BYTE.Create_contiguous(itemsize).Commit()
+
+
+def _bytes(rows: np.ndarray) -> np.ndarray:
+    """The bytes of a contiguous 1-D array of rows (never a zero-length view: MPI wants a buffer)."""
+    return rows.view(np.uint8) if len(rows) else np.zeros(1, dtype=np.uint8)
+
+
+def alltoallv_rows(comm, rows: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Rows to their ranks: ``rows`` (1-D, any dtype, structured for several fields) are
+    sorted by destination, ``counts[q]`` of them go to rank q. Returns the rows sent here,
+    those of rank 0 first, each rank's in the order it sent them (collective)."""
+    rows = np.ascontiguousarray(rows)
+    if size(comm) == 1:
+        return rows
+    counts = np.asarray(counts, dtype=np.int64)
+    got = np.empty(comm.size, dtype=np.int64)
+    comm.Alltoall(counts, got)
+    if max(int(counts.sum()), int(got.sum())) >= 1 << 31:
+        raise OverflowError(f"alltoallv_rows: {max(int(counts.sum()), int(got.sum()))} rows on rank {comm.rank} "
+                            "(at most 2^31 - 1)")
+    out = np.empty(int(got.sum()), dtype=rows.dtype)
+    if rows.dtype.itemsize == 0:
+        return out
+    sdispl = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int32)
+    rdispl = np.concatenate([[0], np.cumsum(got)[:-1]]).astype(np.int32)
+    row = _row_type(rows.dtype.itemsize)
+    try:
+        comm.Alltoallv([_bytes(rows), (counts.astype(np.int32), sdispl), row],
+                       [_bytes(out), (got.astype(np.int32), rdispl), row])
+    finally:
+        row.Free()
+    return out
+
+
+def _piece_rows(itemsize: int, piece_bytes: int) -> int:
+    return max(1, piece_bytes // max(itemsize, 1))
+
+
+def send_rows(comm, rows: np.ndarray, dest: int = 0, piece_bytes: int = PIECE_BYTES):
+    """Send ``rows`` (1-D) to rank ``dest``, which calls `recv_rows`: their count, then
+    pieces of at most ``piece_bytes`` (point to point, blocking)."""
+    rows = np.ascontiguousarray(rows)
+    comm.Send(np.array([len(rows)], dtype=np.int64), dest=dest, tag=TAG_ROWS)
+    step = _piece_rows(rows.dtype.itemsize, piece_bytes)
+    for k in range(0, len(rows) if rows.dtype.itemsize else 0, step):
+        comm.Send(_bytes(rows[k:k + step]), dest=dest, tag=TAG_ROWS)
+
+
+def recv_rows(comm, source: int, dtype, piece_bytes: int = PIECE_BYTES):
+    """The rows rank ``source`` sends with `send_rows`, as (first row, piece) pairs of
+    at most ``piece_bytes`` each (a generator: one piece in memory at a time)."""
+    dtype = np.dtype(dtype)
+    head = np.empty(1, dtype=np.int64)
+    comm.Recv(head, source=source, tag=TAG_ROWS)
+    n = int(head[0])
+    step = _piece_rows(dtype.itemsize, piece_bytes)
+    if dtype.itemsize == 0:
+        yield 0, np.empty(n, dtype=dtype)
+        return
+    for k in range(0, n, step):
+        piece = np.empty(min(step, n - k), dtype=dtype)
+        comm.Recv(_bytes(piece), source=source, tag=TAG_ROWS)
+        yield k, piece
 
 
 def alltoall(comm, sends: list) -> list:

@@ -1,18 +1,25 @@
-"""Rows keyed by global id, moved to the rank that writes them.
+"""Rows keyed by global id, moved to the rank that writes (or owns) them.
 
 A file writer gives every rank a contiguous range of global ids (``bounds[r]`` to
 ``bounds[r + 1]``); each rank sends the rows it owns to the rank whose range holds them
-(one ``alltoall``), and gets back its own range's rows sorted by id, ready to be written
-as one contiguous slab. With ``root_bounds`` all rows go to rank 0 (the gather of the
-serial fallback writer); with ``even_bounds`` every rank writes a share (the collective
-writer). All ranks call every function here, also a rank with no rows.
+(one ``Alltoallv`` of NumPy rows, `pdem.parallel.comm.alltoallv_rows`: no pickles), and
+gets back its own range's rows sorted by id, ready to be written as one contiguous slab.
+With ``root_bounds`` all rows go to rank 0 (the gather of the serial fallback writer);
+with ``even_bounds`` every rank writes a share (the collective writer); with
+``chunk_bounds`` every rank's range is a whole number of fixed chunks of rows (the
+checkpoint, whose digests are per chunk). A restart turns the same functions round:
+`owners_of` asks the rank that read a block's row which rank owns the block now. All
+ranks call every function here, also a rank with no rows.
+
+Several arrays with the same rows travel as one structured array (`pack`, `unpack`), so
+a row is one message element whatever its fields.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .comm import alltoall, exscan, total  # noqa: F401  (total re-exported)
+from .comm import alltoallv_rows, exscan, recv_rows, send_rows, total  # noqa: F401  (total re-exported)
 
 
 def even_bounds(n: int, size: int) -> np.ndarray:
@@ -25,6 +32,45 @@ def root_bounds(n: int, size: int) -> np.ndarray:
     b = np.full(size + 1, n, dtype=np.int64)
     b[0] = 0
     return b
+
+
+def chunk_bounds(n: int, chunk: int, size: int) -> np.ndarray:
+    """(size + 1,) range limits of ids 0..n-1 that give every rank a near-equal number of
+    whole chunks of ``chunk`` ids (the last chunk may be short; a rank may get none)."""
+    n_chunks = -(-n // chunk)
+    return np.minimum(even_bounds(n_chunks, size) * chunk, n).astype(np.int64)
+
+
+def pack(arrays: dict) -> np.ndarray:
+    """One structured array of the same-length ``arrays`` (name -> array of r rows)."""
+    arrays = {k: np.asarray(v) for k, v in arrays.items()}
+    n = len(next(iter(arrays.values()))) if arrays else 0
+    dt = np.dtype([(k, v.dtype, v.shape[1:]) for k, v in arrays.items()])
+    out = np.empty(n, dtype=dt)
+    for k, v in arrays.items():
+        out[k] = v
+    return out
+
+
+def unpack(rows: np.ndarray) -> dict:
+    """The fields of a structured array as contiguous arrays (name -> array)."""
+    return {k: np.ascontiguousarray(rows[k]) for k in rows.dtype.names}
+
+
+def route(comm, dest: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """Send row i of ``rows`` to rank ``dest[i]``; returns the rows sent here (rank 0's
+    first, each rank's in its order). Collective."""
+    if comm is None or comm.size == 1:
+        return rows
+    dest = np.asarray(dest, dtype=np.int64)
+    order = np.argsort(dest, kind="stable")
+    counts = np.bincount(dest, minlength=comm.size)
+    return alltoallv_rows(comm, rows[order], counts)
+
+
+def slab_rank(bounds: np.ndarray, ids: np.ndarray) -> np.ndarray:
+    """The rank whose range of ``bounds`` holds each id."""
+    return np.searchsorted(bounds, np.asarray(ids, dtype=np.int64), side="right") - 1
 
 
 def route_rows(comm, bounds: np.ndarray, ids: np.ndarray, *arrays):
@@ -40,18 +86,55 @@ def route_rows(comm, bounds: np.ndarray, ids: np.ndarray, *arrays):
     """
     ids = np.asarray(ids, dtype=np.int64)
     if comm is not None and comm.size > 1:
-        dest = np.searchsorted(bounds, ids, side="right") - 1
-        order = np.argsort(dest, kind="stable")
-        cuts = np.searchsorted(dest[order], np.arange(comm.size + 1))
-        sends = []
-        for r in range(comm.size):
-            sel = order[cuts[r]:cuts[r + 1]]
-            sends.append((ids[sel],) + tuple(a[sel] for a in arrays))
-        got = alltoall(comm, sends)
-        ids = np.concatenate([g[0] for g in got])
-        arrays = tuple(np.concatenate([g[i + 1] for g in got]) for i in range(len(arrays)))
+        got = unpack(route(comm, slab_rank(bounds, ids),
+                           pack({"id": ids, **{f"a{i}": a for i, a in enumerate(arrays)}})))
+        ids = got["id"]
+        arrays = tuple(got[f"a{i}"] for i in range(len(arrays)))
     order = np.argsort(ids, kind="stable")
     return (ids[order],) + tuple(a[order] for a in arrays)
+
+
+def owners_of(comm, bounds: np.ndarray, ids: np.ndarray, slab_owner: np.ndarray) -> np.ndarray:
+    """For each of ``ids``, ``slab_owner[id - bounds[r]]`` on the rank r whose range holds
+    it: a question to that rank and its answer, two ``Alltoallv`` (collective).
+
+    ``slab_owner`` : (bounds[rank + 1] - bounds[rank],) what this rank knows of its range."""
+    ids = np.asarray(ids, dtype=np.int64)
+    if comm is None or comm.size == 1:
+        return np.asarray(slab_owner)[ids - bounds[0]]
+    dest = slab_rank(bounds, ids)
+    order = np.argsort(dest, kind="stable")
+    counts = np.bincount(dest, minlength=comm.size)
+    asked = alltoallv_rows(comm, ids[order], counts)
+    asked_counts = np.zeros(comm.size, dtype=np.int64)
+    comm.Alltoall(counts.astype(np.int64), asked_counts)
+    answer = np.asarray(slab_owner)[asked - bounds[comm.rank]].astype(np.int64)
+    back = alltoallv_rows(comm, answer, asked_counts)
+    out = np.empty(len(ids), dtype=np.int64)
+    out[order] = back
+    return out
+
+
+def count_ids(comm, bounds: np.ndarray, ids: np.ndarray) -> np.ndarray:
+    """How often each id of this rank's range occurs in ``ids`` over all ranks (collective)."""
+    ids = np.asarray(ids, dtype=np.int64)
+    lo, hi = (bounds[0], bounds[-1]) if comm is None or comm.size == 1 else bounds[comm.rank:comm.rank + 2]
+    mine = route(comm, slab_rank(bounds, ids), ids)
+    return np.bincount(mine - lo, minlength=int(hi - lo)) if hi > lo else np.zeros(0, dtype=np.int64)
+
+
+def gather_rows(comm, rows: np.ndarray, root: int = 0):
+    """Every rank's ``rows`` (1-D) on ``root``, in rank order (None elsewhere), each sent in
+    pieces of at most `pdem.parallel.comm.PIECE_BYTES` (collective)."""
+    if comm is None or comm.size == 1:
+        return rows
+    if comm.rank != root:
+        send_rows(comm, rows, root)
+        return None
+    parts = [rows if q == root else np.concatenate([p for _, p in recv_rows(comm, q, rows.dtype)] or
+                                                   [np.zeros(0, dtype=rows.dtype)])
+             for q in range(comm.size)]
+    return np.concatenate(parts)
 
 
 exclusive_prefix = exscan

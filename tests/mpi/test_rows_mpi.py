@@ -1,0 +1,84 @@
+"""The buffer-based row collectives under MPI (``mpirun -n P python -m pytest tests/mpi``):
+rows routed by ``Alltoallv`` arrive sorted by id whatever rank held them, the owner query
+answers for every id, pieces to rank 0 stay under their bound, and the strip cuts found
+from blocks spread over the ranks are bitwise those of the one-rank planner, ties included."""
+
+import numpy as np
+import pytest
+
+mpi4py = pytest.importorskip("mpi4py")
+from mpi4py import MPI  # noqa: E402
+
+from pdem.parallel.cuts import distributed_cuts, from_keys, order_keys  # noqa: E402
+from pdem.parallel.rows import chunk_bounds, count_ids, gather_rows, owners_of, pack, route_rows  # noqa: E402
+from pdem.parallel.comm import recv_rows, send_rows  # noqa: E402
+from pdem.parallel.strips import balanced_cuts  # noqa: E402
+
+COMM = MPI.COMM_WORLD
+
+
+def spread(n, seed=5):
+    """The rows 0..n-1 of a random split over the ranks (the same split on every rank)."""
+    part = np.random.default_rng(seed).integers(0, COMM.size, size=n)
+    return np.nonzero(part == COMM.rank)[0]
+
+
+def test_route_rows_sorts_by_id_on_the_rank_of_the_range():
+    n = 1000
+    mine = spread(n)[::-1]
+    bounds = chunk_bounds(n, 64, COMM.size)
+    ids, xy, flag = route_rows(COMM, bounds, mine, np.column_stack([mine, -mine]).astype(float),
+                               (mine % 3).astype(np.int8))
+    lo, hi = bounds[COMM.rank], bounds[COMM.rank + 1]
+    assert np.array_equal(ids, np.arange(lo, hi))
+    assert np.array_equal(xy[:, 1], -ids.astype(float)) and np.array_equal(flag, (ids % 3).astype(np.int8))
+    assert np.all((bounds[1:-1] % 64 == 0) | (bounds[1:-1] == n))
+
+
+def test_owners_and_counts_come_from_the_rank_that_holds_the_range():
+    n = 500
+    bounds = chunk_bounds(n, 16, COMM.size)
+    lo, hi = bounds[COMM.rank], bounds[COMM.rank + 1]
+    answer = 7 * np.arange(lo, hi) % 11  # what the range's rank knows of each id
+    asked = np.random.default_rng(COMM.rank).integers(0, n, size=300)
+    assert np.array_equal(owners_of(COMM, bounds, asked, answer), 7 * asked % 11)
+    counts = count_ids(COMM, bounds, spread(n) % 50)
+    every = np.bincount(np.arange(n) % 50, minlength=n)  # each id 0..49 once per row that has it
+    assert np.array_equal(counts, every[lo:hi])
+
+
+def test_pieces_to_rank_0_are_bounded():
+    rows = pack({"a": np.arange(1000 * (COMM.rank + 1)), "b": np.ones((1000 * (COMM.rank + 1), 3))})
+    got = gather_rows(COMM, rows)
+    if COMM.rank == 0:
+        assert len(got) == 1000 * COMM.size * (COMM.size + 1) // 2
+    if COMM.size > 1:  # pieces of at most 1 kB: many messages, each under the bound
+        if COMM.rank == 1:
+            send_rows(COMM, rows, 0, piece_bytes=1024)
+        elif COMM.rank == 0:
+            sizes = [p.nbytes for _, p in recv_rows(COMM, 1, rows.dtype, piece_bytes=1024)]
+            assert max(sizes) <= 1024 and sum(sizes) == 2000 * rows.dtype.itemsize
+
+
+def test_order_keys_order_the_doubles():
+    x = np.array([-np.inf, -3.5, -1e-300, -0.0, 0.0, 5e-324, 1e-300, 2.0, 1.7e308])
+    k = order_keys(x)
+    assert np.all(np.diff(k) >= 0) and k[3] == k[4]
+    assert np.array_equal(from_keys(k), x + 0.0)
+
+
+@pytest.mark.parametrize("ties", [False, True])
+def test_distributed_cuts_are_the_planners(ties):
+    rng = np.random.default_rng(11)
+    for trial in range(20):
+        n = int(rng.integers(2, 300))
+        coord = rng.normal(size=n)
+        if ties:
+            coord = np.round(coord, 1)
+            coord[: n // 4] = 0.3  # a column of blocks at one coordinate
+        degree = rng.integers(0, 7, size=n)
+        mine = spread(n, seed=trial)
+        for strips in (2, 3, 7):
+            want = balanced_cuts(coord, 1.0 + 0.5 * degree, strips)
+            got = distributed_cuts(COMM, coord[mine], mine, 2 + degree[mine], strips)
+            assert np.array_equal(want, got), (trial, strips)
