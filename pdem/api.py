@@ -160,21 +160,28 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
     half-written files are removed, summary.json says what happened, and checkpoint.h5 is
     the last good one. After any other exception, too, no half-written file is left.
     """
-    from .io.checkpoint import check_compatible, read_checkpoint, write_checkpoint
+    from .io.checkpoint import write_checkpoint
+    from .io.restart import load_checkpoint
     from .io.results import ResultsWriter
     from .simulation import Simulation
-    from .validate import check_model
+    from .validate import check_model, time_step_errors
 
     rank = 0 if comm is None else comm.rank
     ck = None
-    if restart is not None:
-        ck = read_checkpoint(restart)
-        check_compatible(ck, job, restart)
     # before any output or step: the time step, and the strips at this rank count (every
-    # rank finds the same; a restart re-checks the strips on the restored positions). The
-    # model checked is the model run.
-    checked = check_model(job, ranks=1 if comm is None else comm.size, strips=ck is None)
-    need_bytes = BYTES_NEEDED_PER_BLOCK * len(checked.model.blocks.block_id)
+    # rank finds the same). The model checked is the model run. A restart reads this rank's
+    # share of the checkpoint (checked, and cut into the strips of this rank count on the
+    # restored positions) instead of building the specimen.
+    if restart is not None:
+        ck = load_checkpoint(restart, mpi.normalise(comm), job)
+        errors = time_step_errors(job, ck.model)
+        if errors:
+            raise InputError(errors)
+        model, n_blocks = ck.model, ck.n_blocks
+    else:
+        model = check_model(job, ranks=1 if comm is None else comm.size).model
+        n_blocks = len(model.blocks.block_id)
+    need_bytes = BYTES_NEEDED_PER_BLOCK * n_blocks
     previous = None
     if out_dir is not None:
         problem = None
@@ -192,7 +199,7 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
     writer = ResultsWriter(out_dir, comm, job.output.writer) if out_dir is not None else None
     if writer is not None:
         writer.previous = previous
-    sim = Simulation(job, comm=comm, writer=writer, progress=progress, checkpoint=ck, model=checked.model)
+    sim = Simulation(job, comm=comm, writer=writer, progress=progress, checkpoint=ck, model=model)
     sim.stop_requested = stop_requested
     ckpt_path = os.path.join(out_dir, outdir.CHECKPOINT) if out_dir is not None else None
     if ckpt_path:

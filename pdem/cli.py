@@ -185,9 +185,9 @@ def cmd_run(args, comm) -> int:
         restart = os.path.join(args.dir, outdir.CHECKPOINT)
         if not os.path.exists(restart):
             raise InputError(f"{args.dir}: no checkpoint.h5 here to resume from")
-        from .io.checkpoint import read_checkpoint
+        from .io.checkpoint import read_header
         from .config import build_job, tomllib
-        saved = tomllib.loads(read_checkpoint(restart)["attrs"]["config"])
+        saved = tomllib.loads(read_header(restart)["attrs"]["config"])
         # the saved job has every default filled in: the rules about keys the user set
         # look only at what this resume changes (the run already passed them)
         job = build_job(saved, source=restart, overrides=args.set, given=())

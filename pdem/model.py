@@ -35,6 +35,7 @@ class Model:
     mean_size: float
     groups: tuple = ()  # GroupInfo of the job's [[groups]] (pdem/groups.py)
     local_damping: float = 0.0  # factor lambda of local non-viscous damping (solver.damping = "local")
+    bounds: tuple = ()  # (x0, y0, x1, y1) [m] of the initial assembly (asm.bounds; kept when asm is not)
 
 
 def interface_adjacency(ia, ib, block_a, block_b, n_owned, n_global):
@@ -63,7 +64,7 @@ def build_model(job, assembly=None) -> Model:
     A numeric time step is taken as it is, even above ``dt_critical``: a run checks it
     first (`pdem.validate.check_model`, `build_checked_model`), with every other problem."""
     asm = make_assembly(job) if assembly is None else assembly
-    spec, load, sol, mat, con = job.specimen, job.loading, job.solver, job.material, job.contact
+    spec, load, mat, con = job.specimen, job.loading, job.material, job.contact
     x0, y0, x1, y1 = asm.bounds
     height, width = y1 - y0, x1 - x0
     mean_size = math.sqrt(float(np.mean(asm.area)))
@@ -81,9 +82,7 @@ def build_model(job, assembly=None) -> Model:
     blocks = build_blocks(asm, job)
     groups = apply_groups(job, blocks, getattr(asm, "cell_data", None))
     ifaces = build_interfaces(asm, job, platen_edges)
-    friction = 0.0 if load.platens == "lubricated" else load.platen_friction
-    platens = Platens(active=active, level0=np.array([y0, y1]), level=np.array([y0, y1]),
-                      velocity=np.zeros(2), friction=friction, bonded=bonded)
+    platens = make_platens(job, y0, y1)
 
     # stable time step: springs (Gershgorin) plus contacts at 1 % overlap
     omega2 = stable_time_step_bound(ifaces.ia, ifaces.ib, ifaces.rho_a, ifaces.rho_b, ifaces.tangent,
@@ -98,6 +97,26 @@ def build_model(job, assembly=None) -> Model:
     omega2 += 2.0 * 2.0 * k_contact * (1.0 / blocks.mass + blocks.radius ** 2 / blocks.inertia)
     wmax = float(omega2.max()) if len(omega2) else 0.0
     dt_crit = 2.0 / math.sqrt(wmax) if wmax > 0 else math.inf
+    dt, alpha, local, speed, sign = run_constants(job, dt_crit, height, width)
+    return Model(asm, blocks, ifaces, platens, dt, dt_crit, alpha, speed, sign, height, width, mean_size, groups,
+                 local, (x0, y0, x1, y1))
+
+
+def make_platens(job, y0: float, y1: float) -> Platens:
+    """The platens of a job on a specimen between y0 and y1 [m], at rest in their initial place."""
+    load = job.loading
+    active = load.test != "none"
+    bonded = active and load.platens in ("fixed", "glued")
+    friction = 0.0 if load.platens == "lubricated" else load.platen_friction
+    return Platens(active=active, level0=np.array([y0, y1]), level=np.array([y0, y1]),
+                   velocity=np.zeros(2), friction=friction, bonded=bonded)
+
+
+def run_constants(job, dt_crit: float, height: float, width: float) -> tuple:
+    """(time step [s], alpha [1/s], local damping factor, platen speed [m/s], load sign) of a
+    job on a specimen of the stable limit ``dt_crit`` and that height and width [m]."""
+    load, sol, mat = job.loading, job.solver, job.material
+    active = load.test != "none"
     if sol.time_step == "auto":
         if not math.isfinite(dt_crit):
             raise InputError(f"{job.source}: [solver] time_step = 'auto': this specimen has no bond and no contact "
@@ -117,5 +136,16 @@ def build_model(job, assembly=None) -> Model:
         alpha = float(sol.damping)
     speed = load.platen_velocity if load.platen_velocity > 0 else load.strain_rate * height
     sign = {"compression": 1.0, "tension": -1.0, "none": 0.0}[load.test]
-    return Model(asm, blocks, ifaces, platens, dt, dt_crit, alpha, speed, sign, height, width, mean_size, groups,
-                 local)
+    return dt, alpha, local, speed, sign
+
+
+def restored_model(job, blocks: Blocks, ifaces: Interfaces, bounds, mean_size: float, dt_crit: float,
+                   groups: tuple) -> Model:
+    """The model of a restart, from the state a checkpoint holds (this rank's blocks and
+    interfaces) and the constants of the specimen it stored: no assembly is built. The time
+    step, damping and platen speed follow the job (whose solver and loading may differ)."""
+    x0, y0, x1, y1 = (float(v) for v in bounds)
+    height, width = y1 - y0, x1 - x0
+    dt, alpha, local, speed, sign = run_constants(job, dt_crit, height, width)
+    return Model(None, blocks, ifaces, make_platens(job, y0, y1), dt, dt_crit, alpha, speed, sign, height, width,
+                 mean_size, groups, local, (x0, y0, x1, y1))

@@ -16,6 +16,7 @@ gather (gathers in gid order, the state digest).
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections import defaultdict
 
@@ -29,20 +30,23 @@ from .driver.loading import SpeedControl
 from .driver.sampling import HISTORY_FIELDS
 from .errors import InputError, SimulationError
 from .groups import history_fields as group_history_fields, tables as group_tables
+from .io.events import EventLog
 from .kernels.contacts import bind_contact_forces, bind_crack_contacts, compute_contact_forces, compute_crack_contacts
 from .kernels.geometry import MAXV
 from .kernels.motion import advance_blocks, bind_advance_blocks
 from .kernels.springs import bind_interface_forces, compute_interface_forces
 from .parallel import comm as mpi
-from .state import EVENT_KEYS, EVENT_TYPES, blocks_from_records, ifaces_from_records  # noqa: F401 (EVENT_TYPES)
-from .validate import build_checked_model
+from .state import EVENT_KEYS, EVENT_TYPES  # noqa: F401 (EVENT_TYPES)
+from .validate import build_checked_model, time_step_errors
 
 __all__ = ["Simulation", "HISTORY_FIELDS", "EVENT_KEYS", "EVENT_TYPES"]
 
 
 class Simulation:
     """A run of one job on a communicator (``comm=None`` or size 1: one strip). ``model``: an
-    already built model of the job (`model.build_model`), else it is built here."""
+    already built model of the job (`model.build_model`), else it is built here.
+    ``checkpoint``: continue from a checkpoint.h5 (its path, or what `io.restart.load_checkpoint`
+    read of it for this communicator); the model is then the checkpoint's (no specimen is built)."""
 
     def __init__(self, job, comm=None, writer=None, progress=None, assembly=None, checkpoint=None, model=None):
         self.job = job
@@ -53,13 +57,21 @@ class Simulation:
         self.progress = progress
         self.timers = defaultdict(float)
         t0 = time.perf_counter()
+        if isinstance(checkpoint, (str, os.PathLike)):
+            from .io.restart import load_checkpoint
+            checkpoint = load_checkpoint(os.fspath(checkpoint), self.comm, job)
+        if model is None and checkpoint is not None:
+            model = checkpoint.model
+            errors = time_step_errors(job, model)
+            if errors:
+                raise InputError(errors)
         self.model = model if model is not None else build_checked_model(job, assembly)
         m = self.model
         self.nsp = job.material.springs_per_interface
         self.step_count = 0
         self.time = 0.0
         self.skin = job.contact.skin * m.mean_size
-        x0, y0, x1, y1 = m.asm.bounds
+        x0, y0, x1, y1 = m.bounds
         pad = job.solver.domain_margin * max(x1 - x0, y1 - y0)
         self.domain = np.array([x0 - pad, y0 - pad, x1 + pad, y1 + pad])
         self.work = np.zeros((4, MAXV, 2))
@@ -68,7 +80,7 @@ class Simulation:
         self.rebalances = 0
         self.busy_at_balance = 0.0
         self.n_touch = 0
-        self.n_global = len(m.blocks.block_id)
+        self.n_global = checkpoint.n_blocks if checkpoint is not None else len(m.blocks.block_id)
         self.e0 = None
         self.rebuild_pending = False
         self.next_frame_strain = job.output.frame_strain
@@ -82,6 +94,8 @@ class Simulation:
         self.history_fields = HISTORY_FIELDS + group_history_fields(job.groups)
         self.history = {key: [] for key in self.history_fields}
         self.events = {key: [] for key in EVENT_KEYS}
+        self.event_log = EventLog()  # where the events stand in checkpoint-events.bin (`io.events`)
+        self.restored_plan = None  # (axis, cuts, halo) of the strips a restart read the checkpoint for
         self.contacts = None
         self.carried = None  # contact history (key, amax, fnmax, ut) for the first candidate list
         if checkpoint is not None:
@@ -104,17 +118,13 @@ class Simulation:
                 "framed_peak_step": self.framed_peak_step, "control_speed": self.loading.speed}
 
     def restore(self, ck):
-        """Replace the fresh model's state by a checkpoint's (`io.checkpoint.read_checkpoint`),
-        before decomposition."""
-        a = ck["attrs"]
+        """Take the run's scalars, history, events and contact history from a checkpoint
+        (`io.restart.Restored`: the blocks and interfaces are already the model's), before
+        decomposition."""
+        a = ck.attrs
         missing = [key for key in self.scalars() if key not in a]
         if missing:
             raise InputError(f"checkpoint: no {', '.join(missing)} (not a checkpoint of this pdem)")
-        m = self.model
-        m.blocks = blocks_from_records([dict(ck["blocks"])], [])
-        m.ifaces = ifaces_from_records([dict(ck["interfaces"])], m.blocks.block_id)
-        m.platens.level[:] = ck["platens"]["level"]
-        m.platens.velocity[:] = ck["platens"]["velocity"]
         self.step_count, self.step_at_peak = int(a["step_count"]), int(a["step_at_peak"])
         self.framed_peak_step = int(a["framed_peak_step"])
         self.framed_first_crack = bool(a["framed_first_crack"])
@@ -122,18 +132,17 @@ class Simulation:
         self.strain_at_peak, self.next_frame_strain = float(a["strain_at_peak"]), float(a["next_frame_strain"])
         self.e0 = float(a["e0"]) if a["e0_set"] else None
         self.loading.speed = float(a["control_speed"])
-        hist = ck["history"]
-        self.history = {key: list(hist.get(key, [])) for key in self.history_fields}
-        if self.rank == 0:
-            self.events = {key: list(ck["events"].get(key, [])) for key in EVENT_KEYS}
-        c = ck["contacts"]
-        order = np.argsort(c["key"], kind="stable")
-        self.carried = (c["key"][order], c["amax"][order], c["fnmax"][order], c["ut"][order])
+        self.history = {key: list(ck.history.get(key, [])) for key in self.history_fields}
+        if ck.events is not None:
+            self.events = {key: ck.events[key].tolist() for key in EVENT_KEYS}
+        self.event_log = ck.log
+        self.carried = ck.contacts
+        self.restored_plan = (ck.axis, ck.cuts, ck.halo)
 
     # ----------------------------------------------------------------- local arrays
     def decompose(self):
         """Cut the strips, keep this rank's blocks and interfaces, and build the candidate list."""
-        decomposition.decompose(self)
+        decomposition.decompose(self, self.restored_plan)
         history, self.carried = self.carried or empty_history(), None
         self.rebuild_candidates(history)
 

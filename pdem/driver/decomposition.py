@@ -19,11 +19,18 @@ from ..fields import CRACKED
 from ..state import BOTTOM, IFACE_ARRAYS, TOP, blocks_from_records, ifaces_from_records, take_blocks, take_ifaces
 
 
-def decompose(sim):
+def decompose(sim, plan=None):
     """Cut the strips and keep this rank's blocks (owned, then ghosts) and interfaces; then
-    localise. Sets ``sim.strips``."""
+    localise. Sets ``sim.strips``. ``plan``: (axis, cuts, halo) of a restart, whose model
+    holds this rank's blocks already (`pdem.io.restart`)."""
     m, job = sim.model, sim.job
     b, f = m.blocks, m.ifaces
+    if plan is not None:
+        sim.strips = Strips(sim.comm, *plan)
+        if sim.size > 1:
+            sim.strips.plan_exchange(b)
+        localize(sim)
+        return
     plan = plan_strips(m, job, sim.size)
     axis = plan.axis
     sim.strips = Strips(sim.comm, axis, plan.cuts, plan.halo)

@@ -1,18 +1,41 @@
 """checkpoint.h5: the whole state of a run, keyed by global id, to restart on any rank count.
 
-Written collectively: rank 0 builds the file in memory from what the others send and
-writes it with `pdem.io.outdir.write_atomically` (``checkpoint.h5.part`` in one plain
-write, fsync'ed, then renamed), so a kill at any moment leaves the previous checkpoint
-readable, and a write that fails (disk full) is an OSError that removes the ``.part`` file
-and leaves the previous checkpoint as it was.
+Layout (format 6). Every table is stored in global-id order, so the file does not depend
+on the rank count that wrote it:
 
-It holds every persistent block and interface array under its field name
-(`pdem.fields.BLOCK_ARRAYS`, `pdem.fields.IFACE_ARRAYS`), the history of touching contacts, the platens, step, time, the
-run's peak so far, the platen speed of adaptive control, the history and the crack
-events, and the effective configuration.
-The attribute ``sha256`` is a digest of all of that, made when it is written and checked
-when it is read: a checkpoint whose content does not match it (a corrupted file) is
-refused, as is one of another ``format`` or pdem version.
+- ``/blocks/<field>`` (n rows, by ``block_id``): every persistent block array
+  (`pdem.fields.BLOCK_ARRAYS`), ``shape_count`` (n,) and ``shape_xy`` (the vertices of the
+  blocks in that order);
+- ``/interfaces/<field>`` (k rows, by ``interface_id``): `pdem.fields.IFACE_ARRAYS`;
+- ``/contacts/key, amax, fnmax, ut`` (c rows, by key = block_a * n + block_b): the history
+  of the touching candidate pairs;
+- ``/platens/level, velocity``, ``/history/<column>``, ``/events/batch_end, batch_sha256``
+  (the digests of checkpoint-events.bin, `pdem.io.events`, which holds the crack events);
+- ``/digests/blocks`` (one SHA-256 per chunk of `CHUNK_ROWS` block rows, over their fields
+  and vertices), ``/digests/interfaces`` (per chunk of interface rows), ``/digests/contacts``
+  (over the contacts whose block A lies in each block chunk), ``/digests/vertex_count`` and
+  ``/digests/contact_count`` (per block chunk: where a reader finds those rows);
+- attributes: ``format``, ``pdem_version``, ``config`` (the effective job), the run's
+  scalars (`Simulation.scalars`), the row counts, ``chunk_rows``, what a restart needs of
+  the specimen instead of building it again (``bounds``, ``mean_size``, ``dt_critical``,
+  ``groups``), ``events_count``, ``n_ranks`` and ``writer`` (for information only), and
+  ``header_sha256``, a digest of every attribute but those two and of the small datasets.
+
+Writing is collective. The rows are routed (`pdem.parallel.rows`, NumPy ``Alltoallv``) so
+that every rank holds whole chunks of rows in id order, and digests its chunks; then, with
+h5py built with MPI and several ranks (``output.writer`` 'auto' or 'mpio'), every rank
+writes its slabs into the file opened with the ``mpio`` driver; otherwise (the serial
+fallback) rank 0 writes its own slabs and then every other rank's, which arrive in pieces
+of at most 64 MiB (`pdem.parallel.comm.send_rows`). Both give the same file. It is written
+as ``checkpoint.h5.part``, fsync'ed and renamed, so a kill at any moment leaves the previous
+checkpoint readable; a write that fails (disk full) on any rank is agreed by all, removes
+the ``.part`` file and raises an OSError naming it, and the previous checkpoint stays; a
+checkpoint the disk has no room for is refused before it is started (`_check_space`).
+
+Reading (`read_header`, `read_checkpoint`; a restart reads slabs, `pdem.io.restart`) checks
+the header digest and the digest of every chunk it reads: a checkpoint whose content does
+not match (a corrupted file) is refused with one line, as is one of another ``format`` or
+pdem version.
 
 Test hook: with ``PDEM_TEST_PAUSE_IN_CHECKPOINT=<seconds>`` in the environment, rank 0
 sleeps that long after ``checkpoint.h5.part`` is complete and before the rename, so a test
@@ -22,57 +45,259 @@ nothing.
 
 from __future__ import annotations
 
+import errno
 import hashlib
+import json
 import os
+import re
 import time
 
 import numpy as np
 
 from .. import __version__
 from ..errors import InputError
+from ..fields import BLOCK_FIELDS, INTERFACE_FIELDS, spring_slots, trailing
 from ..parallel import comm as mpi
-from ..fields import BLOCK_ARRAYS, IFACE_ARRAYS, concat_rows
-from ..state import take_blocks, take_ifaces
-from .outdir import write_atomically
+from ..parallel.rows import chunk_bounds, exclusive_prefix, gather_rows, pack, recv_rows, route, send_rows, \
+    slab_rank, total, unpack
+from . import events as event_log
+from .outdir import part_name, remove_quietly
+from .results import choose_writer
 
-FORMAT = 5  # 2: with the sha256 digest of the content; 3: the scalars of `Simulation.scalars`, all of them;
+FORMAT = 6  # 2: with the sha256 digest of the content; 3: the scalars of `Simulation.scalars`, all of them;
 # 4: the arrays under the names of pdem/fields.py (block_id, interface_id, block_a, ...); 5: the tangential
 # springs' displacements (platen_ut, contact_ut, contacts/ut) and the interface laws' state (tensile_strength,
-# cohesion, yielded, plastic_normal, plastic_shear, plastic_slip)
-CONTACT_KEYS = ("key", "amax", "fnmax", "ut")  # the history of the touching candidate pairs
+# cohesion, yielded, plastic_normal, plastic_shear, plastic_slip); 6: written collectively, digests per chunk
+# of rows (/digests), the crack events in checkpoint-events.bin, the specimen's constants (bounds, mean_size,
+# dt_critical, groups) so that a restart does not build the specimen again
+CHUNK_ROWS = 65536  # rows per digest chunk (and per unit of a rank's share of the rows)
+CONTACT_FIELDS = (("key", np.int64), ("amax", np.float64), ("fnmax", np.float64), ("ut", np.float64))
+CONTACT_KEYS = tuple(k for k, _ in CONTACT_FIELDS)
 SAME_SECTIONS = ("specimen", "material", "contact")
-GROUPS = ("blocks", "interfaces", "contacts", "platens", "history", "events")
+INFO_ATTRS = ("n_ranks", "writer", "header_sha256")  # not in the header digest
+DIGEST = (np.uint8, (32,))
+SPACE_MARGIN = 128 << 10  # bytes a checkpoint needs beyond its datasets' and 1/64 of them (HDF5's metadata:
+# 40 kB for a 160 kB checkpoint)
+_ABANDONED = []  # HDF5 handles of writes that failed: closing them would write again
 
 
-def write_checkpoint(sim, path: str):
-    """Write the state of ``sim`` (collective)."""
-    b, f = sim.model.blocks, sim.model.ifaces
+def block_columns(slots: int) -> dict:
+    """name -> (dtype, trailing shape) of the /blocks datasets but shape_xy."""
+    cols = {f.name: (np.dtype(f.dtype), trailing(f, slots)) for f in BLOCK_FIELDS}
+    cols["shape_count"] = (np.dtype(np.int64), ())
+    return cols
+
+
+def iface_columns(slots: int) -> dict:
+    return {f.name: (np.dtype(f.dtype), trailing(f, slots)) for f in INTERFACE_FIELDS}
+
+
+CONTACT_COLUMNS = {k: (np.dtype(t), ()) for k, t in CONTACT_FIELDS}
+
+
+def chunk_sha256(columns: dict, extra: np.ndarray | None = None) -> bytes:
+    """SHA-256 of one chunk of rows: every column (name order), then ``extra`` (the chunk's
+    vertices), each with its name, dtype and trailing shape."""
+    h = hashlib.sha256()
+    for name in sorted(columns):
+        a = np.ascontiguousarray(columns[name])
+        h.update(f"{name}:{a.dtype.str}{a.shape[1:]};".encode())
+        h.update(a.tobytes())
+    if extra is not None:
+        a = np.ascontiguousarray(extra, dtype=np.float64)
+        h.update(b"shape_xy;")
+        h.update(a.tobytes())
+    return h.digest()
+
+
+def _plain(val):
+    """An attribute as written (Python values) or as read back (NumPy scalars), for a digest."""
+    if val is None or isinstance(val, (str, bytes)):
+        return val
+    a = np.asarray(val)
+    return a.item() if a.ndim == 0 else a.tolist()
+
+
+def header_sha256(attrs: dict, small: dict) -> str:
+    """Digest of the attributes (but `INFO_ATTRS`) and of the small datasets ``small``
+    (path -> array): platens, history, the events' batches and the contacts per chunk."""
+    h = hashlib.sha256()
+    for key in sorted(k for k in attrs if k not in INFO_ATTRS):
+        h.update(f"{key}={_plain(attrs[key])!r};".encode())
+    for path in sorted(small):
+        a = np.ascontiguousarray(small[path])
+        h.update(f"{path}:{a.dtype.str}{a.shape};".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+# ---------------------------------------------------------------------- writing
+
+
+def _routed(comm, bounds, ids, columns: dict):
+    """``columns`` (rows keyed by ``ids``) on the ranks whose range of ``bounds`` holds
+    their id, sorted by id (stable: a block's vertices keep their order)."""
+    rows = route(comm, slab_rank(bounds, ids), pack({"_id": ids, **columns}))
+    out = unpack(rows[np.argsort(rows["_id"], kind="stable")])
+    return out.pop("_id"), out
+
+
+def _local_rows(sim, slots: int):
+    """This rank's rows: owned blocks, their vertices, canonical interfaces, touching contacts (A owned)."""
+    b, f, c = sim.model.blocks, sim.model.ifaces, sim.contacts
     no = b.n_owned
-    blocks = take_blocks(b, np.arange(no))
-    ifaces = take_ifaces(f, np.nonzero(sim.canonical)[0])
-    c = sim.contacts
+    counts = np.diff(b.shape_ptr[:no + 1])
+    blocks = {name: np.asarray(getattr(b, name)[:no], dt).reshape((no,) + tr)
+              for name, (dt, tr) in block_columns(slots).items() if name != "shape_count"}
+    blocks["shape_count"] = counts.astype(np.int64)
+    canon = np.nonzero(sim.canonical)[0]
+    ifaces = {name: np.asarray(getattr(f, name)[canon], dt).reshape((len(canon),) + tr)
+              for name, (dt, tr) in iface_columns(slots).items()}
     own = (c.amax > 0) & (c.ia < no)
-    contacts = (c.key[own], c.amax[own], c.fnmax[own], c.ut[own])
-    events, _ = sim.gathered_events(0, root_only=True)
-    parts = (blocks, ifaces, contacts)
-    allp = mpi.gather(sim.comm, parts)
-    if sim.rank == 0:
+    contacts = {"key": c.key[own], "amax": c.amax[own], "fnmax": c.fnmax[own], "ut": c.ut[own]}
+    verts = b.shape_xy[:b.shape_ptr[no]]
+    return blocks, np.repeat(b.block_id[:no], counts), verts, ifaces, contacts
+
+
+def _chunk_digests(lo: int, hi: int, chunk: int, columns: dict, cut=None, extra=None, extra_ptr=None):
+    """(chunks, 32) digests of the rows lo..hi-1 (columns hold them) in chunks of ``chunk``;
+    ``cut``: row limits per chunk when they are not lo + j chunk (contacts per block chunk)."""
+    starts = np.arange(lo, hi, chunk)
+    out = np.zeros((len(starts), 32), dtype=np.uint8)
+    for j, a in enumerate(starts):
+        b = min(a + chunk, hi)
+        r0, r1 = (a - lo, b - lo) if cut is None else (cut[j], cut[j + 1])
+        sel = {k: v[r0:r1] for k, v in columns.items()}
+        xy = None if extra is None else extra[extra_ptr[r0]:extra_ptr[r1]]
+        out[j] = np.frombuffer(chunk_sha256(sel, xy), dtype=np.uint8)
+    return out
+
+
+def _errno(exc: BaseException) -> int:
+    """The system error of a failed write (HDF5 reports it in its message), -1 if unknown."""
+    if getattr(exc, "errno", None):
+        return int(exc.errno)
+    found = re.search(r"errno = (\d+)", str(exc))
+    return int(found.group(1)) if found else -1
+
+
+class _Sink:
+    """The open ``.part`` file of a checkpoint: on every rank (mpio) or on rank 0 (serial).
+    Every method is collective; a failed write is remembered, later writes are skipped, and
+    `finish` makes every rank know it."""
+
+    def __init__(self, comm, part: str, collective: bool):
         import h5py
-        # built in memory, then written with one plain write: a full disk is an OSError here,
-        # and never leaves HDF5 holding a half-written file
-        ck = _content(sim, allp, events)
-        ck["attrs"]["sha256"] = _digest(ck)
-        with h5py.File(f"checkpoint-{id(sim)}", "w", driver="core", backing_store=False) as h5:
-            for key, val in ck["attrs"].items():
-                h5.attrs[key] = val
-            for group in GROUPS:
-                g = h5.create_group(group)
-                for key, val in ck[group].items():
-                    g[key] = val
-            h5.flush()
-            image = h5.id.get_file_image()
-        write_atomically(path, image, before_rename=_test_pause)
-    mpi.barrier(sim.comm)
+        self.comm, self.part, self.collective = comm, part, collective
+        self.rank = mpi.rank(comm)
+        self.io = collective or self.rank == 0
+        self.h5 = None
+        self.error = 0
+        if self.io:
+            try:
+                self.h5 = (h5py.File(part, "w", driver="mpio", comm=comm) if collective else h5py.File(part, "w"))
+            except OSError as exc:
+                self.error = _errno(exc)
+        if mpi.allreduce_max(comm, np.array([float(self.error != 0)]))[0] > 0:
+            self._fail()
+
+    def attrs(self, attrs: dict):
+        if self.io and not self.error:
+            for key, val in attrs.items():
+                self.h5.attrs[key] = val
+
+    def _write(self, ds, start: int, data: np.ndarray):
+        if self.error or data.size == 0:
+            return
+        try:
+            ds[start:start + len(data)] = data
+        except OSError as exc:
+            self.error = _errno(exc)
+
+    def table(self, group: str, columns: dict, spec: dict, start: int, n_total: int):
+        """Datasets ``group/<name>`` of ``n_total`` rows; this rank's rows go at ``start``."""
+        dss = {}
+        if self.io:
+            for name, (dt, tr) in spec.items():
+                dss[name] = self.h5.create_dataset(f"{group}/{name}", shape=(n_total,) + tuple(tr), dtype=dt)
+        if self.collective or mpi.size(self.comm) == 1:
+            for name, ds in dss.items():
+                self._write(ds, start, np.asarray(columns[name], dtype=spec[name][0]))
+            return
+        starts = mpi.gather(self.comm, int(start))
+        if self.rank != 0:
+            send_rows(self.comm, pack(columns))
+            return
+        for name, ds in dss.items():
+            self._write(ds, start, np.asarray(columns[name], dtype=spec[name][0]))
+        rowtype = pack({k: np.zeros((0,) + tuple(tr), dtype=dt) for k, (dt, tr) in spec.items()}).dtype
+        for q in range(1, self.comm.size):
+            for k, piece in recv_rows(self.comm, q, rowtype):
+                for name, ds in dss.items():
+                    self._write(ds, starts[q] + k, piece[name])
+
+    def root(self, path: str, data):
+        """A small dataset that rank 0 writes (every rank creates it in mpio)."""
+        data = np.asarray(data)
+        if self.io:
+            ds = self.h5.create_dataset(path, shape=data.shape, dtype=data.dtype)
+            if self.rank == 0:
+                self._write(ds, 0, data)
+
+    def _fail(self):
+        """After a failed write on some rank: no rank closes the file (HDF5 would write
+        again); rank 0 removes it; every rank raises an OSError naming it."""
+        code = int(mpi.allreduce_max(self.comm, np.array([float(self.error)]))[0])
+        if self.h5 is not None:
+            _ABANDONED.append(self.h5)
+            self.h5 = None
+        if self.rank == 0:
+            try:
+                os.truncate(self.part, 0)
+            except OSError:
+                pass
+            remove_quietly(self.part)
+        mpi.barrier(self.comm)
+        raise OSError(code if code > 0 else None, os.strerror(code) if code > 0 else "write failed", self.part)
+
+    def finish(self, path: str):
+        """Agree on failure, close, fsync and rename (rank 0) into ``path``."""
+        if mpi.allreduce_max(self.comm, np.array([float(self.error != 0)]))[0] > 0:
+            self._fail()
+        if self.h5 is not None:
+            self.h5.close()
+            self.h5 = None
+        if self.rank == 0:
+            fd = os.open(self.part, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+            _test_pause()
+            os.replace(self.part, path)
+        mpi.barrier(self.comm)
+
+
+def _row_bytes(spec: dict) -> int:
+    return sum(np.dtype(dt).itemsize * int(np.prod(tr, dtype=np.int64)) for dt, tr in spec.values())
+
+
+def _check_space(comm, part: str, need: int):
+    """Refuse (an OSError naming ``part``, on every rank) to start a checkpoint that the disk
+    cannot hold: a parallel HDF5 file that meets a full disk while it is being closed can
+    leave the ranks waiting for each other, so the size is checked first (the digests of
+    the rows are the bulk of it; `SPACE_MARGIN` covers HDF5's own metadata)."""
+    free = None
+    if mpi.rank(comm) == 0:
+        try:
+            st = os.statvfs(os.path.dirname(os.path.abspath(part)))
+            free = st.f_bavail * st.f_frsize
+        except OSError:
+            free = None  # cannot tell: do not refuse
+    free = mpi.bcast(comm, free)
+    if free is not None and free < need:
+        raise OSError(errno.ENOSPC, f"{os.strerror(errno.ENOSPC)} (the checkpoint needs about {need} bytes, "
+                      f"{free} are free)", part)
 
 
 def _test_pause():
@@ -81,73 +306,185 @@ def _test_pause():
         time.sleep(pause)
 
 
-def _content(sim, allp, events) -> dict:
-    """What a checkpoint holds, from the parts ``allp`` gathered on rank 0, in the form
-    `read_checkpoint` gives back (attrs, then one dict of arrays per group)."""
-    attrs = {"format": FORMAT, "pdem_version": __version__, "config": sim.job.to_toml(), "n_ranks": sim.size}
+def write_checkpoint(sim, path: str, writer: str | None = None, chunk_rows: int = CHUNK_ROWS):
+    """Write the state of ``sim`` to ``path`` (collective). ``writer``: 'auto', 'mpio' or
+    'serial' (default: the job's ``output.writer``); ``chunk_rows``: rows per digest chunk."""
+    comm, rank, size = sim.comm, sim.rank, sim.size
+    collective = choose_writer(writer or sim.job.output.writer, size) == "mpio"
+    slots = spring_slots(sim.job.material.interface_law, sim.nsp)
+    blocks, vgid, verts, ifaces, contacts = _local_rows(sim, slots)
+    n, k = sim.n_global, total(comm, len(ifaces["interface_id"]))
+    bb, fb = chunk_bounds(n, chunk_rows, size), chunk_bounds(k, chunk_rows, size)
+    lo, hi, ilo, ihi = bb[rank], bb[rank + 1], fb[rank], fb[rank + 1]
+    # the rows of whole chunks on each rank, in id order
+    gid, blocks = _routed(comm, bb, blocks["block_id"], blocks)
+    _, v = _routed(comm, bb, vgid, {"xy": verts})
+    verts = v["xy"]
+    _, ifaces = _routed(comm, fb, ifaces["interface_id"], ifaces)
+    _, contacts = _routed(comm, bb, contacts["key"] // n, contacts)
+    order = np.argsort(contacts["key"], kind="stable")
+    contacts = {key: val[order] for key, val in contacts.items()}
+    if not np.array_equal(gid, np.arange(lo, hi)):
+        raise RuntimeError(f"checkpoint: block ids of rank {rank} are not {lo}..{hi - 1}")
+    vptr = np.concatenate([[0], np.cumsum(blocks["shape_count"])]).astype(np.int64)
+    starts = np.arange(lo, hi, chunk_rows)
+    ccut = np.searchsorted(contacts["key"] // n, np.append(starts, hi)) if hi > lo else np.zeros(1, np.int64)
+    dig_b = _chunk_digests(lo, hi, chunk_rows, blocks, extra=verts, extra_ptr=vptr)
+    dig_f = _chunk_digests(ilo, ihi, chunk_rows, ifaces)
+    dig_c = _chunk_digests(lo, hi, chunk_rows, contacts, cut=ccut)
+    vcut = vptr[np.append(starts, hi) - lo] if hi > lo else np.zeros(1, np.int64)
+    per_chunk = pack({"vertex_count": np.diff(vcut).astype(np.int64), "contact_count": np.diff(ccut).astype(np.int64)})
+    per_chunk = mpi.bcast(comm, gather_rows(comm, per_chunk))  # two int64 per chunk of blocks: small
+    n_chunks = -(-n // chunk_rows)
+    n_verts, n_contacts = int(per_chunk["vertex_count"].sum()), int(per_chunk["contact_count"].sum())
+    # the events since the last checkpoint, into checkpoint-events.bin (this file counts them)
+    log = sim.event_log
+    event_log.append(comm, sim.events, log, event_log.log_path(path))
+    m = sim.model
+    attrs = {"format": FORMAT, "pdem_version": __version__, "config": sim.job.to_toml(), "n_ranks": size,
+             "writer": "mpio" if collective else "serial", "n_blocks": n, "n_interfaces": k,
+             "n_contacts": n_contacts, "n_vertices": n_verts, "chunk_rows": chunk_rows, "spring_slots": slots,
+             "bounds": np.asarray(m.bounds, dtype=np.float64), "mean_size": float(m.mean_size),
+             "dt_critical": float(m.dt_critical), "groups": json.dumps([[g.name, g.kind, g.count, g.mass]
+                                                                         for g in m.groups]),
+             "events_count": log.rows}
     attrs.update(sim.scalars())
-    return {
-        "attrs": attrs,
-        "blocks": {key: np.concatenate([p[0][key] for p in allp])
-                   for key in BLOCK_ARRAYS + ("shape_count", "shape_xy")},
-        "interfaces": {key: concat_rows([p[1][key] for p in allp]) for key in IFACE_ARRAYS},
-        "contacts": {key: np.concatenate([p[2][j] for p in allp]) for j, key in enumerate(CONTACT_KEYS)},
-        "platens": {"level": np.asarray(sim.model.platens.level), "velocity": np.asarray(sim.model.platens.velocity)},
-        "history": {key: np.asarray(vals, dtype=float) for key, vals in sim.history.items()},
-        "events": {key: np.asarray(vals) for key, vals in events.items()},
-    }
+    small = {"platens/level": np.asarray(m.platens.level, dtype=np.float64),
+             "platens/velocity": np.asarray(m.platens.velocity, dtype=np.float64),
+             "events/batch_end": np.asarray(log.batch_end, dtype=np.int64),
+             "events/batch_sha256": np.frombuffer(b"".join(log.batch_sha256), dtype=np.uint8).reshape(-1, 32),
+             "digests/vertex_count": per_chunk["vertex_count"], "digests/contact_count": per_chunk["contact_count"],
+             **{f"history/{key}": np.asarray(vals, dtype=np.float64) for key, vals in sim.history.items()}}
+    attrs["header_sha256"] = header_sha256(attrs, small)
+    part = part_name(path)
+    need = (n * _row_bytes(block_columns(slots)) + 16 * n_verts + k * _row_bytes(iface_columns(slots)) + 32 * n_contacts
+            + 32 * (2 * n_chunks - (-k // chunk_rows)) + sum(np.asarray(v).nbytes for v in small.values())
+            + len(attrs["config"]))
+    need += need // 64 + SPACE_MARGIN
+    _check_space(comm, part, need)
+    sink = _Sink(comm, part, collective)
+    sink.attrs(attrs)
+    sink.table("blocks", blocks, block_columns(slots), lo, n)
+    sink.table("blocks", {"shape_xy": verts}, {"shape_xy": (np.dtype(np.float64), (2,))},
+               exclusive_prefix(comm, len(verts)), n_verts)
+    sink.table("interfaces", ifaces, iface_columns(slots), ilo, k)
+    sink.table("contacts", contacts, CONTACT_COLUMNS, exclusive_prefix(comm, len(contacts["key"])), n_contacts)
+    sink.table("digests", {"blocks": dig_b, "contacts": dig_c}, {"blocks": DIGEST, "contacts": DIGEST},
+               lo // chunk_rows, n_chunks)
+    sink.table("digests", {"interfaces": dig_f}, {"interfaces": DIGEST}, ilo // chunk_rows, -(-k // chunk_rows))
+    for key, val in small.items():
+        sink.root(key, val)
+    sink.finish(path)
 
 
-def _load(h5) -> dict:
-    ck = {"attrs": dict(h5.attrs)}
-    for group in GROUPS:
-        ck[group] = {k: v[()] for k, v in h5[group].items()}
-    return ck
+# ---------------------------------------------------------------------- reading
 
 
-def _digest(ck: dict) -> str:
-    """SHA-256 of a checkpoint's content (every array, the scalars and the configuration)."""
-    h = hashlib.sha256()
-    attrs = ck["attrs"]
-    head = ("format", "pdem_version", "config", "n_ranks")
-    for key in head + tuple(sorted(k for k in attrs if k not in head and k != "sha256")):
-        val = attrs.get(key)  # as written (Python values) or as read back (NumPy scalars)
-        val = val if val is None or isinstance(val, str) else np.asarray(val).item()
-        h.update(f"{key}={val!r};".encode())
-    for group in GROUPS:
-        for key in sorted(ck[group]):
-            a = np.ascontiguousarray(ck[group][key])
-            h.update(f"{group}/{key}:{a.dtype.str}{a.shape};".encode())
-            h.update(a.tobytes())
-    return h.hexdigest()
-
-
-def read_checkpoint(path: str) -> dict:
-    """The content of a checkpoint as plain arrays; refuses (`InputError`) a missing,
-    unreadable, truncated or corrupted file and one of another format or pdem version."""
+def _open(path: str):
     import h5py
     try:
-        h5 = h5py.File(path, "r")
+        return h5py.File(path, "r")
     except FileNotFoundError:
         raise InputError(f"{path}: no such checkpoint") from None
     except OSError as exc:
         raise InputError(f"{path}: not a readable checkpoint ({exc})") from None
+
+
+READ_ERRORS = (OSError, KeyError, ValueError, TypeError, RuntimeError)
+
+
+def _header(h5, path: str) -> dict:
+    fmt = h5.attrs.get("format")
+    if fmt is None:
+        raise InputError(f"{path}: not a pdem checkpoint (no format)")
+    if fmt != FORMAT:
+        raise InputError(f"{path}: format {fmt}, this pdem reads format {FORMAT}")
+    if h5.attrs.get("pdem_version") != __version__:
+        raise InputError(f"{path}: written by pdem {h5.attrs.get('pdem_version')}, this is pdem {__version__}")
+    attrs = dict(h5.attrs)
+    small = {}
+    for group in ("platens", "history", "events"):
+        for key, ds in h5[group].items():
+            small[f"{group}/{key}"] = ds[()]
+    for key in ("vertex_count", "contact_count"):
+        small[f"digests/{key}"] = h5["digests"][key][()]
+    if attrs.get("header_sha256") != header_sha256(attrs, small):
+        raise InputError(f"{path}: corrupted checkpoint (its attributes or small datasets do not match the "
+                         "header_sha256 written with them)")
+    out = {"attrs": attrs, "platens": {}, "history": {}, "events": {}}
+    for key, val in small.items():
+        group, name = key.split("/")
+        out.setdefault(group, {})[name] = val
+    for key in ("vertex", "contact"):
+        out[f"{key}_start"] = np.concatenate([[0], np.cumsum(small[f"digests/{key}_count"])]).astype(np.int64)
+    return out
+
+
+def read_header(path: str) -> dict:
+    """The attributes and small datasets of a checkpoint ({"attrs", "platens", "history",
+    "events", "digests", "vertex_start", "contact_start"}: the first vertex and contact row
+    of each chunk of blocks), checked against ``header_sha256``; refuses (`InputError`,
+    one line) a missing, unreadable or corrupted file and one of another format or version."""
+    h5 = _open(path)
     try:
         with h5:
-            fmt = h5.attrs.get("format")
-            if fmt is None:
-                raise InputError(f"{path}: not a pdem checkpoint (no format)")
-            if fmt != FORMAT:
-                raise InputError(f"{path}: format {fmt}, this pdem reads format {FORMAT}")
-            if h5.attrs.get("pdem_version") != __version__:
-                raise InputError(f"{path}: written by pdem {h5.attrs.get('pdem_version')}, "
-                                 f"this is pdem {__version__}")
-            ck = _load(h5)
-    except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
+            return _header(h5, path)
+    except READ_ERRORS as exc:
         raise InputError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from None
-    if ck["attrs"].get("sha256") != _digest(ck):
-        raise InputError(f"{path}: corrupted checkpoint (its content does not match the sha256 written with it)")
-    return ck
+
+
+def read_slab(h5, head: dict, lo: int, hi: int, ilo: int, ihi: int, path: str):
+    """The rows of block chunks lo..hi-1 (with their vertices and contacts) and interface
+    chunks ilo..ihi-1 of an open checkpoint, each chunk checked against its digest.
+
+    Returns (blocks, shape_xy, interfaces, contacts), dicts of arrays; raises `InputError`
+    naming the first chunk that does not match."""
+    a = head["attrs"]
+    slots, chunk = int(a["spring_slots"]), int(a["chunk_rows"])
+    blocks = {name: h5["blocks"][name][lo:hi] for name in block_columns(slots)}
+    counts = blocks["shape_count"]
+    vptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    j0, j1 = lo // chunk, -(-hi // chunk)
+    v0 = int(head["vertex_start"][j0])
+    xy = h5["blocks"]["shape_xy"][v0:v0 + vptr[-1]]
+    ifaces = {name: h5["interfaces"][name][ilo:ihi] for name in iface_columns(slots)}
+    cs = head["contact_start"]
+    contacts = {name: h5["contacts"][name][cs[j0]:cs[j1]] for name in CONTACT_KEYS}
+    checks = (("blocks", lo, hi, blocks, None, xy, vptr), ("interfaces", ilo, ihi, ifaces, None, None, None),
+              ("contacts", lo, hi, contacts, cs[j0:j1 + 1] - cs[j0], None, None))
+    for name, r0, r1, cols, cut, extra, ptr in checks:
+        if r1 <= r0:
+            continue
+        want = h5["digests"][name][r0 // chunk:-(-r1 // chunk)]
+        got = _chunk_digests(r0, r1, chunk, cols, cut=cut, extra=extra, extra_ptr=ptr)
+        bad = np.nonzero(np.any(want != got, axis=1))[0]
+        if len(bad):
+            j = r0 // chunk + int(bad[0])
+            what = "block" if name != "interfaces" else "interface"
+            raise InputError(f"{path}: corrupted checkpoint (chunk {j} of /{name}, {what} rows {j * chunk} to "
+                             f"{min((j + 1) * chunk, a['n_blocks' if name != 'interfaces' else 'n_interfaces']) - 1}, "
+                             "does not match its sha256)")
+    return blocks, xy, ifaces, contacts
+
+
+def read_checkpoint(path: str) -> dict:
+    """The whole content of a checkpoint as plain arrays (one process: tools and tests),
+    every chunk checked: {"attrs", "blocks" (with shape_count, shape_xy), "interfaces",
+    "contacts", "platens", "history", "events"}. Refuses (`InputError`, one line) a missing,
+    unreadable, truncated or corrupted file and one of another format or pdem version."""
+    h5 = _open(path)
+    try:
+        with h5:
+            head = _header(h5, path)
+            a = head["attrs"]
+            blocks, xy, ifaces, contacts = read_slab(h5, head, 0, int(a["n_blocks"]), 0, int(a["n_interfaces"]),
+                                                     path)
+    except InputError:
+        raise
+    except READ_ERRORS as exc:
+        raise InputError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from None
+    blocks["shape_xy"] = xy
+    return {**head, "blocks": blocks, "interfaces": ifaces, "contacts": contacts}
 
 
 def _as_lists(v):

@@ -2,8 +2,10 @@
 
 A folder holds ``results.h5`` and ``results.xdmf`` (`pdem.io.results`), ``summary.json``
 (`pdem.api`), ``checkpoint.h5`` and, after a run that blew up, ``checkpoint-error.h5``
-(`pdem.io.checkpoint`). Each is written under its `PARTS` name (``X.part``) and renamed
-into place when complete, so a file under its own name is always whole; a ``.part`` file
+(`pdem.io.checkpoint`), and ``checkpoint-events.bin``, the crack events up to the last
+checkpoint (`pdem.io.events`). Each is written under its `PARTS` name (``X.part``) and renamed
+into place when complete, so a file under its own name is always whole (the events file,
+once in place, only grows: a checkpoint says how many of its rows are its own); a ``.part`` file
 is what a killed or failed run left half-written, and `discard_half_written` (on an error,
 on a second Ctrl-C) and `prepare_output` (before the next run) remove it.
 
@@ -25,7 +27,8 @@ XDMF = "results.xdmf"
 SUMMARY = "summary.json"
 CHECKPOINT = "checkpoint.h5"
 ERROR_CHECKPOINT = "checkpoint-error.h5"
-FILES = (RESULTS, XDMF, SUMMARY, CHECKPOINT, ERROR_CHECKPOINT)
+EVENTS = "checkpoint-events.bin"  # the crack events up to the last checkpoint (`pdem.io.events`)
+FILES = (RESULTS, XDMF, SUMMARY, CHECKPOINT, ERROR_CHECKPOINT, EVENTS)
 PART = ".part"
 PARTS = tuple(name + PART for name in FILES)  # the half-written files a run can leave
 BEFORE_RESTART = RESULTS + ".before-restart"  # results.h5 of the run a restart continues

@@ -29,7 +29,7 @@ SLOW = SMALL + ["--set", "loading.strain_rate=0.05"]  # about four times the ste
 
 def start(args, ranks=0, env=None, **kw):
     """`pdem ARGS` in the background (under `mpirun -n RANKS` if RANKS)."""
-    cmd = (_mpirun() + ["-n", str(ranks)] if ranks else []) + PDEM + list(args)
+    cmd = (_mpirun(ranks) if ranks else []) + PDEM + list(args)
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=dict(ENV, **(env or {})), cwd=ROOT, **kw)
 
@@ -162,8 +162,9 @@ def test_kill_9_inside_a_checkpoint_write_keeps_the_previous_one(ref, tmp_path):
     proc = start(["run", JOB, "--out", str(out), "--quiet", *SMALL, "--set", "output.checkpoint_every=2000"],
                  env={"PDEM_TEST_PAUSE_IN_CHECKPOINT": "3"})
     try:
-        wait_for(lambda: (out / "checkpoint.h5").exists() and (out / "checkpoint.h5.part").exists(), 120,
-                 "the second checkpoint write")
+        # the second write's checkpoint.h5.part, complete (closed: readable), before its rename
+        wait_for(lambda: (out / "checkpoint.h5").exists() and checkpoint_step(out / "checkpoint.h5.part") == 4000,
+                 120, "the second checkpoint write")
         proc.kill()
         finish(proc, timeout=30)
     finally:
@@ -423,7 +424,7 @@ def test_internal_error_leaves_no_half_written_file_and_a_summary(tmp_path, rank
     script = tmp_path / "boom.py"
     script.write_text(BOOM)
     out = tmp_path / "x"
-    cmd = (_mpirun() + ["-n", str(ranks)] if ranks else []) + [sys.executable, str(script), "run", JOB, "--out",
+    cmd = (_mpirun(ranks) if ranks else []) + [sys.executable, str(script), "run", JOB, "--out",
                                                                 str(out), "--quiet", *SMALL,
                                                                 "--set", "output.checkpoint_every=1000"]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=180, env=ENV, cwd=ROOT)
@@ -492,7 +493,7 @@ def test_soak_forced_restarts_alternating_ranks_end_bitwise_equal(ref, tmp_path)
         assert s["steps"] >= target and (not stops or s["restarted_from_step"] == stops[-1])
         stops.append(s["steps"])
         args = ["resume", str(out), "--quiet"]
-    r = subprocess.run(_mpirun() + ["-n", "2"] + PDEM + args, capture_output=True, text=True, timeout=300,
+    r = subprocess.run(_mpirun(2) + PDEM + args, capture_output=True, text=True, timeout=300,
                        env=ENV, cwd=ROOT)
     assert r.returncode == 0, r.stderr
     s = summary(out)

@@ -13,7 +13,7 @@ import pytest
 
 from pdem.config import default_job
 from pdem.errors import InputError
-from pdem.io.checkpoint import FORMAT, _digest, read_checkpoint, write_checkpoint
+from pdem.io.checkpoint import FORMAT, header_sha256, read_checkpoint, read_header, write_checkpoint
 from pdem.driver.sampling import control_energies
 from pdem.simulation import Simulation
 
@@ -134,7 +134,7 @@ def test_restart_is_exact(tmp_path):
     write_checkpoint(first, path)
     ck = read_checkpoint(path)
     assert ck["attrs"]["control_speed"] == first.loading.speed
-    second = Simulation(job(*over, "solver.max_steps=1000"), checkpoint=ck)
+    second = Simulation(job(*over, "solver.max_steps=1000"), checkpoint=path)
     assert second.loading.speed == first.loading.speed
     second.run()
     assert second.state_sha256() == full.state_sha256()
@@ -150,11 +150,13 @@ def test_checkpoints_of_another_format_or_without_control_are_refused(tmp_path):
     sim.run()
     path = str(tmp_path / "checkpoint.h5")
     write_checkpoint(sim, path)
-    ck = read_checkpoint(path)
-    del ck["attrs"]["control_speed"]
-    ck["attrs"]["sha256"] = _digest(ck)
+    head = read_header(path)
+    with h5py.File(path, "r+") as h5:  # without the attribute, and a header digest that matches that
+        del h5.attrs["control_speed"]
+        small = {f"{g}/{k}": v for g in ("platens", "history", "events", "digests") for k, v in head[g].items()}
+        h5.attrs["header_sha256"] = header_sha256(dict(h5.attrs), small)
     with pytest.raises(InputError, match="checkpoint: no control_speed"):
-        Simulation(job("solver.max_steps=300"), checkpoint=ck)
+        Simulation(job("solver.max_steps=300"), checkpoint=path)
     with h5py.File(path, "r+") as h5:
         h5.attrs["format"] = 2
     with pytest.raises(InputError, match=rf"checkpoint.h5: format 2, this pdem reads format {FORMAT}"):
