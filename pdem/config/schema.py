@@ -113,8 +113,8 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
         Key("frames", "bool", True, "-", "write /frames (first and last frame always, when true)"),
         Key("events", "bool", True, "-", "write the /events crack catalogue"),
         Key("checkpoint_every", "int", 0, "steps", "write checkpoint.h5 every this many steps (0: only at the end and on SIGTERM/SIGUSR1)", lo=0),
-        Key("checkpoint_minutes", "float", 0.0, "min", "also write checkpoint.h5 every this many minutes of wall time (0 disables)", lo=0.0),
-        Key("writer", "str", "auto", "-", "results.h5 writer: 'mpio' (collective, h5py built with MPI), 'serial' (gathered to rank 0), or 'auto' (mpio when available on several ranks)", choices=("auto", "mpio", "serial")),
+        Key("checkpoint_minutes", "float", 30.0, "min", "also write checkpoint.h5 every this many minutes of wall time, so that a run killed outright (SIGKILL, a crash, a node lost) resumes from at most that far back; a shorter run writes none before its end (0 disables)", lo=0.0),
+        Key("writer", "str", "auto", "-", "results.h5 and checkpoint.h5 writer: 'mpio' (collective, h5py built with MPI), 'serial' (rank 0 writes what the others send), or 'auto' (mpio when available on several ranks)", choices=("auto", "mpio", "serial")),
     ),
 }
 

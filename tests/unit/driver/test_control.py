@@ -170,3 +170,17 @@ def test_validation():
         default_job(["loading.min_speed=1.0", "loading.max_speed=0.5"])
     with pytest.raises(InputError, match="speed_cut"):
         default_job(["loading.speed_cut=1.5"])
+
+
+def test_wall_time_checkpoints_by_default():
+    """output.checkpoint_minutes defaults to 30: a run killed outright resumes from at most
+    that far back; with a tiny value a short run checkpoints on the way, with 0 it does not."""
+    assert default_job().output.checkpoint_minutes == 30.0
+    counts = []
+    for minutes in (1e-4, 0.0):
+        sim = Simulation(job("solver.max_steps=600", f"output.checkpoint_minutes={minutes}"))
+        steps = []
+        sim.checkpointer = lambda s: steps.append(s.step_count)
+        sim.run()
+        counts.append(steps)
+    assert len(counts[0]) >= 2 and counts[0] == sorted(counts[0]) and counts[1] == []
