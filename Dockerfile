@@ -7,9 +7,8 @@ FROM python:3.11-slim-bookworm
 ENV DEBIAN_FRONTEND=noninteractive \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \
     OMPI_ALLOW_RUN_AS_ROOT=1 \
-    OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 \
-    OMPI_MCA_rmaps_base_oversubscribe=1 \
-    PRTE_MCA_rmaps_default_mapping_policy=:oversubscribe
+    OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
+# no blanket oversubscription: the Makefile adds --oversubscribe when the ranks outnumber the cores
 
 # Same package list as scripts/setup.sh installs on a bare Debian machine.
 RUN apt-get update \

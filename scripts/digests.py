@@ -66,8 +66,12 @@ def run(cmd: list[str]):
 
 
 def pdem_cmd(ranks: int, mpirun: str) -> list[str]:
+    """The pdem command on ``ranks`` ranks; --oversubscribe only when they outnumber the cores."""
     exe = os.path.join(os.path.dirname(sys.executable), "pdem")
-    return ([exe] if ranks == 1 else shlex.split(mpirun) + ["-n", str(ranks), exe])
+    launcher = shlex.split(mpirun)
+    if ranks > (os.cpu_count() or 1) and "--oversubscribe" not in launcher:
+        launcher.append("--oversubscribe")
+    return ([exe] if ranks == 1 else launcher + ["-n", str(ranks), exe])
 
 
 def one(name: str, ranks: int, mpirun: str, tmp: str) -> dict:
@@ -97,7 +101,9 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
     p.add_argument("--jobs", nargs="+", default=list(JOBS), choices=list(JOBS))
-    p.add_argument("--mpirun", default=os.environ.get("MPIRUN", "mpirun --allow-run-as-root --oversubscribe"))
+    p.add_argument("--mpirun", default=os.environ.get("MPIRUN", "mpirun" + (" --allow-run-as-root" if os.geteuid() == 0
+                                                                            else "")),
+                   help="the launcher (--oversubscribe is added for more ranks than cores)")
     p.add_argument("--out", help="write the digests to this JSON file")
     p.add_argument("--check", help="compare with the digests in this JSON file")
     a = p.parse_args(argv)

@@ -156,18 +156,21 @@ def test_tension_weaker_than_compression(small_run, tmp_path):
     assert ten["cracked_interfaces"] > 0
 
 
-def _mpirun():
+def _mpirun(n: int) -> list:
+    """``mpirun -n N``, with --oversubscribe only when the ranks outnumber the cores (Open MPI
+    then yields the core in every wait, which slows ranks that have a core each)."""
     import shutil
     exe = shutil.which("mpirun") or shutil.which("mpiexec")
     if exe is None:
         pytest.skip("no mpirun")
-    return [exe, "--oversubscribe"] + (["--allow-run-as-root"] if os.geteuid() == 0 else [])
+    return ([exe] + (["--oversubscribe"] if n > (os.cpu_count() or 1) else [])
+            + (["--allow-run-as-root"] if os.geteuid() == 0 else []) + ["-n", str(n)])
 
 
 def test_two_ranks_match_one_rank(small_run, tmp_path):
     out, _ = small_run
     env = dict(os.environ, PYTHONPATH=ROOT)
-    r = subprocess.run(_mpirun() + ["-n", "2", sys.executable, "-m", "pdem.cli", "run", JOB, "--out",
+    r = subprocess.run(_mpirun(2) + [sys.executable, "-m", "pdem.cli", "run", JOB, "--out",
                        str(tmp_path / "p2"), "--quiet", *SMALL], capture_output=True, text=True, timeout=600,
                        env=env, cwd=ROOT)
     assert r.returncode == 0, r.stderr
@@ -224,7 +227,7 @@ def test_error_on_one_rank_ends_all_ranks(tmp_path):
     env = dict(os.environ, PYTHONPATH=ROOT)
     import time
     t0 = time.time()
-    r = subprocess.run(_mpirun() + ["-n", "2", sys.executable, str(script), "run", JOB, "--out",
+    r = subprocess.run(_mpirun(2) + [sys.executable, str(script), "run", JOB, "--out",
                        str(tmp_path / "x"), "--quiet", *SMALL], capture_output=True, text=True, timeout=120,
                        env=env, cwd=ROOT)
     assert r.returncode != 0
@@ -293,7 +296,7 @@ def test_restart_is_exact_on_another_rank_count(small_run, tmp_path):
     s = json.load(open(part / "summary.json"))
     assert s["stop_reason"] == "max_steps" and (part / "checkpoint.h5").exists()
     env = dict(os.environ, PYTHONPATH=ROOT)
-    r = subprocess.run(_mpirun() + ["-n", "2", sys.executable, "-m", "pdem.cli", "resume", str(part), "--quiet",
+    r = subprocess.run(_mpirun(2) + [sys.executable, "-m", "pdem.cli", "resume", str(part), "--quiet",
                                     "--set", "solver.max_steps=2000000"],
                        capture_output=True, text=True, timeout=600, env=env, cwd=ROOT)
     assert r.returncode == 0, r.stderr

@@ -89,7 +89,8 @@ def test_too_many_ranks_under_mpirun(tmp_path):
     exe = shutil.which("mpirun") or shutil.which("mpiexec")
     if exe is None:
         pytest.skip("no mpirun")
-    launcher = [exe, "--oversubscribe", "-n", "2"] + (["--allow-run-as-root"] if os.geteuid() == 0 else [])
+    launcher = [exe] + (["--oversubscribe"] if 2 > (os.cpu_count() or 1) else []) + ["-n", "2"] + \
+        (["--allow-run-as-root"] if os.geteuid() == 0 else [])
     job = tmp_path / "tiny.toml"
     job.write_text("[specimen]\nn_blocks = 20\nwidth = 0.02\nheight = 0.02\n")
     out = tmp_path / "out"
