@@ -9,8 +9,9 @@ leave every digest as it was::
 Each job runs through ``pdem run`` (under ``--mpirun`` for more than one rank) into a
 temporary folder; the history digest is the SHA-256 of every ``history/*`` dataset of
 results.h5 in name order, the events digest that of every ``events/*`` dataset. A restart
-case runs the job to a checkpoint, resumes it, and digests the result (it must equal the
-uninterrupted run's). Exit status 1 when ``--check`` finds a difference.
+case runs the job to a checkpoint, resumes it, and digests the result (state, history and
+events: they must equal the uninterrupted run's). Exit status 1 when ``--check`` finds a
+difference.
 """
 
 from __future__ import annotations
@@ -94,7 +95,7 @@ def restart(ranks: int, mpirun: str, tmp: str) -> dict:
     run(pdem_cmd(ranks, mpirun) + ["resume", out, "--quiet", "--set", "solver.max_steps=2000000"])
     with open(os.path.join(out, "summary.json")) as fh:
         s = json.load(fh)
-    return {"state_sha256": s["state_sha256"], "steps": s["steps"]}
+    return {"state_sha256": s["state_sha256"], "steps": s["steps"], **digest_file(os.path.join(out, "results.h5"))}
 
 
 def main(argv=None) -> int:
@@ -123,13 +124,19 @@ def main(argv=None) -> int:
         if len(seen) > 1:
             print(f"{name}: the digests differ between rank counts {a.ranks}")
             return 1
+    for r in a.ranks:  # the restarted run ends as the uninterrupted one, history and events included
+        key = f"restart@{r}"
+        if key in res and res[key] != res[f"{RESTART[0]}@{r}"]:
+            print(f"{key}: differs from the uninterrupted {RESTART[0]}@{r}")
+            return 1
     if a.out:
         with open(a.out, "w") as fh:
             json.dump(res, fh, indent=1, sort_keys=True)
     if a.check:
         with open(a.check) as fh:
             ref = json.load(fh)
-        bad = [k for k in res if k in ref and ref[k] != res[k]]
+        # what both have (an older file may lack a digest this script now takes)
+        bad = [k for k in res if k in ref and any(ref[k][d] != res[k][d] for d in ref[k] if d in res[k])]
         for k in bad:
             print(f"{k}: {ref[k]} -> {res[k]}")
         print(f"{len(res) - len(bad)} of {len(res)} digests unchanged")
