@@ -58,8 +58,16 @@ from .. import __version__
 from ..errors import InputError
 from ..fields import BLOCK_FIELDS, INTERFACE_FIELDS, spring_slots, trailing
 from ..parallel import comm as mpi
-from ..parallel.rows import chunk_bounds, exclusive_prefix, gather_rows, pack, recv_rows, route, send_rows, \
-    slab_rank, total, unpack
+from ..parallel.rows import (
+    chunk_bounds,
+    exclusive_prefix,
+    gather_rows,
+    pack,
+    recv_rows,
+    route,
+    send_rows,
+    slab_rank,
+)
 from . import events as event_log
 from .outdir import part_name, remove_quietly
 from .results import choose_writer
@@ -136,27 +144,42 @@ def header_sha256(attrs: dict, small: dict) -> str:
 
 def _routed(comm, bounds, ids, columns: dict):
     """``columns`` (rows keyed by ``ids``) on the ranks whose range of ``bounds`` holds
-    their id, sorted by id (stable: a block's vertices keep their order)."""
+    their id, sorted by id (stable: a block's vertices keep their order). The columns come
+    back as views of one array of rows (h5py and the digests copy what they need)."""
+    ids = np.asarray(ids, dtype=np.int64)
+    if mpi.size(comm) == 1:
+        if len(ids) < 2 or np.all(ids[1:] >= ids[:-1]):
+            return ids, columns
+        order = np.argsort(ids, kind="stable")
+        return ids[order], {key: val[order] for key, val in columns.items()}
     rows = route(comm, slab_rank(bounds, ids), pack({"_id": ids, **columns}))
-    out = unpack(rows[np.argsort(rows["_id"], kind="stable")])
-    return out.pop("_id"), out
+    rows = rows[np.argsort(rows["_id"], kind="stable")]
+    return rows["_id"], {key: rows[key] for key in columns}
 
 
-def _local_rows(sim, slots: int):
-    """This rank's rows: owned blocks, their vertices, canonical interfaces, touching contacts (A owned)."""
-    b, f, c = sim.model.blocks, sim.model.ifaces, sim.contacts
+def _owned_blocks(sim, slots: int):
+    """This rank's owned blocks (views of the state), their vertices and the gid of each vertex."""
+    b = sim.model.blocks
     no = b.n_owned
     counts = np.diff(b.shape_ptr[:no + 1])
     blocks = {name: np.asarray(getattr(b, name)[:no], dt).reshape((no,) + tr)
               for name, (dt, tr) in block_columns(slots).items() if name != "shape_count"}
     blocks["shape_count"] = counts.astype(np.int64)
+    return blocks, b.shape_xy[:b.shape_ptr[no]], np.repeat(b.block_id[:no], counts)
+
+
+def _canonical_interfaces(sim, slots: int) -> dict:
+    f = sim.model.ifaces
     canon = np.nonzero(sim.canonical)[0]
-    ifaces = {name: np.asarray(getattr(f, name)[canon], dt).reshape((len(canon),) + tr)
-              for name, (dt, tr) in iface_columns(slots).items()}
-    own = (c.amax > 0) & (c.ia < no)
-    contacts = {"key": c.key[own], "amax": c.amax[own], "fnmax": c.fnmax[own], "ut": c.ut[own]}
-    verts = b.shape_xy[:b.shape_ptr[no]]
-    return blocks, np.repeat(b.block_id[:no], counts), verts, ifaces, contacts
+    return {name: np.asarray(getattr(f, name)[canon], dt).reshape((len(canon),) + tr)
+            for name, (dt, tr) in iface_columns(slots).items()}
+
+
+def _touching_contacts(sim) -> dict:
+    """The history of the touching candidate pairs whose block A is owned here."""
+    c = sim.contacts
+    own = (c.amax > 0) & (c.ia < sim.model.blocks.n_owned)
+    return {"key": c.key[own], "amax": c.amax[own], "fnmax": c.fnmax[own], "ut": c.ut[own]}
 
 
 def _chunk_digests(lo: int, hi: int, chunk: int, columns: dict, cut=None, extra=None, extra_ptr=None):
@@ -285,8 +308,8 @@ def _row_bytes(spec: dict) -> int:
 def _check_space(comm, part: str, need: int):
     """Refuse (an OSError naming ``part``, on every rank) to start a checkpoint that the disk
     cannot hold: a parallel HDF5 file that meets a full disk while it is being closed can
-    leave the ranks waiting for each other, so the size is checked first (the digests of
-    the rows are the bulk of it; `SPACE_MARGIN` covers HDF5's own metadata)."""
+    leave the ranks waiting for each other, so the size is checked first (``need``: the
+    datasets' bytes, and `SPACE_MARGIN` and 1/64 more for HDF5's own metadata)."""
     free = None
     if mpi.rank(comm) == 0:
         try:
@@ -312,34 +335,57 @@ def write_checkpoint(sim, path: str, writer: str | None = None, chunk_rows: int 
     comm, rank, size = sim.comm, sim.rank, sim.size
     collective = choose_writer(writer or sim.job.output.writer, size) == "mpio"
     slots = spring_slots(sim.job.material.interface_law, sim.nsp)
-    blocks, vgid, verts, ifaces, contacts = _local_rows(sim, slots)
-    n, k = sim.n_global, total(comm, len(ifaces["interface_id"]))
+    n = sim.n_global
+    n_own, n_canon = sim.model.blocks.n_owned, int(np.count_nonzero(sim.canonical))
+    n_local_verts = int(sim.model.blocks.shape_ptr[n_own])
+    n_local_contacts = len(_touching_contacts(sim)["key"])
+    k, n_verts, n_contacts = (int(v) for v in mpi.allreduce_sum(
+        comm, np.array([n_canon, n_local_verts, n_local_contacts], dtype=np.int64)))
     bb, fb = chunk_bounds(n, chunk_rows, size), chunk_bounds(k, chunk_rows, size)
-    lo, hi, ilo, ihi = bb[rank], bb[rank + 1], fb[rank], fb[rank + 1]
-    # the rows of whole chunks on each rank, in id order
-    gid, blocks = _routed(comm, bb, blocks["block_id"], blocks)
-    _, v = _routed(comm, bb, vgid, {"xy": verts})
-    verts = v["xy"]
-    _, ifaces = _routed(comm, fb, ifaces["interface_id"], ifaces)
-    _, contacts = _routed(comm, bb, contacts["key"] // n, contacts)
-    order = np.argsort(contacts["key"], kind="stable")
-    contacts = {key: val[order] for key, val in contacts.items()}
-    if not np.array_equal(gid, np.arange(lo, hi)):
-        raise RuntimeError(f"checkpoint: block ids of rank {rank} are not {lo}..{hi - 1}")
-    vptr = np.concatenate([[0], np.cumsum(blocks["shape_count"])]).astype(np.int64)
-    starts = np.arange(lo, hi, chunk_rows)
-    ccut = np.searchsorted(contacts["key"] // n, np.append(starts, hi)) if hi > lo else np.zeros(1, np.int64)
-    dig_b = _chunk_digests(lo, hi, chunk_rows, blocks, extra=verts, extra_ptr=vptr)
-    dig_f = _chunk_digests(ilo, ihi, chunk_rows, ifaces)
-    dig_c = _chunk_digests(lo, hi, chunk_rows, contacts, cut=ccut)
-    vcut = vptr[np.append(starts, hi) - lo] if hi > lo else np.zeros(1, np.int64)
-    per_chunk = pack({"vertex_count": np.diff(vcut).astype(np.int64), "contact_count": np.diff(ccut).astype(np.int64)})
-    per_chunk = mpi.bcast(comm, gather_rows(comm, per_chunk))  # two int64 per chunk of blocks: small
-    n_chunks = -(-n // chunk_rows)
-    n_verts, n_contacts = int(per_chunk["vertex_count"].sum()), int(per_chunk["contact_count"].sum())
+    lo, hi, ilo, ihi = (int(v) for v in (bb[rank], bb[rank + 1], fb[rank], fb[rank + 1]))
+    n_chunks, k_chunks = -(-n // chunk_rows), -(-k // chunk_rows)
     # the events since the last checkpoint, into checkpoint-events.bin (this file counts them)
     log = sim.event_log
     event_log.append(comm, sim.events, log, event_log.log_path(path))
+    part = part_name(path)
+    need = (n * _row_bytes(block_columns(slots)) + 16 * n_verts + k * _row_bytes(iface_columns(slots))
+            + 32 * n_contacts + 32 * (2 * n_chunks + k_chunks) + 8 * len(sim.history) * len(sim.history["step"])
+            + len(sim.job.to_toml()))
+    _check_space(comm, part, need + need // 64 + SPACE_MARGIN)
+    sink = _Sink(comm, part, collective)
+    starts = np.arange(lo, hi, chunk_rows)
+    # one table at a time, each routed so that every rank holds whole chunks of rows in id order
+    blocks, verts, vgid = _owned_blocks(sim, slots)
+    gid, blocks = _routed(comm, bb, blocks["block_id"], blocks)
+    if not np.array_equal(gid, np.arange(lo, hi)):
+        raise RuntimeError(f"checkpoint: block ids of rank {rank} are not {lo}..{hi - 1}")
+    verts = _routed(comm, bb, vgid, {"xy": verts})[1]["xy"]
+    vptr = np.concatenate([[0], np.cumsum(blocks["shape_count"])]).astype(np.int64)
+    sink.table("blocks", blocks, block_columns(slots), lo, n)
+    sink.table("blocks", {"shape_xy": verts}, {"shape_xy": (np.dtype(np.float64), (2,))},
+               exclusive_prefix(comm, len(verts)), n_verts)
+    dig_b = _chunk_digests(lo, hi, chunk_rows, blocks, extra=verts, extra_ptr=vptr)
+    vcount = np.diff(vptr[np.append(starts, hi) - lo]) if hi > lo else np.zeros(0, np.int64)
+    del blocks, verts, vgid, gid
+    contacts = _touching_contacts(sim)
+    contacts = _routed(comm, bb, contacts["key"] // n, contacts)[1]
+    order = np.argsort(contacts["key"], kind="stable")
+    contacts = {key: np.ascontiguousarray(val[order]) for key, val in contacts.items()}
+    sink.table("contacts", contacts, CONTACT_COLUMNS, exclusive_prefix(comm, len(contacts["key"])), n_contacts)
+    ccut = np.searchsorted(contacts["key"] // n, np.append(starts, hi)) if hi > lo else np.zeros(1, np.int64)
+    dig_c = _chunk_digests(lo, hi, chunk_rows, contacts, cut=ccut)
+    del contacts
+    ifaces = _canonical_interfaces(sim, slots)
+    ifaces = _routed(comm, fb, ifaces["interface_id"], ifaces)[1]
+    sink.table("interfaces", ifaces, iface_columns(slots), ilo, k)
+    dig_f = _chunk_digests(ilo, ihi, chunk_rows, ifaces)
+    del ifaces
+    sink.table("digests", {"blocks": dig_b, "contacts": dig_c}, {"blocks": DIGEST, "contacts": DIGEST},
+               lo // chunk_rows, n_chunks)
+    sink.table("digests", {"interfaces": dig_f}, {"interfaces": DIGEST}, ilo // chunk_rows, k_chunks)
+    # where each chunk's vertices and contacts start (two int64 per chunk of blocks: small)
+    per_chunk = pack({"vertex_count": vcount.astype(np.int64), "contact_count": np.diff(ccut).astype(np.int64)})
+    per_chunk = mpi.bcast(comm, gather_rows(comm, per_chunk))
     m = sim.model
     attrs = {"format": FORMAT, "pdem_version": __version__, "config": sim.job.to_toml(), "n_ranks": size,
              "writer": "mpio" if collective else "serial", "n_blocks": n, "n_interfaces": k,
@@ -356,22 +402,7 @@ def write_checkpoint(sim, path: str, writer: str | None = None, chunk_rows: int 
              "digests/vertex_count": per_chunk["vertex_count"], "digests/contact_count": per_chunk["contact_count"],
              **{f"history/{key}": np.asarray(vals, dtype=np.float64) for key, vals in sim.history.items()}}
     attrs["header_sha256"] = header_sha256(attrs, small)
-    part = part_name(path)
-    need = (n * _row_bytes(block_columns(slots)) + 16 * n_verts + k * _row_bytes(iface_columns(slots)) + 32 * n_contacts
-            + 32 * (2 * n_chunks - (-k // chunk_rows)) + sum(np.asarray(v).nbytes for v in small.values())
-            + len(attrs["config"]))
-    need += need // 64 + SPACE_MARGIN
-    _check_space(comm, part, need)
-    sink = _Sink(comm, part, collective)
     sink.attrs(attrs)
-    sink.table("blocks", blocks, block_columns(slots), lo, n)
-    sink.table("blocks", {"shape_xy": verts}, {"shape_xy": (np.dtype(np.float64), (2,))},
-               exclusive_prefix(comm, len(verts)), n_verts)
-    sink.table("interfaces", ifaces, iface_columns(slots), ilo, k)
-    sink.table("contacts", contacts, CONTACT_COLUMNS, exclusive_prefix(comm, len(contacts["key"])), n_contacts)
-    sink.table("digests", {"blocks": dig_b, "contacts": dig_c}, {"blocks": DIGEST, "contacts": DIGEST},
-               lo // chunk_rows, n_chunks)
-    sink.table("digests", {"interfaces": dig_f}, {"interfaces": DIGEST}, ilo // chunk_rows, -(-k // chunk_rows))
     for key, val in small.items():
         sink.root(key, val)
     sink.finish(path)

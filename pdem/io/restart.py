@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
+from ..fields import BLOCK_ARRAYS, BLOCK_DTYPES
 from ..groups import GroupInfo
 from ..model import Model, restored_model
 from ..parallel import comm as mpi
@@ -36,7 +37,6 @@ from ..parallel.cuts import distributed_cuts
 from ..parallel.rows import chunk_bounds, count_ids, owners_of, pack, route, unpack
 from ..parallel.strips import Strips, choose_axis
 from ..state import Blocks, ifaces_from_records
-from ..fields import BLOCK_ARRAYS, BLOCK_DTYPES
 from . import events as event_log
 from .checkpoint import READ_ERRORS, check_compatible, read_header, read_slab
 
@@ -163,6 +163,15 @@ def load_checkpoint(path: str, comm, job) -> Restored:
     strips = Strips(comm, axis, cuts, halo)
     strips.check_widths(job.source, float(-ext[0]), float(ext[1]))
 
+    if size == 1:  # every row is this rank's, in id order already
+        vptr = np.concatenate([[0], np.cumsum(blocks["shape_count"])]).astype(np.int64)
+        b = Blocks(**{key: np.ascontiguousarray(blocks[key], dtype=BLOCK_DTYPES[key]) for key in BLOCK_ARRAYS},
+                   shape_ptr=vptr, shape_xy=np.ascontiguousarray(xy, dtype=np.float64), n_owned=n)
+        f = ifaces_from_records([ifaces], b.block_id)
+        order = np.argsort(contacts["key"], kind="stable")
+        history = tuple(np.ascontiguousarray(contacts[key][order]) for key in ("key", "amax", "fnmax", "ut"))
+        return _finish(path, job, comm, head, b, f, history, groups, axis, cuts, halo)
+
     # blocks to their owners (and as ghosts to the neighbours), interfaces and contacts to
     # the owners of both their blocks
     owner = strips.owner_of(coord)
@@ -194,7 +203,13 @@ def load_checkpoint(path: str, comm, job) -> Restored:
     crows = to_owners(pack(contacts), contacts["key"] // n, contacts["key"] % n)
     crows = crows[np.argsort(crows["key"], kind="stable")]
     history = tuple(np.ascontiguousarray(crows[key]) for key in ("key", "amax", "fnmax", "ut"))
+    return _finish(path, job, comm, head, b, f, history, groups, axis, cuts, halo)
 
+
+def _finish(path, job, comm, head, b, f, history, groups, axis, cuts, halo) -> Restored:
+    """The model of this rank's rows, and (rank 0) the crack events up to the checkpoint."""
+    a = head["attrs"]
+    rank = mpi.rank(comm)
     model = restored_model(job, b, f, a["bounds"], float(a["mean_size"]), float(a["dt_critical"]), groups)
     model.platens.level[:] = head["platens"]["level"]
     model.platens.velocity[:] = head["platens"]["velocity"]
@@ -207,4 +222,4 @@ def load_checkpoint(path: str, comm, job) -> Restored:
                      if rank == 0 else None)
     log = event_log.EventLog(path=source, rows=count, batch_end=[int(e) for e in ev["batch_end"]],
                              batch_sha256=[bytes(d) for d in ev["batch_sha256"]], logged=count if rank == 0 else 0)
-    return Restored(path, a, head["history"], model, history, n, axis, cuts, halo, events, log)
+    return Restored(path, a, head["history"], model, history, int(a["n_blocks"]), axis, cuts, halo, events, log)

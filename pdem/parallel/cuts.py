@@ -66,7 +66,9 @@ def distributed_cuts(comm, coord: np.ndarray, gid: np.ndarray, weight2: np.ndarr
     m = len(key)
     whole = int(allreduce_sum(comm, np.array([cum[-1]], dtype=np.int64))[0])
     targets = (whole / 2.0) * np.arange(1, n) / n
-    reached = lambda s: s / 2.0 >= targets  # noqa: E731  (the comparison of the one-rank cumulative sum)
+
+    def reached(s):  # the comparison of the one-rank cumulative sum (of halves) with the targets
+        return s / 2.0 >= targets
 
     # the coordinate: the smallest key whose running weight (key <= it) reaches the target
     big, small = _BIG, _SMALL
