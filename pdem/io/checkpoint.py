@@ -58,16 +58,8 @@ from .. import __version__
 from ..errors import InputError
 from ..fields import BLOCK_FIELDS, INTERFACE_FIELDS, spring_slots, trailing
 from ..parallel import comm as mpi
-from ..parallel.rows import (
-    chunk_bounds,
-    exclusive_prefix,
-    gather_rows,
-    pack,
-    recv_rows,
-    route,
-    send_rows,
-    slab_rank,
-)
+from ..parallel.rows import chunk_bounds, exclusive_prefix, gather_rows, pack, recv_rows, route_columns, send_rows, \
+    slab_rank
 from . import events as event_log
 from .outdir import part_name, remove_quietly
 from .results import choose_writer
@@ -152,7 +144,7 @@ def _routed(comm, bounds, ids, columns: dict):
             return ids, columns
         order = np.argsort(ids, kind="stable")
         return ids[order], {key: val[order] for key, val in columns.items()}
-    rows = route(comm, slab_rank(bounds, ids), pack({"_id": ids, **columns}))
+    rows = route_columns(comm, slab_rank(bounds, ids), {"_id": ids, **columns})
     rows = rows[np.argsort(rows["_id"], kind="stable")]
     return rows["_id"], {key: rows[key] for key in columns}
 

@@ -34,7 +34,7 @@ from ..groups import GroupInfo
 from ..model import Model, restored_model
 from ..parallel import comm as mpi
 from ..parallel.cuts import distributed_cuts
-from ..parallel.rows import chunk_bounds, count_ids, owners_of, pack, route, unpack
+from ..parallel.rows import chunk_bounds, count_ids, owners_of, route_columns, unpack
 from ..parallel.strips import Strips, choose_axis
 from ..state import Blocks, ifaces_from_records
 from . import events as event_log
@@ -100,6 +100,25 @@ def _ghost_targets(strips: Strips, coord: np.ndarray, owner: np.ndarray):
         idx.append(np.nonzero(ok)[0])
         dest.append(q[ok])
     return np.concatenate(idx), np.concatenate(dest)
+
+
+class _Rows:
+    """Rows ``idx`` of an array, taken only when they are packed (`rows.pack` indexes
+    what it is given): one copy of the rows, in the order they are sent."""
+
+    def __init__(self, a: np.ndarray, idx: np.ndarray):
+        self.a, self.idx = a, idx
+        self.dtype, self.shape = a.dtype, (len(idx),) + a.shape[1:]
+
+    def __len__(self):
+        return len(self.idx)
+
+    def __getitem__(self, order):
+        return self.a[self.idx[order]]
+
+    def __array__(self, dtype=None, copy=None):
+        out = self.a[self.idx]
+        return out if dtype is None else out.astype(dtype, copy=False)
 
 
 def _segments(ptr: np.ndarray, sel: np.ndarray) -> np.ndarray:
@@ -179,28 +198,32 @@ def load_checkpoint(path: str, comm, job) -> Restored:
     sel = np.concatenate([np.arange(hi - lo), gi])
     dest = np.concatenate([owner, gq])
     ghost = np.concatenate([np.zeros(hi - lo, np.int8), np.ones(len(gi), np.int8)])
-    rows = pack({"ghost": ghost, **{key: val[sel] for key, val in blocks.items()}})
-    got = route(comm, dest, rows)
+    got = route_columns(comm, dest, {"ghost": ghost, **{key: _Rows(val, sel) for key, val in blocks.items()}})
     vptr = np.concatenate([[0], np.cumsum(blocks["shape_count"])]).astype(np.int64)
     vsel = _segments(vptr, sel)
     vrep = np.repeat(np.arange(len(sel)), blocks["shape_count"][sel])
-    vrows = pack({"gid": blocks["block_id"][sel][vrep], "ghost": ghost[vrep], "xy": xy[vsel]})
-    vgot = route(comm, dest[vrep], vrows)
+    vgot = route_columns(comm, dest[vrep], {"gid": blocks["block_id"][sel][vrep], "ghost": ghost[vrep],
+                                            "xy": _Rows(xy, vsel)})
+    del blocks, xy
     b = _blocks(got, vgot)
+    del got, vgot
 
-    def to_owners(rows, ga, gb):
+    def to_owners(columns, ga, gb):
         """Each row to the owners of blocks ga and gb (gb < 0: none)."""
         oa = owners_of(comm, bb, ga, owner)
         ob = np.full(len(gb), -1, dtype=np.int64)
         has = gb >= 0
         ob[has] = owners_of(comm, bb, gb[has], owner)
-        twice = (ob >= 0) & (ob != oa)
-        return route(comm, np.concatenate([oa, ob[twice]]),
-                     np.concatenate([rows, rows[np.nonzero(twice)[0]]]))
+        twice = np.nonzero((ob >= 0) & (ob != oa))[0]
+        rows = np.concatenate([np.arange(len(ga)), twice])
+        return route_columns(comm, np.concatenate([oa, ob[twice]]),
+                             {key: _Rows(val, rows) for key, val in columns.items()})
 
-    frows = to_owners(pack(ifaces), ifaces["block_a"], ifaces["block_b"])
+    frows = to_owners(ifaces, ifaces["block_a"], ifaces["block_b"])
+    del ifaces
     f = ifaces_from_records([unpack(frows)], b.block_id)
-    crows = to_owners(pack(contacts), contacts["key"] // n, contacts["key"] % n)
+    del frows
+    crows = to_owners(contacts, contacts["key"] // n, contacts["key"] % n)
     crows = crows[np.argsort(crows["key"], kind="stable")]
     history = tuple(np.ascontiguousarray(crows[key]) for key in ("key", "amax", "fnmax", "ut"))
     return _finish(path, job, comm, head, b, f, history, groups, axis, cuts, halo)

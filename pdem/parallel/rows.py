@@ -41,14 +41,16 @@ def chunk_bounds(n: int, chunk: int, size: int) -> np.ndarray:
     return np.minimum(even_bounds(n_chunks, size) * chunk, n).astype(np.int64)
 
 
-def pack(arrays: dict) -> np.ndarray:
-    """One structured array of the same-length ``arrays`` (name -> array of r rows)."""
-    arrays = {k: np.asarray(v) for k, v in arrays.items()}
-    n = len(next(iter(arrays.values()))) if arrays else 0
+def pack(arrays: dict, order: np.ndarray | None = None) -> np.ndarray:
+    """One structured array of the same-length ``arrays`` (name -> array of r rows, or
+    anything with ``dtype``, ``shape`` and indexing by an index array), its rows in the
+    order ``order`` (index array) if given."""
+    arrays = {k: v if hasattr(v, "dtype") and hasattr(v, "shape") else np.asarray(v) for k, v in arrays.items()}
+    n = len(next(iter(arrays.values()))) if order is None else len(order)
     dt = np.dtype([(k, v.dtype, v.shape[1:]) for k, v in arrays.items()])
     out = np.empty(n, dtype=dt)
     for k, v in arrays.items():
-        out[k] = v
+        out[k] = v if order is None else v[order]
     return out
 
 
@@ -66,6 +68,17 @@ def route(comm, dest: np.ndarray, rows: np.ndarray) -> np.ndarray:
     order = np.argsort(dest, kind="stable")
     counts = np.bincount(dest, minlength=comm.size)
     return alltoallv_rows(comm, rows[order], counts)
+
+
+def route_columns(comm, dest: np.ndarray, columns: dict) -> np.ndarray:
+    """`route` of the rows of ``columns`` (name -> array), packed straight in the order of
+    their destinations (one copy of the rows to send, one received). Returns the
+    structured rows sent here. Collective."""
+    if comm is None or comm.size == 1:
+        return pack(columns)
+    dest = np.asarray(dest, dtype=np.int64)
+    order = np.argsort(dest, kind="stable")
+    return alltoallv_rows(comm, pack(columns, order), np.bincount(dest, minlength=comm.size))
 
 
 def slab_rank(bounds: np.ndarray, ids: np.ndarray) -> np.ndarray:
@@ -86,8 +99,8 @@ def route_rows(comm, bounds: np.ndarray, ids: np.ndarray, *arrays):
     """
     ids = np.asarray(ids, dtype=np.int64)
     if comm is not None and comm.size > 1:
-        got = unpack(route(comm, slab_rank(bounds, ids),
-                           pack({"id": ids, **{f"a{i}": a for i, a in enumerate(arrays)}})))
+        got = unpack(route_columns(comm, slab_rank(bounds, ids),
+                                   {"id": ids, **{f"a{i}": a for i, a in enumerate(arrays)}}))
         ids = got["id"]
         arrays = tuple(got[f"a{i}"] for i in range(len(arrays)))
     order = np.argsort(ids, kind="stable")
