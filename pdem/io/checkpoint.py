@@ -58,7 +58,7 @@ from .. import __version__
 from ..errors import InputError
 from ..fields import BLOCK_FIELDS, INTERFACE_FIELDS, spring_slots, trailing
 from ..parallel import comm as mpi
-from ..parallel.rows import chunk_bounds, exclusive_prefix, gather_rows, pack, recv_rows, route_columns, send_rows, \
+from ..parallel.rows import chunk_bounds, exclusive_prefix, gather_rows, pack, recv_rows, route_each, send_rows, \
     slab_rank
 from . import events as event_log
 from .outdir import part_name, remove_quietly
@@ -136,17 +136,17 @@ def header_sha256(attrs: dict, small: dict) -> str:
 
 def _routed(comm, bounds, ids, columns: dict):
     """``columns`` (rows keyed by ``ids``) on the ranks whose range of ``bounds`` holds
-    their id, sorted by id (stable: a block's vertices keep their order). The columns come
-    back as views of one array of rows (h5py and the digests copy what they need)."""
+    their id, sorted by id (stable: a block's vertices keep their order), each column
+    contiguous (`rows.route_each`: a column at a time)."""
     ids = np.asarray(ids, dtype=np.int64)
     if mpi.size(comm) == 1:
         if len(ids) < 2 or np.all(ids[1:] >= ids[:-1]):
             return ids, columns
         order = np.argsort(ids, kind="stable")
         return ids[order], {key: val[order] for key, val in columns.items()}
-    rows = route_columns(comm, slab_rank(bounds, ids), {"_id": ids, **columns})
-    rows = rows[np.argsort(rows["_id"], kind="stable")]
-    return rows["_id"], {key: rows[key] for key in columns}
+    got = route_each(comm, slab_rank(bounds, ids), {"_id": ids, **columns})
+    order = np.argsort(got["_id"], kind="stable")
+    return got.pop("_id")[order], {key: got.pop(key)[order] for key in columns}
 
 
 def _owned_blocks(sim, slots: int):

@@ -105,29 +105,40 @@ def _row_type(itemsize: int):
 
 
 def _bytes(rows: np.ndarray) -> np.ndarray:
-    """The bytes of a contiguous 1-D array of rows (never a zero-length view: MPI wants a buffer)."""
-    return rows.view(np.uint8) if len(rows) else np.zeros(1, dtype=np.uint8)
+    """The bytes of a contiguous array of rows (never a zero-length view: MPI wants a buffer)."""
+    return rows.reshape(-1).view(np.uint8) if rows.size else np.zeros(1, dtype=np.uint8)
 
 
-def alltoallv_rows(comm, rows: np.ndarray, counts: np.ndarray) -> np.ndarray:
-    """Rows to their ranks: ``rows`` (1-D, any dtype, structured for several fields) are
-    sorted by destination, ``counts[q]`` of them go to rank q. Returns the rows sent here,
-    those of rank 0 first, each rank's in the order it sent them (collective)."""
+def received_counts(comm, counts: np.ndarray) -> np.ndarray:
+    """How many rows each rank sends here, when this rank sends ``counts[q]`` to rank q."""
+    counts = np.asarray(counts, dtype=np.int64)
+    if size(comm) == 1:
+        return counts
+    got = np.empty(comm.size, dtype=np.int64)
+    comm.Alltoall(counts, got)
+    return got
+
+
+def alltoallv_rows(comm, rows: np.ndarray, counts: np.ndarray, got: np.ndarray | None = None) -> np.ndarray:
+    """Rows to their ranks: ``rows`` (any dtype, structured for several fields; a row is
+    ``rows[i]``, of any trailing shape) are sorted by destination, ``counts[q]`` of them go
+    to rank q. Returns the rows sent here, those of rank 0 first, each rank's in the order
+    it sent them (collective). ``got``: `received_counts`, if known."""
     rows = np.ascontiguousarray(rows)
     if size(comm) == 1:
         return rows
     counts = np.asarray(counts, dtype=np.int64)
-    got = np.empty(comm.size, dtype=np.int64)
-    comm.Alltoall(counts, got)
+    got = received_counts(comm, counts) if got is None else np.asarray(got, dtype=np.int64)
     if max(int(counts.sum()), int(got.sum())) >= 1 << 31:
         raise OverflowError(f"alltoallv_rows: {max(int(counts.sum()), int(got.sum()))} rows on rank {comm.rank} "
                             "(at most 2^31 - 1)")
-    out = np.empty(int(got.sum()), dtype=rows.dtype)
-    if rows.dtype.itemsize == 0:
+    out = np.empty((int(got.sum()),) + rows.shape[1:], dtype=rows.dtype)
+    width = rows.dtype.itemsize * int(np.prod(rows.shape[1:], dtype=np.int64))
+    if width == 0:
         return out
     sdispl = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int32)
     rdispl = np.concatenate([[0], np.cumsum(got)[:-1]]).astype(np.int32)
-    row = _row_type(rows.dtype.itemsize)
+    row = _row_type(width)
     try:
         comm.Alltoallv([_bytes(rows), (counts.astype(np.int32), sdispl), row],
                        [_bytes(out), (got.astype(np.int32), rdispl), row])

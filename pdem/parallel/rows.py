@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .comm import alltoallv_rows, exscan, recv_rows, send_rows, total  # noqa: F401  (total re-exported)
+from .comm import alltoallv_rows, exscan, received_counts, recv_rows, send_rows, total  # noqa: F401  (total re-exported)
 
 
 def even_bounds(n: int, size: int) -> np.ndarray:
@@ -79,6 +79,19 @@ def route_columns(comm, dest: np.ndarray, columns: dict) -> np.ndarray:
     dest = np.asarray(dest, dtype=np.int64)
     order = np.argsort(dest, kind="stable")
     return alltoallv_rows(comm, pack(columns, order), np.bincount(dest, minlength=comm.size))
+
+
+def route_each(comm, dest: np.ndarray, columns: dict) -> dict:
+    """`route` of the rows of ``columns`` (name -> array), one ``Alltoallv`` per column: no
+    interleaving into rows and out again, and one column's buffers at a time. Returns the
+    columns sent here (rank 0's rows first). Collective."""
+    if comm is None or comm.size == 1:
+        return dict(columns)
+    dest = np.asarray(dest, dtype=np.int64)
+    order = np.argsort(dest, kind="stable")
+    counts = np.bincount(dest, minlength=comm.size)
+    got = received_counts(comm, counts)
+    return {key: alltoallv_rows(comm, np.asarray(val)[order], counts, got) for key, val in columns.items()}
 
 
 def slab_rank(bounds: np.ndarray, ids: np.ndarray) -> np.ndarray:

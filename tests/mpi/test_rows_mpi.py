@@ -82,3 +82,14 @@ def test_distributed_cuts_are_the_planners(ties):
             want = balanced_cuts(coord, 1.0 + 0.5 * degree, strips)
             got = distributed_cuts(COMM, coord[mine], mine, 2 + degree[mine], strips)
             assert np.array_equal(want, got), (trial, strips)
+
+
+def test_route_each_moves_columns_of_any_shape():
+    from pdem.parallel.rows import route_each
+    mine = spread(300, seed=9)
+    dest = mine % COMM.size
+    got = route_each(COMM, dest, {"id": mine, "xy": np.column_stack([mine, 2 * mine]).astype(float),
+                                  "none": np.zeros((len(mine), 0))})
+    assert np.all(got["id"] % COMM.size == COMM.rank) and got["none"].shape == (len(got["id"]), 0)
+    assert np.array_equal(got["xy"][:, 1], 2.0 * got["id"])
+    assert np.array_equal(np.sort(got["id"]), np.arange(COMM.rank, 300, COMM.size))
