@@ -34,7 +34,7 @@ from ..groups import GroupInfo
 from ..model import Model, restored_model
 from ..parallel import comm as mpi
 from ..parallel.cuts import distributed_cuts
-from ..parallel.rows import chunk_bounds, count_ids, owners_of, route_columns, unpack
+from ..parallel.rows import chunk_bounds, count_ids, owners_of, route_each
 from ..parallel.strips import Strips, choose_axis
 from ..state import Blocks, ifaces_from_records
 from . import events as event_log
@@ -103,8 +103,8 @@ def _ghost_targets(strips: Strips, coord: np.ndarray, owner: np.ndarray):
 
 
 class _Rows:
-    """Rows ``idx`` of an array, taken only when they are packed (`rows.pack` indexes
-    what it is given): one copy of the rows, in the order they are sent."""
+    """Rows ``idx`` of an array, taken only when they are sent (`rows.route_each` indexes
+    what it is given by the order of the destinations): one copy, in that order."""
 
     def __init__(self, a: np.ndarray, idx: np.ndarray):
         self.a, self.idx = a, idx
@@ -129,19 +129,19 @@ def _segments(ptr: np.ndarray, sel: np.ndarray) -> np.ndarray:
     return (first + within).astype(np.int64)
 
 
-def _blocks(rows: np.ndarray, xy: np.ndarray) -> Blocks:
-    """Blocks from routed rows (field ``ghost``: 0 owned, 1 ghost) and their vertex rows
+def _blocks(rows: dict, xy: dict) -> Blocks:
+    """Blocks from routed rows (columns; ``ghost``: 0 owned, 1 ghost) and their vertex rows
     (``gid``, ``ghost``, ``xy``, in the order of each block's vertices): owned first, then
     ghosts, each sorted by gid."""
     order = np.lexsort((rows["block_id"], rows["ghost"]))
-    rows = rows[order]
-    xy = xy[np.lexsort((xy["gid"], xy["ghost"]))]  # stable: a block's vertices keep their order
-    arrs = {k: np.ascontiguousarray(rows[k]).astype(BLOCK_DTYPES[k], copy=False) for k in BLOCK_ARRAYS}
-    ptr = np.zeros(len(rows) + 1, dtype=np.int64)
-    np.cumsum(rows["shape_count"], out=ptr[1:])
+    arrs = {k: np.ascontiguousarray(rows[k][order], dtype=BLOCK_DTYPES[k]) for k in BLOCK_ARRAYS}
+    counts = rows["shape_count"][order]
+    ptr = np.zeros(len(order) + 1, dtype=np.int64)
+    np.cumsum(counts, out=ptr[1:])
     n_owned = int(np.count_nonzero(rows["ghost"] == 0))
-    return Blocks(**arrs, shape_ptr=ptr, shape_xy=np.ascontiguousarray(xy["xy"]), n_owned=n_owned,
-                  n_ghost=len(rows) - n_owned)
+    vorder = np.lexsort((xy["gid"], xy["ghost"]))  # stable: a block's vertices keep their order
+    return Blocks(**arrs, shape_ptr=ptr, shape_xy=np.ascontiguousarray(xy["xy"][vorder]), n_owned=n_owned,
+                  n_ghost=len(order) - n_owned)
 
 
 def load_checkpoint(path: str, comm, job) -> Restored:
@@ -198,12 +198,12 @@ def load_checkpoint(path: str, comm, job) -> Restored:
     sel = np.concatenate([np.arange(hi - lo), gi])
     dest = np.concatenate([owner, gq])
     ghost = np.concatenate([np.zeros(hi - lo, np.int8), np.ones(len(gi), np.int8)])
-    got = route_columns(comm, dest, {"ghost": ghost, **{key: _Rows(val, sel) for key, val in blocks.items()}})
+    got = route_each(comm, dest, {"ghost": ghost, **{key: _Rows(val, sel) for key, val in blocks.items()}})
     vptr = np.concatenate([[0], np.cumsum(blocks["shape_count"])]).astype(np.int64)
     vsel = _segments(vptr, sel)
     vrep = np.repeat(np.arange(len(sel)), blocks["shape_count"][sel])
-    vgot = route_columns(comm, dest[vrep], {"gid": blocks["block_id"][sel][vrep], "ghost": ghost[vrep],
-                                            "xy": _Rows(xy, vsel)})
+    vgot = route_each(comm, dest[vrep], {"gid": blocks["block_id"][sel][vrep], "ghost": ghost[vrep],
+                                         "xy": _Rows(xy, vsel)})
     del blocks, xy
     b = _blocks(got, vgot)
     del got, vgot
@@ -216,16 +216,15 @@ def load_checkpoint(path: str, comm, job) -> Restored:
         ob[has] = owners_of(comm, bb, gb[has], owner)
         twice = np.nonzero((ob >= 0) & (ob != oa))[0]
         rows = np.concatenate([np.arange(len(ga)), twice])
-        return route_columns(comm, np.concatenate([oa, ob[twice]]),
-                             {key: _Rows(val, rows) for key, val in columns.items()})
+        return route_each(comm, np.concatenate([oa, ob[twice]]), {key: _Rows(val, rows) for key, val in columns.items()})
 
     frows = to_owners(ifaces, ifaces["block_a"], ifaces["block_b"])
     del ifaces
-    f = ifaces_from_records([unpack(frows)], b.block_id)
+    f = ifaces_from_records([frows], b.block_id)
     del frows
     crows = to_owners(contacts, contacts["key"] // n, contacts["key"] % n)
-    crows = crows[np.argsort(crows["key"], kind="stable")]
-    history = tuple(np.ascontiguousarray(crows[key]) for key in ("key", "amax", "fnmax", "ut"))
+    order = np.argsort(crows["key"], kind="stable")
+    history = tuple(np.ascontiguousarray(crows[key][order]) for key in ("key", "amax", "fnmax", "ut"))
     return _finish(path, job, comm, head, b, f, history, groups, axis, cuts, halo)
 
 

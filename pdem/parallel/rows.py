@@ -82,16 +82,17 @@ def route_columns(comm, dest: np.ndarray, columns: dict) -> np.ndarray:
 
 
 def route_each(comm, dest: np.ndarray, columns: dict) -> dict:
-    """`route` of the rows of ``columns`` (name -> array), one ``Alltoallv`` per column: no
-    interleaving into rows and out again, and one column's buffers at a time. Returns the
-    columns sent here (rank 0's rows first). Collective."""
+    """`route` of the rows of ``columns`` (name -> array, or anything indexed by an index
+    array), one ``Alltoallv`` per column: no interleaving into rows and out again, and one
+    column's buffers at a time. Returns the columns sent here (rank 0's rows first).
+    Collective."""
     if comm is None or comm.size == 1:
-        return dict(columns)
+        return {key: np.asarray(val) for key, val in columns.items()}
     dest = np.asarray(dest, dtype=np.int64)
     order = np.argsort(dest, kind="stable")
     counts = np.bincount(dest, minlength=comm.size)
     got = received_counts(comm, counts)
-    return {key: alltoallv_rows(comm, np.asarray(val)[order], counts, got) for key, val in columns.items()}
+    return {key: alltoallv_rows(comm, val[order], counts, got) for key, val in columns.items()}
 
 
 def slab_rank(bounds: np.ndarray, ids: np.ndarray) -> np.ndarray:
