@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
+from .fields import GAUGE_LEFT, GAUGE_RIGHT
+from .gauges import cmod_gauge, load_group
 from .groups import apply_groups
 from .kernels.springs import stable_time_step_bound
 from .specimen import make_assembly
@@ -36,6 +38,8 @@ class Model:
     groups: tuple = ()  # GroupInfo of the job's [[groups]] (pdem/groups.py)
     local_damping: float = 0.0  # factor lambda of local non-viscous damping (solver.damping = "local")
     bounds: tuple = ()  # (x0, y0, x1, y1) [m] of the initial assembly (asm.bounds; kept when asm is not)
+    load_group: object = None  # LoadGroup of a group-loaded test (pdem/gauges.py), else None
+    cmod_gauge: object = None  # CmodGauge of output.cmod_points (pdem/gauges.py), else None
 
 
 def interface_adjacency(ia, ib, block_a, block_b, n_owned, n_global):
@@ -56,6 +60,20 @@ def interface_adjacency(ia, ib, block_a, block_b, n_owned, n_global):
     np.add.at(ptr, blocks + 1, 1)
     np.cumsum(ptr, out=ptr)
     return ptr.astype(np.int32), (2 * pairs[order] + sides[order]).astype(np.int32)
+
+
+def lateral_gauge(asm, band: float, tol: float) -> np.ndarray:
+    """The `gauge` field of the assembly's cells: GAUGE_LEFT (GAUGE_RIGHT) for a cell with an edge on
+    the left face x = xmin (right face x = xmax) whose centroid lies within band * height / 2 of
+    mid-height, 0 for the others. From the assembly alone, so every rank and rank count picks
+    the same blocks (a cell on both faces, only in a one-cell-wide specimen, counts as right)."""
+    x0, y0, x1, y1 = asm.bounds
+    near = np.abs(asm.centroid[:, 1] - 0.5 * (y0 + y1)) <= 0.5 * band * (y1 - y0)
+    gauge = np.zeros(asm.n_cells, dtype=np.int8)
+    for level, code in ((x0, GAUGE_LEFT), (x1, GAUGE_RIGHT)):
+        cells = np.unique(asm.boundary_edges(level, tol, axis=0)[0])
+        gauge[cells[near[cells]]] = code
+    return gauge
 
 
 def build_model(job, assembly=None) -> Model:
@@ -80,7 +98,9 @@ def build_model(job, assembly=None) -> Model:
                                  f"{'bottom' if k == BOTTOM else 'top'} face y = {level:g}")
             platen_edges.append((k, cells, p, q, outward))
     blocks = build_blocks(asm, job)
+    blocks.gauge[:] = lateral_gauge(asm, load.lateral_band, tol)
     groups = apply_groups(job, blocks, getattr(asm, "cell_data", None))
+    gauge = cmod_gauge(job, asm, blocks)
     ifaces = build_interfaces(asm, job, platen_edges)
     platens = make_platens(job, y0, y1)
 
@@ -99,7 +119,7 @@ def build_model(job, assembly=None) -> Model:
     dt_crit = 2.0 / math.sqrt(wmax) if wmax > 0 else math.inf
     dt, alpha, local, speed, sign = run_constants(job, dt_crit, height, width)
     return Model(asm, blocks, ifaces, platens, dt, dt_crit, alpha, speed, sign, height, width, mean_size, groups,
-                 local, (x0, y0, x1, y1))
+                 local, (x0, y0, x1, y1), load_group(job), gauge)
 
 
 def make_platens(job, y0: float, y1: float) -> Platens:
@@ -140,12 +160,13 @@ def run_constants(job, dt_crit: float, height: float, width: float) -> tuple:
 
 
 def restored_model(job, blocks: Blocks, ifaces: Interfaces, bounds, mean_size: float, dt_crit: float,
-                   groups: tuple) -> Model:
+                   groups: tuple, gauge=None) -> Model:
     """The model of a restart, from the state a checkpoint holds (this rank's blocks and
-    interfaces) and the constants of the specimen it stored: no assembly is built. The time
-    step, damping and platen speed follow the job (whose solver and loading may differ)."""
+    interfaces) and the constants of the specimen it stored (``gauge``: its CMOD gauge): no
+    assembly is built. The time step, damping and platen speed follow the job (whose solver
+    and loading may differ)."""
     x0, y0, x1, y1 = (float(v) for v in bounds)
     height, width = y1 - y0, x1 - x0
     dt, alpha, local, speed, sign = run_constants(job, dt_crit, height, width)
     return Model(None, blocks, ifaces, make_platens(job, y0, y1), dt, dt_crit, alpha, speed, sign, height, width,
-                 mean_size, groups, local, (x0, y0, x1, y1))
+                 mean_size, groups, local, (x0, y0, x1, y1), load_group(job), gauge)

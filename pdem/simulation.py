@@ -26,15 +26,17 @@ from .driver import decomposition, sampling
 from .driver.detection import empty_history, rebuild_contacts
 from .driver.events import record_failures
 from .driver.gather import gathered_events, gathered_state, state_sha256
-from .driver.loading import SpeedControl
+from .driver.loading import SpeedControl, lateral_setting
 from .driver.sampling import HISTORY_FIELDS
 from .errors import InputError, SimulationError
+from .fields import GAUGE_LEFT, GAUGE_RIGHT
+from .gauges import history_fields as gauge_history_fields
 from .groups import history_fields as group_history_fields, tables as group_tables
 from .io.events import EventLog
-from .kernels.contacts import bind_contact_forces, bind_crack_contacts, compute_contact_forces, compute_crack_contacts
+from .kernels.contacts import bind_contact_forces, bind_crack_contacts, contact_kernels
 from .kernels.geometry import MAXV
-from .kernels.motion import advance_blocks, bind_advance_blocks
-from .kernels.springs import bind_interface_forces, compute_interface_forces
+from .kernels.motion import advance_kernel, bind_advance_blocks
+from .kernels.springs import LAWS, bind_interface_forces, interface_kernel
 from .parallel import comm as mpi
 from .state import EVENT_KEYS, EVENT_TYPES  # noqa: F401 (EVENT_TYPES)
 from .validate import build_checked_model, time_step_errors
@@ -89,18 +91,28 @@ class Simulation:
         self.peak_stress = 0.0
         self.strain_at_peak = 0.0
         self.step_at_peak = 0
-        self.loading = SpeedControl(job.loading, m.platen_speed, m.load_sign, m.platens.active)
+        self.peak_load, self.deflection_at_peak, self.step_at_peak_load = 0.0, 0.0, 0  # group-loaded tests
+        self.loading = SpeedControl(job.loading, m.platen_speed, m.load_sign, m.platens.active,
+                                    lateral_setting(job, m.platen_speed, m.width, m.height))
         self.group_tables = group_tables(m.groups)
-        self.history_fields = HISTORY_FIELDS + group_history_fields(job.groups)
+        self.history_fields = HISTORY_FIELDS + group_history_fields(job.groups) + gauge_history_fields(job)
         self.history = {key: [] for key in self.history_fields}
         self.events = {key: [] for key in EVENT_KEYS}
         self.event_log = EventLog()  # where the events stand in checkpoint-events.bin (`io.events`)
         self.restored_plan = None  # (axis, cuts, halo) of the strips a restart read the checkpoint for
         self.contacts = None
         self.carried = None  # contact history (key, amax, fnmax, ut) for the first candidate list
+        self.stick = job.contact.friction_model == "spring"  # contacts keep a tangential displacement
         if checkpoint is not None:
             self.restore(checkpoint)
         self.start_step = self.step_count
+        # the blocks of the lateral gauge: of every block before the decomposition, or of this
+        # rank's owned blocks of a restart, summed over the ranks
+        gauge = m.blocks.gauge if checkpoint is None else m.blocks.gauge[:m.blocks.n_owned]
+        counts = np.array([np.count_nonzero(gauge == GAUGE_LEFT), np.count_nonzero(gauge == GAUGE_RIGHT)], np.int64)
+        if checkpoint is not None:
+            counts = mpi.allreduce_sum(self.comm, counts)
+        self.gauge_counts = (int(counts[0]), int(counts[1]))
         self.decompose()
         self.timers["setup"] += time.perf_counter() - t0
         self.last_sample = None
@@ -115,7 +127,7 @@ class Simulation:
                 "strain_at_peak": self.strain_at_peak, "step_at_peak": self.step_at_peak,
                 "e0": 0.0 if self.e0 is None else self.e0, "e0_set": self.e0 is not None,
                 "next_frame_strain": self.next_frame_strain, "framed_first_crack": self.framed_first_crack,
-                "framed_peak_step": self.framed_peak_step, "control_speed": self.loading.speed}
+                "framed_peak_step": self.framed_peak_step, **self.loading.state}
 
     def restore(self, ck):
         """Take the run's scalars, history, events and contact history from a checkpoint
@@ -131,8 +143,15 @@ class Simulation:
         self.time, self.peak_stress = float(a["time"]), float(a["peak_stress"])
         self.strain_at_peak, self.next_frame_strain = float(a["strain_at_peak"]), float(a["next_frame_strain"])
         self.e0 = float(a["e0"]) if a["e0_set"] else None
-        self.loading.speed = float(a["control_speed"])
-        self.history = {key: list(ck.history.get(key, [])) for key in self.history_fields}
+        self.loading.state = a
+        hist = ck.history
+        lost = [key for key in self.history_fields if key not in hist]
+        if lost:
+            raise InputError(f"checkpoint: no history column {', '.join(lost)} (written by an earlier pdem)")
+        self.history = {key: list(hist[key]) for key in self.history_fields}
+        if "load" in self.history:  # the peak load is not a checkpointed scalar: it is the history's
+            for step, load, deflection in zip(*(self.history[key] for key in ("step", "load", "deflection"))):
+                sampling.track_peak_load(self, {"step": step, "load": load, "deflection": deflection})
         if ck.events is not None:
             self.events = {key: ck.events[key].tolist() for key in EVENT_KEYS}
         self.event_log = ck.log
@@ -143,7 +162,7 @@ class Simulation:
     def decompose(self):
         """Cut the strips, keep this rank's blocks and interfaces, and build the candidate list."""
         decomposition.decompose(self, self.restored_plan)
-        history, self.carried = self.carried or empty_history(), None
+        history, self.carried = self.carried or empty_history(self.stick), None
         self.rebuild_candidates(history)
 
     def localize(self):
@@ -166,7 +185,7 @@ class Simulation:
         b, f, c = self.model.blocks, self.model.ifaces, self.contacts
         if history is None:
             history = (c.key, c.amax, c.fnmax, c.ut)
-        self.contacts = rebuild_contacts(b, f, history, self.skin, self.n_global, self.work)
+        self.contacts = rebuild_contacts(b, f, history, self.skin, self.n_global, self.work, self.stick)
         self.moved[:] = 0.0
         self.ref_position = b.position.copy()
         self.ref_angle = b.angle.copy()
@@ -185,6 +204,10 @@ class Simulation:
         friction = (con.friction, spring, con.tangential_stiffness_ratio, m.dt)
         damping = (m.alpha, m.local_damping)
         pair = (self.pair_force, self.pair_ta, self.pair_tb)
+        # the kernels compiled for this job's interface law, friction model and damping
+        self.interface_forces = interface_kernel(LAWS[job.material.interface_law])
+        self.contact_forces, self.crack_contacts = contact_kernels(spring)
+        self.advance_blocks = advance_kernel(m.local_damping)
         self.bound = {
             "interfaces": bind_interface_forces(b, f, pl, self.nsp, th, job.material, m.dt, *pair,
                                                 self.new_failed, self.new_shear),
@@ -253,7 +276,7 @@ class Simulation:
         dt = m.dt
         timers = self.timers
         t_now = self.time
-        if job.loading.control == "adaptive":  # the speed may have changed since the last half step
+        if job.loading.control != "constant":  # the speed may have changed since the last half step
             v_prev = pl.velocity.copy() if t_now > 0 else np.zeros(2)
         else:
             v_prev = self.loading.velocities(t_now - 0.5 * dt) if t_now > 0 else np.zeros(2)
@@ -273,14 +296,14 @@ class Simulation:
         t0 = time.perf_counter()
         reqs = self.strips.start_exchange(b, b.rot, self.moved)
         t1 = time.perf_counter()
-        n_new = compute_interface_forces(0, self.n_if_inner, vmid, energy, *bound["interfaces"])
+        n_new = self.interface_forces(0, self.n_if_inner, vmid, energy, *bound["interfaces"])
         t2 = time.perf_counter()
-        n_touch, worst, worst_c = compute_contact_forces(0, c.n_inner, *bound["contacts"])
+        n_touch, worst, worst_c = self.contact_forces(0, c.n_inner, *bound["contacts"])
         t3 = time.perf_counter()
         self.strips.finish_exchange(reqs, b, b.rot, self.moved)
         t4 = time.perf_counter()
         if self.n_if_inner < f.n:
-            n_new += compute_interface_forces(self.n_if_inner, f.n, vmid, energy, *bound["interfaces"])
+            n_new += self.interface_forces(self.n_if_inner, f.n, vmid, energy, *bound["interfaces"])
         if n_new:
             cracked = record_failures(self.events, b, f, self.new_failed, self.new_shear, self.nsp, n_new,
                                       self.step_count + 1, self.time)
@@ -288,11 +311,11 @@ class Simulation:
                 self.cracked = np.concatenate([self.cracked, np.array(cracked, dtype=np.int64)])
         t5 = time.perf_counter()
         if c.n_inner < c.n:
-            n2, w2, c2 = compute_contact_forces(c.n_inner, c.n, *bound["contacts"])
+            n2, w2, c2 = self.contact_forces(c.n_inner, c.n, *bound["contacts"])
             n_touch += n2
             if w2 > worst:
                 worst, worst_c = w2, c2
-        n_crack, worst_k_ratio, worst_k = compute_crack_contacts(self.cracked, *bound["cracks"])
+        n_crack, worst_k_ratio, worst_k = self.crack_contacts(self.cracked, *bound["cracks"])
         self.n_touch = n_touch + n_crack
         if worst_k_ratio > worst:
             worst, worst_c = worst_k_ratio, -1 - worst_k
@@ -303,8 +326,8 @@ class Simulation:
         t3 = time.perf_counter()
         ramp = job.loading.ramp_time
         pscale = min(1.0, (t_now + 0.5 * dt) / ramp) if ramp > 0 else 1.0  # group velocities, as the platens
-        dmax, worst_p = advance_blocks(v_prev, vmid, pscale, self.step_count == 0, tforce, ttorque, tplaten,
-                                       *bound["motion"])
+        dmax, worst_p = self.advance_blocks(v_prev, vmid, pscale, self.step_count == 0, tforce, ttorque, tplaten,
+                                            *bound["motion"])
         pl.level += dt * v_next
         pl.velocity[:] = v_next
         self.time = t_now + dt
@@ -372,22 +395,18 @@ class Simulation:
             if self.writer:
                 self.writer.resume(self)
         last_ckpt_step, last_ckpt_wall = self.step_count, t_start
-        adaptive = job.loading.control == "adaptive"
+        control = job.loading.control
+        adaptive = control == "adaptive"  # reads the step's elastic energy: a tally
         every = job.loading.control_every
         while True:
             n = self.step_count + 1
             self.step(tally=n % out.history_every == 0 or n >= sol.max_steps or (adaptive and n % every == 0))
             sampled = self.step_count % out.history_every == 0 or self.step_count >= sol.max_steps
-            if adaptive and self.step_count % every == 0:
+            s = self.sample() if sampled else None
+            if control != "constant" and self.step_count % every == 0:
                 # the history row keeps the speed that led to it; the new speed acts from the next step
-                if sampled:
-                    s = self.sample()
-                    self.loading.control(self.time, s["kinetic_energy"], s["elastic_energy"])
-                else:
-                    self.loading.control(self.time, *sampling.control_energies(self))
+                self.control(s)
             if sampled:
-                if not (adaptive and self.step_count % every == 0):
-                    s = self.sample()
                 self.sampled(history, s)
                 t0 = time.perf_counter()
                 if self.writer and out.frames:
@@ -400,9 +419,10 @@ class Simulation:
                     # frames around events: the first crack, and just past the peak
                     if s["cracked_interfaces"] > 0 and not self.framed_first_crack:
                         self.framed_first_crack = due = True
-                    if (self.peak_stress > 0 and s["stress"] < 0.98 * self.peak_stress
-                            and self.framed_peak_step != self.step_at_peak):
-                        self.framed_peak_step = self.step_at_peak
+                    peak, now, at = ((self.peak_load, s["load"], self.step_at_peak_load) if "load" in s else
+                                     (self.peak_stress, s["stress"], self.step_at_peak))
+                    if peak > 0 and now < 0.98 * peak and self.framed_peak_step != at:
+                        self.framed_peak_step = at
                         due = True
                     if due:
                         self.writer.frame(self, s)
@@ -410,7 +430,7 @@ class Simulation:
                 if self.progress:
                     self.progress(self, s)
                 reason = sampling.stop_reason(job, self.model.platens.active, s, self.step_count, self.peak_stress,
-                                                self.strain_at_peak)
+                                              self.step_at_peak, self.peak_load, self.step_at_peak_load, history)
                 # signals and wall-clock checkpoints: one agreed decision for all ranks
                 now = time.perf_counter()
                 flags = mpi.allreduce_max(self.comm, np.array([
@@ -428,6 +448,16 @@ class Simulation:
                     break
         self.wall = time.perf_counter() - t_start
         return history
+
+    def control(self, s=None):
+        """One update of the platen speed's controller (collective), from the history row ``s`` of
+        this step or, between rows, from the same exact sums taken for it alone."""
+        if self.job.loading.control == "adaptive":
+            ke, e_el = (s["kinetic_energy"], s["elastic_energy"]) if s else sampling.control_energies(self)
+            self.loading.control(self.time, ke, e_el)
+        elif self.job.loading.control == "lateral":
+            gauge = s["lateral_expansion"] if s else sampling.lateral_expansion(self)
+            self.loading.lateral(self.time, gauge)
 
     # ----------------------------------------------------------------- sampling and results
     def sample(self) -> dict:

@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import gauges
 from ..errors import SimulationError
+from ..fields import GAUGE_LEFT, GAUGE_RIGHT
 from ..kernels.motion import kinetic_energy
 from ..parallel import comm as mpi
 from ..parallel.reduce import exact_sums
@@ -16,7 +18,7 @@ HISTORY_FIELDS = (
     "step", "time", "platen_displacement", "strain", "stress", "force_top", "force_bottom", "shear_top",
     "shear_bottom", "kinetic_energy", "elastic_energy", "dissipated_energy", "damping_energy",
     "fracture_energy", "contact_energy", "platen_work", "gravity_work", "energy_error", "failed_springs",
-    "cracked_interfaces", "contacts", "platen_speed", "kinetic_ratio",
+    "cracked_interfaces", "contacts", "platen_speed", "kinetic_ratio", "lateral_expansion",
 )
 
 
@@ -45,21 +47,25 @@ def sample(sim) -> dict:
     touching = float(np.count_nonzero((c.amax > 0) & (c.ia < no))
                      + np.count_nonzero((f.contact_amax[sim.cracked] > 0) & canon[sim.cracked]))
     bonded = sim.bonded[:no] == 1  # the platens' work on these went through their bonds
+    yielded = np.bitwise_or.reduce(f.yielded[canon], axis=1)  # (k, 1) under yield and softening, (k, 0): zeros
     cols = [
         ke, sim.pair_energy[canon], b.damping_energy[:no], f.fracture_energy[canon],
         b.contact_work[:no], b.platen_work[:no][~bonded], b.platen_work[:no][bonded],
         b.gravity_work[:no], pf[:, 1], bond_fy[0], pf[:, 3], bond_fy[1],
         pf[:, 0], bond_fx[0], pf[:, 2], bond_fx[1],
-        failed_count(f.failed[canon] | f.yielded[canon]).astype(float), (f.failed[canon] == all_mask).astype(float),
-        np.array([touching]),
+        failed_count(f.failed[canon] | yielded).astype(float), (f.failed[canon] == all_mask).astype(float),
+        np.array([touching]), *gauge_columns(b),
     ]
     groups = m.groups
     nb = len(cols)
     if groups:
         cols += group_columns(b, groups, job, sim.tallied("force"))
+    ng = len(cols)
+    if m.cmod_gauge is not None:
+        cols += gauges.gauge_columns(b, m.cmod_gauge)
     sums = exact_sums(sim.comm, cols)
     (ke, e_el, e_damp, e_frac, w_c, w_pc, w_pb, w_g, fyb_c, fyb_b, fyt_c, fyt_b, fxb_c, fxb_b, fxt_c, fxt_b,
-     nfail, ncrack, ntouch) = sums[:nb]
+     nfail, ncrack, ntouch, ux_left, ux_right) = sums[:nb]
     platen_work = w_pc + w_pb
     contact_energy = w_pc - w_c
     dissipated = e_damp + e_frac + contact_energy
@@ -73,6 +79,13 @@ def sample(sim) -> dict:
             fx, fy, ux, uy = sums[nb + 1 + 4 * j:nb + 5 + 4 * j]
             extra.update({f"group_{g.name}_fx": fx, f"group_{g.name}_fy": fy,
                           f"group_{g.name}_ux": ux / g.count, f"group_{g.name}_uy": uy / g.count})
+    lg = m.load_group
+    if lg is not None:  # the load and deflection along the load group's velocity (pdem/gauges.py)
+        name, (ex, ey) = lg.name, lg.direction
+        extra["load"] = extra[f"group_{name}_fx"] * ex + extra[f"group_{name}_fy"] * ey
+        extra["deflection"] = extra[f"group_{name}_ux"] * ex + extra[f"group_{name}_uy"] * ey
+    if m.cmod_gauge is not None:
+        extra["cmod"] = gauges.cmod(m.cmod_gauge, sums[ng:ng + 4])
     if sim.e0 is None:  # energy present at the start (initial velocities)
         sim.e0 = ke if sim.step_count == 0 else 0.0
     scale = abs(platen_work) + abs(w_g) + sim.e0 + (abs(extra["group_work"]) if groups else 0.0)
@@ -89,7 +102,8 @@ def sample(sim) -> dict:
                 contact_energy=contact_energy, platen_work=platen_work, gravity_work=w_g,
                 energy_error=err, failed_springs=nfail, cracked_interfaces=ncrack,
                 contacts=ntouch, platen_speed=sim.loading.speed_at(sim.time) if pl.active else 0.0,
-                kinetic_ratio=ke / e_el if e_el > 0 else 0.0, **extra)
+                kinetic_ratio=ke / e_el if e_el > 0 else 0.0,
+                lateral_expansion=gauge_value(sim.gauge_counts, ux_left, ux_right), **extra)
 
 
 def group_columns(blocks, groups, job, force) -> list:
@@ -119,6 +133,31 @@ def group_columns(blocks, groups, job, force) -> list:
     return cols
 
 
+def gauge_columns(blocks) -> list:
+    """Per-block columns of the lateral gauge, for `exact_sums`: the x displacements of the owned
+    blocks of the left face, then of the right face (field `gauge`)."""
+    b = blocks
+    no = b.n_owned
+    ux = b.position[:no, 0] - b.initial_position[:no, 0]
+    side = b.gauge[:no]
+    return [ux[side == GAUGE_LEFT], ux[side == GAUGE_RIGHT]]
+
+
+def gauge_value(counts, ux_left: float, ux_right: float) -> float:
+    """The lateral expansion at mid-height [m] from the gauge's exact sums: mean x displacement of
+    the right-face blocks minus that of the left-face blocks, i.e. (mean x right - mean x left)
+    minus its initial value; 0 when a face has no gauge block. ``counts``: (left, right)."""
+    n_left, n_right = counts
+    if n_left == 0 or n_right == 0:
+        return 0.0
+    return ux_right / n_right - ux_left / n_left
+
+
+def lateral_expansion(sim) -> float:
+    """The gauge between history samples (collective; the same exact sums as `sample` takes)."""
+    return gauge_value(sim.gauge_counts, *exact_sums(sim.comm, gauge_columns(sim.model.blocks)))
+
+
 def control_energies(sim) -> tuple:
     """(kinetic, elastic) energy for the controller between history samples (collective; the
     same exact sums as `sample` takes)."""
@@ -134,11 +173,19 @@ def record(sim, history: dict, s: dict):
     sim.last_sample = s
     if s["stress"] > sim.peak_stress:
         sim.peak_stress, sim.strain_at_peak, sim.step_at_peak = s["stress"], s["strain"], s["step"]
+    track_peak_load(sim, s)
     ref = max(s["platen_work"] + s["gravity_work"] + s.get("group_work", 0.0), 0.0) + s["elastic_energy"]
     if s["kinetic_energy"] > 10.0 * ref and s["kinetic_energy"] > 1e-12 and s["step"] > 100:
         raise SimulationError(f"step {s['step']}: kinetic energy {s['kinetic_energy']:.3g} J runs away "
                               f"(ten times the work put in, {ref:.3g} J; fastest "
                               f"{fastest_block(sim.comm, sim.model.blocks)}): the run is unstable")
+
+
+def track_peak_load(sim, s: dict):
+    """The peak of the load P of a group-loaded test so far (``sim.peak_load``,
+    ``deflection_at_peak``, ``step_at_peak_load``; the first sample of the maximum)."""
+    if "load" in s and s["load"] > sim.peak_load:
+        sim.peak_load, sim.deflection_at_peak, sim.step_at_peak_load = s["load"], s["deflection"], s["step"]
 
 
 def fastest_block(comm, blocks) -> str:
@@ -153,15 +200,39 @@ def fastest_block(comm, blocks) -> str:
 
 
 def stop_reason(job, platens_active: bool, s: dict, step_count: int, peak_stress: float,
-                strain_at_peak: float) -> str:
-    """Why the run stops after row ``s`` ("max_steps", "max_strain", "softened"), or ""."""
+                step_at_peak: int, peak_load: float = 0.0, step_at_peak_load: int = 0, history=None) -> str:
+    """Why the run stops after row ``s`` ("max_steps", "max_strain", "softened"), or "".
+
+    "softened": after the peak, the stress (platens) or the load P (a group-loaded test,
+    ``s`` has "load"; separation, pdem/gauges.py) is below ``loading.stop_fraction`` of it in
+    the last ``loading.stop_samples`` rows of ``history`` (``s`` the last; None: ``s`` alone).
+    Rows count as after the peak by step, not by strain, since under lateral control the
+    strain may go back after the peak (snap-back); with a platen speed that stays positive
+    (constant and adaptive control) the two are the same."""
     load, sol = job.loading, job.solver
     if step_count >= sol.max_steps:
         return "max_steps"
+    k = load.stop_samples
     if platens_active:
         if s["strain"] >= load.max_strain:
             return "max_strain"
-        if (load.stop_fraction > 0 and peak_stress > 0 and s["strain"] > strain_at_peak
-                and s["stress"] < load.stop_fraction * peak_stress):
+        if load.stop_fraction > 0 and peak_stress > 0 and _last_below(
+                history, s, k, "stress", load.stop_fraction * peak_stress, "step", step_at_peak):
+            return "softened"
+    elif "load" in s:
+        if load.stop_fraction > 0 and peak_load > 0 and _last_below(
+                history, s, k, "load", load.stop_fraction * peak_load, "step", step_at_peak_load):
             return "softened"
     return ""
+
+
+def _last_below(history, s, k, key, limit, after_key, after) -> bool:
+    """Whether the last ``k`` rows (of ``history``, ending with ``s``) all have ``key`` below
+    ``limit`` and ``after_key`` beyond ``after`` (past the peak)."""
+    if k > 1:
+        if history is None or len(history[key]) < k:
+            return False
+        rows = zip(history[key][-k:], history[after_key][-k:])
+    else:
+        rows = [(s[key], s[after_key])]
+    return all(v < limit and a > after for v, a in rows)

@@ -1,6 +1,6 @@
 """checkpoint.h5: the whole state of a run, keyed by global id, to restart on any rank count.
 
-Layout (format 6). Every table is stored in global-id order, so the file does not depend
+Layout (format 8). Every table is stored in global-id order, so the file does not depend
 on the rank count that wrote it:
 
 - ``/blocks/<field>`` (n rows, by ``block_id``): every persistent block array
@@ -8,7 +8,9 @@ on the rank count that wrote it:
   blocks in that order);
 - ``/interfaces/<field>`` (k rows, by ``interface_id``): `pdem.fields.IFACE_ARRAYS`;
 - ``/contacts/key, amax, fnmax, ut`` (c rows, by key = block_a * n + block_b): the history
-  of the touching candidate pairs;
+  of the touching candidate pairs (ut (c, 1) with friction_model = 'spring', else (c, 0));
+- a field of a `pdem.fields.FeatureDim` that the job does not use is a zero-width dataset
+  ((n, 0) or (k, 0)), which is neither routed nor read, only shaped;
 - ``/platens/level, velocity``, ``/history/<column>``, ``/events/batch_end, batch_sha256``
   (the digests of checkpoint-events.bin, `pdem.io.events`, which holds the crack events);
 - ``/digests/blocks`` (one SHA-256 per chunk of `CHUNK_ROWS` block rows, over their fields
@@ -18,7 +20,8 @@ on the rank count that wrote it:
 - attributes: ``format``, ``pdem_version``, ``config`` (the effective job), the run's
   scalars (`Simulation.scalars`), the row counts, ``chunk_rows``, what a restart needs of
   the specimen instead of building it again (``bounds``, ``mean_size``, ``dt_critical``,
-  ``groups``), ``events_count``, ``n_ranks`` and ``writer`` (for information only), and
+  ``groups``, ``cmod_gauge``), ``features`` (`pdem.fields.job_features`: the widths of the
+  FeatureDim fields), ``events_count``, ``n_ranks`` and ``writer`` (for information only), and
   ``header_sha256``, a digest of every attribute but those two and of the small datasets.
 
 Writing is collective. The rows are routed (`pdem.parallel.rows`, NumPy ``Alltoallv``) so
@@ -56,7 +59,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import InputError
-from ..fields import BLOCK_FIELDS, INTERFACE_FIELDS, spring_slots, trailing
+from ..fields import BLOCK_FIELDS, INTERFACE_FIELDS, SPRINGS, STICK, features_of, trailing
 from ..parallel import comm as mpi
 from ..parallel.rows import chunk_bounds, exclusive_prefix, gather_rows, pack, recv_rows, route_each, send_rows, \
     slab_rank
@@ -64,15 +67,18 @@ from . import events as event_log
 from .outdir import part_name, remove_quietly
 from .results import choose_writer
 
-FORMAT = 6  # 2: with the sha256 digest of the content; 3: the scalars of `Simulation.scalars`, all of them;
+FORMAT = 8  # 2: with the sha256 digest of the content; 3: the scalars of `Simulation.scalars`, all of them;
 # 4: the arrays under the names of pdem/fields.py (block_id, interface_id, block_a, ...); 5: the tangential
 # springs' displacements (platen_ut, contact_ut, contacts/ut) and the interface laws' state (tensile_strength,
-# cohesion, yielded, plastic_normal, plastic_shear, plastic_slip); 6: written collectively, digests per chunk
-# of rows (/digests), the crack events in checkpoint-events.bin, the specimen's constants (bounds, mean_size,
-# dt_critical, groups) so that a restart does not build the specimen again
+# cohesion, yielded, plastic_normal, plastic_shear, plastic_slip); 6: the fields of a `fields.FeatureDim`
+# zero-width where the job does not use them (platen_ut, contact_ut, contacts/ut (m, 1) or (m, 0), yielded,
+# inelastic), strength_factor in place of tensile_strength and cohesion; 7: the lateral gauge (blocks/gauge)
+# and the state of lateral control (control_gauge, control_time, control_error, control_updates); 8: written
+# collectively, digests per chunk of rows (/digests), the crack events in checkpoint-events.bin, the
+# specimen's constants (bounds, mean_size, dt_critical, groups, the CMOD gauge) so that a restart does not
+# build the specimen again, and the job's features (the widths of the FeatureDim fields)
 CHUNK_ROWS = 65536  # rows per digest chunk (and per unit of a rank's share of the rows)
-CONTACT_FIELDS = (("key", np.int64), ("amax", np.float64), ("fnmax", np.float64), ("ut", np.float64))
-CONTACT_KEYS = tuple(k for k, _ in CONTACT_FIELDS)
+CONTACT_KEYS = ("key", "amax", "fnmax", "ut")  # the history of the touching candidate pairs
 SAME_SECTIONS = ("specimen", "material", "contact")
 INFO_ATTRS = ("n_ranks", "writer", "header_sha256")  # not in the header digest
 DIGEST = (np.uint8, (32,))
@@ -81,18 +87,40 @@ SPACE_MARGIN = 128 << 10  # bytes a checkpoint needs beyond its datasets' and 1/
 _ABANDONED = []  # HDF5 handles of writes that failed: closing them would write again
 
 
-def block_columns(slots: int) -> dict:
-    """name -> (dtype, trailing shape) of the /blocks datasets but shape_xy."""
-    cols = {f.name: (np.dtype(f.dtype), trailing(f, slots)) for f in BLOCK_FIELDS}
+def block_columns(features: dict) -> dict:
+    """name -> (dtype, trailing shape) of the /blocks datasets but shape_xy, in a job of
+    ``features`` (`fields.job_features`: a `fields.FeatureDim` field the job does not use is
+    (n, 0))."""
+    cols = {f.name: (np.dtype(f.dtype), trailing(f, features)) for f in BLOCK_FIELDS}
     cols["shape_count"] = (np.dtype(np.int64), ())
     return cols
 
 
-def iface_columns(slots: int) -> dict:
-    return {f.name: (np.dtype(f.dtype), trailing(f, slots)) for f in INTERFACE_FIELDS}
+def iface_columns(features: dict) -> dict:
+    """name -> (dtype, trailing shape) of the /interfaces datasets."""
+    return {f.name: (np.dtype(f.dtype), trailing(f, features)) for f in INTERFACE_FIELDS}
 
 
-CONTACT_COLUMNS = {k: (np.dtype(t), ()) for k, t in CONTACT_FIELDS}
+def contact_columns(features: dict) -> dict:
+    """name -> (dtype, trailing shape) of the /contacts datasets (ut (c, 1) with friction_model
+    = 'spring', else (c, 0))."""
+    f8 = np.dtype(np.float64)
+    return {"key": (np.dtype(np.int64), ()), "amax": (f8, ()), "fnmax": (f8, ()),
+            "ut": (f8, (int(bool(features.get(STICK))),))}
+
+
+def saved_features(attrs: dict) -> dict:
+    """The `fields.job_features` a checkpoint was written with (its attribute ``features``)."""
+    return {key: (int(val) if key == SPRINGS else bool(val)) for key, val in json.loads(attrs["features"]).items()}
+
+
+def cmod_json(gauge) -> str:
+    """The CMOD gauge of a model (`gauges.CmodGauge`: blocks, points and offsets, exactly:
+    JSON keeps a float's shortest repr) as the attribute ``cmod_gauge``; "" for none."""
+    if gauge is None:
+        return ""
+    return json.dumps({"block_id": [int(g) for g in gauge.block_id], "points": np.asarray(gauge.points).tolist(),
+                       "offset": np.asarray(gauge.offset).tolist()})
 
 
 def chunk_sha256(columns: dict, extra: np.ndarray | None = None) -> bytes:
@@ -149,22 +177,22 @@ def _routed(comm, bounds, ids, columns: dict):
     return got.pop("_id")[order], {key: got.pop(key)[order] for key in columns}
 
 
-def _owned_blocks(sim, slots: int):
+def _owned_blocks(sim, features: dict):
     """This rank's owned blocks (views of the state), their vertices and the gid of each vertex."""
     b = sim.model.blocks
     no = b.n_owned
     counts = np.diff(b.shape_ptr[:no + 1])
     blocks = {name: np.asarray(getattr(b, name)[:no], dt).reshape((no,) + tr)
-              for name, (dt, tr) in block_columns(slots).items() if name != "shape_count"}
+              for name, (dt, tr) in block_columns(features).items() if name != "shape_count"}
     blocks["shape_count"] = counts.astype(np.int64)
     return blocks, b.shape_xy[:b.shape_ptr[no]], np.repeat(b.block_id[:no], counts)
 
 
-def _canonical_interfaces(sim, slots: int) -> dict:
+def _canonical_interfaces(sim, features: dict) -> dict:
     f = sim.model.ifaces
     canon = np.nonzero(sim.canonical)[0]
     return {name: np.asarray(getattr(f, name)[canon], dt).reshape((len(canon),) + tr)
-            for name, (dt, tr) in iface_columns(slots).items()}
+            for name, (dt, tr) in iface_columns(features).items()}
 
 
 def _touching_contacts(sim) -> dict:
@@ -326,7 +354,7 @@ def write_checkpoint(sim, path: str, writer: str | None = None, chunk_rows: int 
     'serial' (default: the job's ``output.writer``); ``chunk_rows``: rows per digest chunk."""
     comm, rank, size = sim.comm, sim.rank, sim.size
     collective = choose_writer(writer or sim.job.output.writer, size) == "mpio"
-    slots = spring_slots(sim.job.material.interface_law, sim.nsp)
+    features = features_of(sim.job)
     n = sim.n_global
     n_own, n_canon = sim.model.blocks.n_owned, int(np.count_nonzero(sim.canonical))
     n_local_verts = int(sim.model.blocks.shape_ptr[n_own])
@@ -340,20 +368,21 @@ def write_checkpoint(sim, path: str, writer: str | None = None, chunk_rows: int 
     log = sim.event_log
     event_log.append(comm, sim.events, log, event_log.log_path(path))
     part = part_name(path)
-    need = (n * _row_bytes(block_columns(slots)) + 16 * n_verts + k * _row_bytes(iface_columns(slots))
-            + 32 * n_contacts + 32 * (2 * n_chunks + k_chunks) + 8 * len(sim.history) * len(sim.history["step"])
+    need = (n * _row_bytes(block_columns(features)) + 16 * n_verts + k * _row_bytes(iface_columns(features))
+            + n_contacts * _row_bytes(contact_columns(features)) + 32 * (2 * n_chunks + k_chunks)
+            + 8 * len(sim.history) * len(sim.history["step"])
             + len(sim.job.to_toml()))
     _check_space(comm, part, need + need // 64 + SPACE_MARGIN)
     sink = _Sink(comm, part, collective)
     starts = np.arange(lo, hi, chunk_rows)
     # one table at a time, each routed so that every rank holds whole chunks of rows in id order
-    blocks, verts, vgid = _owned_blocks(sim, slots)
+    blocks, verts, vgid = _owned_blocks(sim, features)
     gid, blocks = _routed(comm, bb, blocks["block_id"], blocks)
     if not np.array_equal(gid, np.arange(lo, hi)):
         raise RuntimeError(f"checkpoint: block ids of rank {rank} are not {lo}..{hi - 1}")
     verts = _routed(comm, bb, vgid, {"xy": verts})[1]["xy"]
     vptr = np.concatenate([[0], np.cumsum(blocks["shape_count"])]).astype(np.int64)
-    sink.table("blocks", blocks, block_columns(slots), lo, n)
+    sink.table("blocks", blocks, block_columns(features), lo, n)
     sink.table("blocks", {"shape_xy": verts}, {"shape_xy": (np.dtype(np.float64), (2,))},
                exclusive_prefix(comm, len(verts)), n_verts)
     dig_b = _chunk_digests(lo, hi, chunk_rows, blocks, extra=verts, extra_ptr=vptr)
@@ -363,13 +392,14 @@ def write_checkpoint(sim, path: str, writer: str | None = None, chunk_rows: int 
     contacts = _routed(comm, bb, contacts["key"] // n, contacts)[1]
     order = np.argsort(contacts["key"], kind="stable")
     contacts = {key: np.ascontiguousarray(val[order]) for key, val in contacts.items()}
-    sink.table("contacts", contacts, CONTACT_COLUMNS, exclusive_prefix(comm, len(contacts["key"])), n_contacts)
+    sink.table("contacts", contacts, contact_columns(features), exclusive_prefix(comm, len(contacts["key"])),
+               n_contacts)
     ccut = np.searchsorted(contacts["key"] // n, np.append(starts, hi)) if hi > lo else np.zeros(1, np.int64)
     dig_c = _chunk_digests(lo, hi, chunk_rows, contacts, cut=ccut)
     del contacts
-    ifaces = _canonical_interfaces(sim, slots)
+    ifaces = _canonical_interfaces(sim, features)
     ifaces = _routed(comm, fb, ifaces["interface_id"], ifaces)[1]
-    sink.table("interfaces", ifaces, iface_columns(slots), ilo, k)
+    sink.table("interfaces", ifaces, iface_columns(features), ilo, k)
     dig_f = _chunk_digests(ilo, ihi, chunk_rows, ifaces)
     del ifaces
     sink.table("digests", {"blocks": dig_b, "contacts": dig_c}, {"blocks": DIGEST, "contacts": DIGEST},
@@ -381,11 +411,11 @@ def write_checkpoint(sim, path: str, writer: str | None = None, chunk_rows: int 
     m = sim.model
     attrs = {"format": FORMAT, "pdem_version": __version__, "config": sim.job.to_toml(), "n_ranks": size,
              "writer": "mpio" if collective else "serial", "n_blocks": n, "n_interfaces": k,
-             "n_contacts": n_contacts, "n_vertices": n_verts, "chunk_rows": chunk_rows, "spring_slots": slots,
-             "bounds": np.asarray(m.bounds, dtype=np.float64), "mean_size": float(m.mean_size),
-             "dt_critical": float(m.dt_critical), "groups": json.dumps([[g.name, g.kind, g.count, g.mass]
-                                                                         for g in m.groups]),
-             "events_count": log.rows}
+             "n_contacts": n_contacts, "n_vertices": n_verts, "chunk_rows": chunk_rows,
+             "features": json.dumps(features), "bounds": np.asarray(m.bounds, dtype=np.float64),
+             "mean_size": float(m.mean_size), "dt_critical": float(m.dt_critical),
+             "groups": json.dumps([[g.name, g.kind, g.count, g.mass] for g in m.groups]),
+             "cmod_gauge": cmod_json(m.cmod_gauge), "events_count": log.rows}
     attrs.update(sim.scalars())
     small = {"platens/level": np.asarray(m.platens.level, dtype=np.float64),
              "platens/velocity": np.asarray(m.platens.velocity, dtype=np.float64),
@@ -456,6 +486,14 @@ def read_header(path: str) -> dict:
         raise InputError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from None
 
 
+def _rows(ds, lo: int, hi: int) -> np.ndarray:
+    """Rows lo..hi-1 of a dataset; a zero-width one ((n, 0): a field the job does not use)
+    is not read, only shaped."""
+    if hi <= lo or ds.size == 0:
+        return np.zeros((max(int(hi) - int(lo), 0),) + ds.shape[1:], dtype=ds.dtype)
+    return ds[lo:hi]
+
+
 def read_slab(h5, head: dict, lo: int, hi: int, ilo: int, ihi: int, path: str):
     """The rows of block chunks lo..hi-1 (with their vertices and contacts) and interface
     chunks ilo..ihi-1 of an open checkpoint, each chunk checked against its digest.
@@ -463,16 +501,16 @@ def read_slab(h5, head: dict, lo: int, hi: int, ilo: int, ihi: int, path: str):
     Returns (blocks, shape_xy, interfaces, contacts), dicts of arrays; raises `InputError`
     naming the first chunk that does not match."""
     a = head["attrs"]
-    slots, chunk = int(a["spring_slots"]), int(a["chunk_rows"])
-    blocks = {name: h5["blocks"][name][lo:hi] for name in block_columns(slots)}
+    features, chunk = saved_features(a), int(a["chunk_rows"])
+    blocks = {name: _rows(h5["blocks"][name], lo, hi) for name in block_columns(features)}
     counts = blocks["shape_count"]
     vptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     j0, j1 = lo // chunk, -(-hi // chunk)
     v0 = int(head["vertex_start"][j0])
     xy = h5["blocks"]["shape_xy"][v0:v0 + vptr[-1]]
-    ifaces = {name: h5["interfaces"][name][ilo:ihi] for name in iface_columns(slots)}
+    ifaces = {name: _rows(h5["interfaces"][name], ilo, ihi) for name in iface_columns(features)}
     cs = head["contact_start"]
-    contacts = {name: h5["contacts"][name][cs[j0]:cs[j1]] for name in CONTACT_KEYS}
+    contacts = {name: _rows(h5["contacts"][name], cs[j0], cs[j1]) for name in CONTACT_KEYS}
     checks = (("blocks", lo, hi, blocks, None, xy, vptr), ("interfaces", ilo, ihi, ifaces, None, None, None),
               ("contacts", lo, hi, contacts, cs[j0:j1 + 1] - cs[j0], None, None))
     for name, r0, r1, cols, cut, extra, ptr in checks:

@@ -30,6 +30,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..fields import BLOCK_ARRAYS, BLOCK_DTYPES
+from ..gauges import CmodGauge
 from ..groups import GroupInfo
 from ..model import Model, restored_model
 from ..parallel import comm as mpi
@@ -86,6 +87,21 @@ def _groups(job, attrs: dict, path: str) -> tuple:
         force = tuple(float(v) for v in g.force) if g.kind == "force" else (0.0, 0.0)
         out.append(GroupInfo(g.name, g.kind, int(count), float(mass), velocity, force))
     return tuple(out)
+
+
+def _cmod_gauge(job, attrs: dict, path: str):
+    """The CMOD gauge the checkpoint's run measured with (`gauges.CmodGauge`), when the job has
+    one: the gauge is the specimen's (chosen from the assembly), so the job's points must be
+    those it was set up with."""
+    if not job.output.cmod_points:
+        return None
+    saved = json.loads(attrs["cmod_gauge"]) if attrs.get("cmod_gauge") else None
+    points = np.array(job.output.cmod_points, dtype=float)
+    if saved is None or points.tolist() != saved["points"]:
+        raise InputError(f"{path}: the job's [output] cmod_points = {points.tolist()} differ from the checkpoint's "
+                         f"gauge ({saved['points'] if saved else 'none'}); a restart keeps the gauge it was run with")
+    return CmodGauge(tuple(int(g) for g in saved["block_id"]), np.array(saved["points"], dtype=float),
+                     np.array(saved["offset"], dtype=float))
 
 
 def _ghost_targets(strips: Strips, coord: np.ndarray, owner: np.ndarray):
@@ -232,7 +248,8 @@ def _finish(path, job, comm, head, b, f, history, groups, axis, cuts, halo) -> R
     """The model of this rank's rows, and (rank 0) the crack events up to the checkpoint."""
     a = head["attrs"]
     rank = mpi.rank(comm)
-    model = restored_model(job, b, f, a["bounds"], float(a["mean_size"]), float(a["dt_critical"]), groups)
+    model = restored_model(job, b, f, a["bounds"], float(a["mean_size"]), float(a["dt_critical"]), groups,
+                           _cmod_gauge(job, a, path))
     model.platens.level[:] = head["platens"]["level"]
     model.platens.velocity[:] = head["platens"]["velocity"]
 

@@ -48,7 +48,7 @@ def inject_contacts(sim):
     pick = c.key % 5 == 0
     c.amax[pick] = 1e-12 * (c.key[pick] % 97 + 1)
     c.fnmax[pick] = 1.0 + c.key[pick] % 13
-    c.ut[pick] = 1e-9 * (c.key[pick] % 7)
+    c.ut[pick, 0] = 1e-9 * (c.key[pick] % 7)  # (m, 1) under friction_model = 'spring'
 
 
 def contact_history(sim):
