@@ -196,3 +196,8 @@ def test_a_restart_keeps_the_peak_load_and_the_stop(tmp_path):
         assert np.array_equal(np.asarray(again.history[key]), np.asarray(whole.history[key])), key
     for key in ("stop_reason", "steps", "peak_load_N", "deflection_at_peak_m", "work_of_fracture_J", "state_sha256"):
         assert again.summary[key] == whole.summary[key], key
+    # the gauge is the checkpoint's (a restart builds no assembly): other points are refused
+    moved = beam(loading={"stop_samples": 3}, output={"cmod_points": [[0.05, 0.0], [0.07, 0.0]]})
+    with pytest.raises(InputError, match=r"cmod_points = \[\[0.05, 0.0\], \[0.07, 0.0\]\] differ from the "
+                                         r"checkpoint's gauge \(\[\[0.056, 0.0\], \[0.064, 0.0\]\]\)"):
+        api.run(moved, restart=str(tmp_path / "part" / "checkpoint.h5"))
