@@ -21,7 +21,8 @@ the deflection, the crack-mouth opening, and the work of fracture (docs/output.m
   where the run stops (stop reason ``softened``); with ``loading.stop_samples`` = k > 1,
   the last of the first k consecutive such samples.
 
-`cmod_gauge` is set up with the model (`pdem.model.build_model`) from the initial blocks;
+`cmod_gauge` is set up with the model (`pdem.model.build_model`) from the initial blocks
+(a restart, which builds no assembly, takes the gauge the checkpoint stored: `pdem.io.restart`);
 the rest are plain functions of history columns.
 """
 
