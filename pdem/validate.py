@@ -78,7 +78,7 @@ def gauge_errors(job, model: Model) -> list[str]:
     """Lateral control without a block of the left or the right face in the gauge band."""
     if job.loading.control != "lateral":
         return []
-    x0, _, x1, _ = model.asm.bounds
+    x0, _, x1, _ = model.bounds
     errors = []
     for code, face, level in ((GAUGE_LEFT, "left", x0), (GAUGE_RIGHT, "right", x1)):
         if not np.any(model.blocks.gauge == code):

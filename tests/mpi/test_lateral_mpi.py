@@ -13,7 +13,7 @@ mpi4py = pytest.importorskip("mpi4py")
 from mpi4py import MPI  # noqa: E402
 
 from pdem.config import default_job  # noqa: E402
-from pdem.io.checkpoint import read_checkpoint, write_checkpoint  # noqa: E402
+from pdem.io.checkpoint import write_checkpoint  # noqa: E402
 from pdem.simulation import Simulation  # noqa: E402
 
 COMM = MPI.COMM_WORLD
@@ -37,10 +37,9 @@ def runs(tmp_path_factory):
     first.run()
     path = COMM.bcast(str(tmp_path_factory.mktemp("ck") / "checkpoint.h5") if COMM.rank == 0 else None)
     write_checkpoint(first, path)
-    ck = read_checkpoint(path)
-    again = Simulation(job, comm=COMM, checkpoint=ck)
+    again = Simulation(job, comm=COMM, checkpoint=path)
     again.run()
-    alone = Simulation(job, checkpoint=ck)
+    alone = Simulation(job, checkpoint=path)
     alone.run()
     return ser, par, again, alone
 

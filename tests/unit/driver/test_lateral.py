@@ -16,7 +16,7 @@ from pdem.driver.loading import STATE, Lateral, SpeedControl
 from pdem.driver.sampling import stop_reason
 from pdem.errors import InputError
 from pdem.fields import GAUGE_LEFT, GAUGE_RIGHT
-from pdem.io.checkpoint import FORMAT, _digest, read_checkpoint, write_checkpoint
+from pdem.io.checkpoint import FORMAT, header_sha256, read_checkpoint, read_header, write_checkpoint
 from pdem.simulation import Simulation
 
 SMALL = ["specimen.n_blocks=120", "specimen.width=0.06", "specimen.height=0.12", "loading.ramp_time=1e-5",
@@ -157,17 +157,20 @@ def test_a_lateral_run_moves_the_platens_back_and_restarts_exactly(tmp_path):
     write_checkpoint(first, path)
     ck = read_checkpoint(path)
     assert {k: ck["attrs"][k] for k in STATE} == first.loading.state
-    second = Simulation(default_job(over + ["solver.max_steps=3000"]), checkpoint=ck)
+    second = Simulation(default_job(over + ["solver.max_steps=3000"]), checkpoint=path)
     assert second.loading.state == first.loading.state
     second.run()
     assert second.state_sha256() == full.state_sha256()
     for key in full.history_fields:
         assert np.array_equal(hist(second, key), hist(full, key)), key
-    # a checkpoint of format 5 (before the lateral gauge and its controller's state) is refused
-    del ck["attrs"]["control_updates"]
-    ck["attrs"]["sha256"] = _digest(ck)
+    # a checkpoint without the controller's state (before format 7) is refused
+    head = read_header(path)
+    with h5py.File(path, "r+") as h5:  # without the attribute, and a header digest that matches that
+        del h5.attrs["control_updates"]
+        small = {f"{g}/{k}": v for g in ("platens", "history", "events", "digests") for k, v in head[g].items()}
+        h5.attrs["header_sha256"] = header_sha256(dict(h5.attrs), small)
     with pytest.raises(InputError, match="checkpoint: no control_updates"):
-        Simulation(default_job(over), checkpoint=ck)
+        Simulation(default_job(over), checkpoint=path)
     with h5py.File(path, "r+") as h5:
         h5.attrs["format"] = 5
     with pytest.raises(InputError, match=rf"^{path}: format 5, this pdem reads format {FORMAT}$"):
