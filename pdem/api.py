@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import __version__, gauges
+from . import __version__, gauges, memory
 from .config import build_job, default_job, load_job  # noqa: F401  (re-exported)
 from .errors import InputError, SimulationError
 from .io import outdir
@@ -85,6 +85,27 @@ def _abandon_output(sim, writer, out_dir: str, message: str, output_failed: bool
         pass  # the part file is gone; the error itself is reported by the caller
 
 
+def _phase_memory(sim) -> dict:
+    """Peak RSS per rank, per phase and in all (collective): `pdem.memory`, docs/output.md."""
+    ph = getattr(sim, "phases", memory.NO_PHASES)
+    mine = (ph.snapshot(), int(ph.process_peak) or resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+            int(getattr(sim, "start_rss", 0)), bool(ph.exact))
+    per_rank = mpi.allgather(sim.comm, mine)
+    names = [p for p in memory.PHASES if any(p in r[0] for r in per_rank)]
+    n = max(sim.n_global, 1)
+    by_phase = {p: [int(r[0].get(p, 0)) for r in per_rank] for p in names}
+    return {
+        "peak_rss_bytes_per_rank": [r[1] for r in per_rank],
+        "start_rss_bytes_per_rank": [r[2] for r in per_rank],
+        "peak_rss_bytes_per_rank_by_phase": by_phase,
+        "rss_bytes_per_block_by_phase": {p: sum(v) / n for p, v in by_phase.items()},
+        # the same above each rank's RSS at the start of the run (the interpreter and its libraries)
+        "rss_above_start_bytes_per_block_by_phase": {
+            p: sum(max(0, x - r[2]) for x, r in zip(v, per_rank)) / n for p, v in by_phase.items()},
+        "rss_by_phase_exact": all(r[3] for r in per_rank),
+    }
+
+
 def _summary(sim, writer, error=None) -> dict:
     """The summary of a finished (or failed) run; collective, identical on every rank."""
     m = sim.model
@@ -94,9 +115,8 @@ def _summary(sim, writer, error=None) -> dict:
     local_bytes = sim.memory()
     phases = ("setup", "ghosts", "interfaces", "contacts", "detection", "migration", "integration", "output")
     mine = {k: float(sim.timers.get(k, 0.0)) for k in phases}
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     top_iface = int(m.ifaces.interface_id.max()) if m.ifaces.n else -1
-    local = (b.n_owned, mine, local_bytes, rss, sim.strips.bytes_per_step, top_iface)
+    local = (b.n_owned, mine, local_bytes, sim.strips.bytes_per_step, top_iface)
     per_rank = mpi.allgather(sim.comm, local)
     n = sim.n_global
     compute = np.array([sum(r[1][k] for k in ("interfaces", "contacts", "integration")) for r in per_rank])
@@ -104,7 +124,7 @@ def _summary(sim, writer, error=None) -> dict:
         "pdem_version": __version__,
         "job": sim.job.source,
         "n_blocks": int(n),
-        "n_interfaces": max(r[5] for r in per_rank) + 1,
+        "n_interfaces": max(r[4] for r in per_rank) + 1,
         "n_ranks": sim.size,
         "blocks_per_rank": [int(r[0]) for r in per_rank],
         "steps": sim.step_count,
@@ -128,14 +148,14 @@ def _summary(sim, writer, error=None) -> dict:
         "candidate_rebuilds": sim.rebuilds,
         "rebalances": sim.rebalances,
         "load_imbalance": float(compute.max() / compute.mean()) if compute.mean() > 0 else 1.0,
-        "halo_bytes_per_step": int(sum(r[4] for r in per_rank)),
+        "halo_bytes_per_step": int(sum(r[3] for r in per_rank)),
         "state_sha256": sim.state_sha256(),
         "time_per_phase_s": {k: sum(r[1][k] for r in per_rank) for k in phases},
         "time_per_phase_per_rank_s": [r[1] for r in per_rank],
         "memory": {
             "array_bytes_per_block": sum(sum(r[2].values()) for r in per_rank) / n,
             "array_bytes_per_block_by_part": {k: sum(r[2][k] for r in per_rank) / n for k in local_bytes},
-            "peak_rss_bytes_per_rank": [int(r[3]) for r in per_rank],
+            **_phase_memory(sim),
         },
         "output": {"writer": writer.mode if writer else "none", "frames": writer.n_frames if writer else 0,
                    "frame_bytes": writer.bytes_frames if writer else 0,
@@ -168,6 +188,9 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
     from .validate import check_model, time_step_errors
 
     rank = 0 if comm is None else comm.rank
+    phases = memory.Phases()
+    start_rss = memory.interpreter_bytes()
+    phases.begin("restart" if restart is not None else "setup")
     ck = None
     # before any output or step: the time step, and the strips at this rank count (every
     # rank finds the same). The model checked is the model run. A restart reads this rank's
@@ -201,6 +224,8 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
     if writer is not None:
         writer.previous = previous
     sim = Simulation(job, comm=comm, writer=writer, progress=progress, checkpoint=ck, model=model)
+    phases.end()
+    sim.phases, sim.start_rss = phases, start_rss
     sim.stop_requested = stop_requested
     ckpt_path = os.path.join(out_dir, outdir.CHECKPOINT) if out_dir is not None else None
     if ckpt_path:
@@ -209,7 +234,8 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
     t0 = time.perf_counter()
     try:
         try:
-            sim.run()
+            with phases("run"):
+                sim.run()
         except SimulationError as exc:
             error = str(exc)
             sim.wall = time.perf_counter() - t0
@@ -238,14 +264,17 @@ def _finish_output(sim, writer, out_dir, ckpt_path, error) -> dict:
     from .io.checkpoint import write_checkpoint
     if writer is not None:
         if sim.last_sample is not None:
-            writer.frame(sim, sim.last_sample)
+            with sim.phases("frame"):
+                writer.frame(sim, sim.last_sample)
         summary = _summary(sim, writer, error)
         writer.close(sim, summary)
-        if not error:
-            write_checkpoint(sim, ckpt_path)
-        else:  # the state at the failure, for inspection; checkpoint.h5 stays the last good one
-            write_checkpoint(sim, os.path.join(out_dir, outdir.ERROR_CHECKPOINT))
-            summary["error_checkpoint"] = outdir.ERROR_CHECKPOINT
+        with sim.phases("checkpoint"):
+            if not error:
+                write_checkpoint(sim, ckpt_path)
+            else:  # the state at the failure, for inspection; checkpoint.h5 stays the last good one
+                write_checkpoint(sim, os.path.join(out_dir, outdir.ERROR_CHECKPOINT))
+                summary["error_checkpoint"] = outdir.ERROR_CHECKPOINT
+        summary["memory"].update(_phase_memory(sim))  # with the final checkpoint's
         if sim.rank == 0:
             outdir.write_summary(out_dir, summary)
     else:

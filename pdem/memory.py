@@ -24,7 +24,7 @@ Example::
 from __future__ import annotations
 
 import resource
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 
 PHASES = ("setup", "restart", "run", "frame", "checkpoint")  # the phases a run books, in order
 _STATUS = "/proc/self/status"
@@ -71,27 +71,36 @@ class Phases:
         self.process_peak = max(self.process_peak, p)
         self.peaks[name] = max(self.peaks.get(name, 0), p)
 
-    @contextmanager
-    def __call__(self, name: str):
+    def begin(self, name: str) -> None:
+        """Enter phase ``name`` (the phase running so far is booked and resumes at `end`)."""
         if self._stack:
             self._book(self._stack[-1])
         if self.exact:
             _reset()
         self._stack.append(name)
+
+    def end(self) -> None:
+        """Leave the phase entered last."""
+        self._book(self._stack.pop())
+        if self.exact:
+            _reset()
+
+    @contextmanager
+    def __call__(self, name: str):
+        self.begin(name)
         try:
             yield
         finally:
-            self._stack.pop()
-            self._book(name)
-            if self.exact:
-                _reset()
+            self.end()
 
     def snapshot(self) -> dict[str, int]:
         """The peaks so far, the phase that is running included (its peak up to now)."""
         out = dict(self.peaks)
+        now = peak_bytes()
+        self.process_peak = max(self.process_peak, now)
         if self._stack:
             cur = self._stack[-1]
-            out[cur] = max(out.get(cur, 0), peak_bytes())
+            out[cur] = max(out.get(cur, 0), now)
         return out
 
 
@@ -101,4 +110,26 @@ def interpreter_bytes() -> int:
     return v if v is not None else 0
 
 
-__all__ = ["PHASES", "Phases", "peak_bytes", "interpreter_bytes"]
+class _NoPhases:
+    """A `Phases` that books nothing (a `Simulation` outside `api.run`)."""
+
+    peaks: dict = {}
+    exact = False
+    process_peak = 0
+
+    def __call__(self, name: str):
+        return nullcontext()
+
+    def begin(self, name: str) -> None:
+        pass
+
+    def end(self) -> None:
+        pass
+
+    def snapshot(self) -> dict:
+        return {}
+
+
+NO_PHASES = _NoPhases()
+
+__all__ = ["PHASES", "Phases", "NO_PHASES", "peak_bytes", "interpreter_bytes"]

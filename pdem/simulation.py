@@ -22,6 +22,7 @@ from collections import defaultdict
 
 import numpy as np
 
+from . import memory
 from .driver import decomposition, sampling
 from .driver.detection import empty_history, rebuild_contacts
 from .driver.events import record_failures
@@ -58,6 +59,7 @@ class Simulation:
         self.writer = writer
         self.progress = progress
         self.timers = defaultdict(float)
+        self.phases = memory.NO_PHASES  # peak RSS per phase: `api.run` gives it a `memory.Phases`
         t0 = time.perf_counter()
         if isinstance(checkpoint, (str, os.PathLike)):
             from .io.restart import load_checkpoint
@@ -389,7 +391,8 @@ class Simulation:
         if fresh:
             self.sampled(history, self.sample())
             if self.writer:
-                self.writer.frame(self, self.last_sample)
+                with self.phases("frame"):
+                    self.writer.frame(self, self.last_sample)
         else:
             self.last_sample = {key: history[key][-1] for key in self.history_fields}
             if self.writer:
@@ -425,7 +428,8 @@ class Simulation:
                         self.framed_peak_step = at
                         due = True
                     if due:
-                        self.writer.frame(self, s)
+                        with self.phases("frame"):
+                            self.writer.frame(self, s)
                 self.timers["output"] += time.perf_counter() - t0
                 if self.progress:
                     self.progress(self, s)
@@ -441,7 +445,8 @@ class Simulation:
                     by_steps = out.checkpoint_every and self.step_count - last_ckpt_step >= out.checkpoint_every
                     by_wall = out.checkpoint_minutes and flags[1] >= 60.0 * out.checkpoint_minutes
                     if by_steps or by_wall:
-                        self.checkpointer(self)
+                        with self.phases("checkpoint"):
+                            self.checkpointer(self)
                         last_ckpt_step, last_ckpt_wall = self.step_count, time.perf_counter()
                 if reason:
                     self.stop_reason = reason

@@ -17,6 +17,7 @@ def test_each_phase_has_its_own_peak():
     ph = memory.Phases()
     if not ph.exact:
         pytest.skip("this system cannot reset the resident high-water mark")
+    base = memory.interpreter_bytes()
     with ph("setup"):
         touch(200 * MB)
     with ph("run"):
@@ -24,7 +25,6 @@ def test_each_phase_has_its_own_peak():
         with ph("frame"):
             touch(120 * MB)
         touch(20 * MB)
-    base = memory.interpreter_bytes()
     # setup held 200 MB more than the process, the frame 120 MB, the run itself only 20 MB
     assert ph.peaks["setup"] > base + 180 * MB
     assert base + 100 * MB < ph.peaks["frame"] < ph.peaks["setup"]
@@ -36,12 +36,31 @@ def test_a_phase_entered_again_keeps_its_largest_peak():
     ph = memory.Phases()
     if not ph.exact:
         pytest.skip("this system cannot reset the resident high-water mark")
+    base = memory.interpreter_bytes()
     for n in (30, 150, 30):
         with ph("frame"):
             touch(n * MB)
-    assert ph.peaks["frame"] > memory.interpreter_bytes() + 120 * MB
+    assert ph.peaks["frame"] > base + 120 * MB
     assert set(ph.snapshot()) == {"frame"}
 
 
 def test_peak_is_at_least_the_present_rss():
     assert memory.peak_bytes() >= memory.interpreter_bytes() > 0
+
+
+def test_a_run_reports_its_peak_rss_per_phase(tmp_path):
+    """summary.json's memory: each phase's peak per rank (set-up, run, frames, checkpoints), the
+    whole run's peak at least as large as every phase's, the RSS at the start below them."""
+    import os
+
+    from pdem import api
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
+    job = api.load_job(os.path.join(root, "jobs", "paper-tension.toml"),
+                       overrides=["specimen.n_blocks=60", "solver.max_steps=400", "output.checkpoint_every=200"])
+    mem = api.run(job, out_dir=str(tmp_path / "o")).summary["memory"]
+    by = mem["peak_rss_bytes_per_rank_by_phase"]
+    assert list(by) == ["setup", "run", "frame", "checkpoint"]
+    start, peak = mem["start_rss_bytes_per_rank"][0], mem["peak_rss_bytes_per_rank"][0]
+    assert all(start <= v[0] <= peak for v in by.values())
+    assert peak == max(v[0] for v in by.values()) or not mem["rss_by_phase_exact"]
+    assert mem["rss_bytes_per_block_by_phase"]["run"] == by["run"][0] / 60
