@@ -84,8 +84,15 @@ HEADER = """# {title}
 """
 
 
+# the block size of the size series and the notched beam (4.6 mm: 1,200 blocks in the beam); the
+# 150 x 300 mm prisms keep the calibration's 626 blocks (8.5 mm). With 8.5 mm blocks the 50 mm prism is
+# six blocks high and ends on a frictional plateau, and the beam's ligament is 6.5 blocks long
+# (docs/validation.md, A.4 and A.6); direct tension at 4.6 mm keeps ft and G_F (concrete-tension-fine).
+FINE_BLOCK_SIZE = 0.004615
+
+
 def specimen(width, height, seed=1):
-    size = "n_blocks = 626" if (width, height) == (0.15, 0.30) else "mean_block_size = 0.0084785"
+    size = "n_blocks = 626" if (width, height) == (0.15, 0.30) else f"mean_block_size = {FINE_BLOCK_SIZE!r}"
     return f"""[specimen]
 width = {width!r}
 height = {height!r}
@@ -133,11 +140,11 @@ JOB_SPECS = {
                                    0.15, 0.30, "compression", "fixed", "", 5e-5),
     "concrete-tension": ("Direct tension of the 150 x 300 mm prism glued to its platens, run to separation "
                          "(stress below 1 % of the peak).", 0.15, 0.30, "tension", "glued", "", 1e-5),
-    "concrete-size-h050": ("Van Mier's size series: 100 mm wide, 50 mm high, lubricated platens.",
+    "concrete-size-h050": ("Van Mier's size series: 100 mm wide, 50 mm high, lubricated platens, blocks of 4.6 mm.",
                            0.10, 0.05, "compression", "lubricated", "", 5e-5),
-    "concrete-size-h100": ("Van Mier's size series: 100 mm wide, 100 mm high, lubricated platens.",
+    "concrete-size-h100": ("Van Mier's size series: 100 mm wide, 100 mm high, lubricated platens, blocks of 4.6 mm.",
                            0.10, 0.10, "compression", "lubricated", "", 5e-5),
-    "concrete-size-h200": ("Van Mier's size series: 100 mm wide, 200 mm high, lubricated platens.",
+    "concrete-size-h200": ("Van Mier's size series: 100 mm wide, 200 mm high, lubricated platens, blocks of 4.6 mm.",
                            0.10, 0.20, "compression", "lubricated", "", 5e-5),
 }
 
