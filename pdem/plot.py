@@ -381,9 +381,24 @@ def _sci(x):
     return f"{m:g}×10$^{{{p}}}$" if round(m) != 1 else f"10$^{{{p}}}$"
 
 
+# what a spring event (kind 0) is under each material.interface_law (docs/model.md, "Interface laws")
+SPRING_EVENTS = {"brittle": "spring failures", "yield": "spring yields", "softening": "springs fully softened"}
+
+
+def interface_law(run) -> str:
+    """material.interface_law of a run's effective job (its default, brittle, if the job does not say)."""
+    from .config import tomllib
+    try:
+        material = tomllib.loads(str(run.attrs.get("config", ""))).get("material", {})
+    except tomllib.TOMLDecodeError:
+        return "brittle"
+    return str(material.get("interface_law", "brittle"))
+
+
 def figure_events(run, label):
-    """Interface cracks per strain bin (tension and shear stacked), spring failures and the stress curve;
-    for a group-loaded test per deflection bin, with the load curve."""
+    """Interface cracks per strain bin (tension and shear stacked), spring events (failures, yields
+    or full softenings, by the run's interface law) and the stress curve; for a group-loaded test
+    per deflection bin, with the load curve."""
     fig = _figure(7.0, 4.6)
     ax = fig.add_subplot()
     h, ev = run.history, run.events
@@ -406,7 +421,8 @@ def figure_events(run, label):
            label=f"cracks in tension ({crack_t.sum()})")
     ax.bar(x, crack_s, width=w, align="edge", bottom=crack_t, color=MODE_STYLE[CRACKED_SHEAR][1],
            label=f"cracks in shear ({crack_s.sum()})")
-    ax.stairs(springs, edges * 1e3, color="#555555", linewidth=1.0, label=f"spring failures ({springs.sum()})")
+    what = SPRING_EVENTS.get(interface_law(run), "spring events")
+    ax.stairs(springs, edges * 1e3, color="#555555", linewidth=1.0, label=f"{what} ({springs.sum()})")
     ax.set_xlabel(f"{x_name} [{unit}]")
     ax.set_ylabel(f"events per {x_name} interval of {_sci(width)}" + (" m" if run.group_loaded else ""))
     ax.set_xlim(lo, hi * 1e3)
