@@ -1,4 +1,4 @@
-"""Calibrate pdem's normal-strength concrete and write its job files (docs/validation.md, "Concrete").
+"""Calibrate pdem's normal-strength concrete and write its job files (docs/validation.md §A).
 
 One parameter set (the `softening` interface law, sticking friction, local damping and a
 strength spread) is found so that the 150 x 300 mm prism meets the targets of a
@@ -41,7 +41,7 @@ JOBS = os.path.join(ROOT, "jobs")
 
 TARGETS = {"E": 30e9, "ft": 3e6, "fc": 33e6, "G_F": 100.0}
 TOLERANCE = {"E": 0.03, "ft": 0.03, "fc": 0.05, "G_F": 0.10}
-SHEAR_RATIO = 100.0  # G_II / G_I (docs/validation.md, "Concrete": why so large)
+SHEAR_RATIO = 100.0  # G_II / G_I (docs/validation.md §A.1: why so large)
 FREE = ("young_modulus", "tensile_strength", "cohesion", "fracture_energy")
 SCALES = {"young_modulus": "E", "tensile_strength": "ft", "cohesion": "fc", "fracture_energy": "G_F"}
 
@@ -77,7 +77,7 @@ max_steps = 3000000
 """
 
 HEADER = """# {title}
-# pdem's normal-strength concrete (docs/validation.md, "Concrete"): one parameter set, found by
+# pdem's normal-strength concrete (docs/validation.md §A): one parameter set, found by
 # scripts/calibrate.py against E = 30 GPa, ft = 3 MPa, fc = 33 MPa and G_F = 100 J/m^2; the
 # softening interface law, sticking friction, local damping and a strength spread of 0.3.
 # Written by `python scripts/calibrate.py --write-jobs`: change the parameters there. Units: SI.

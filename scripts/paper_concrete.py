@@ -1,4 +1,4 @@
-"""The calibrated concrete's part of `make paper` (docs/validation.md, "Concrete"): its runs,
+"""The calibrated concrete's part of `make paper` (docs/validation.md §A): its runs,
 its numbers against the targets of a normal-strength concrete, and its figures.
 
 scripts/paper.py imports it: `runs` adds the concrete points to the paper's sweep,

@@ -1,4 +1,4 @@
-"""The quasi-static control comparison of docs/validation.md §8: the paper job at a constant
+"""The quasi-static control comparison of docs/validation.md §C.8: the paper job at a constant
 platen speed and under adaptive control, one run each, one line of numbers per run.
 
     python docs/scripts/control.py [--seeds 1 2 3] [--targets 5e-4 1e-3 3e-3 1e-2] [--parallel 2]

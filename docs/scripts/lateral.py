@@ -1,4 +1,4 @@
-"""Lateral control against the constant platen speed (docs/validation.md §8, docs/model.md "Speed
+"""Lateral control against the constant platen speed (docs/validation.md §A.5, docs/model.md "Speed
 control"): the paper job with the brittle law and with the softening law (G_I = 100, G_II = 1000
 J/m^2), one run each, one line of post-peak figures per run, and the stress-strain figure.
 
