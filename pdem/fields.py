@@ -143,14 +143,15 @@ INTERFACE_FIELDS = (
 )
 
 EVENT_FIELDS = (
-    Field("step", I64, (), "", "step of the failure"),
-    Field("time", F8, (), "s", "time of the failure"),
+    Field("step", I64, (), "", "step of the event"),
+    Field("time", F8, (), "s", "time of the event"),
     Field("interface", I64, (), "", "interface id"),
     Field("spring", I64, (), "", "spring index 0..N-1, or -1 for the crack of the whole interface"),
     Field("x", F8, (), "m", "world x of the spring (or of the interface centre)"),
     Field("y", F8, (), "m", "world y"),
     Field("mode", I8, (), "", "0 tension, 1 shear"),
-    Field("kind", I8, (), "", "0 spring failure, 1 interface cracked"),
+    Field("kind", I8, (), "", "0 spring event (under brittle its failure, under yield its "
+          "yield, under softening its full softening), 1 interface cracked"),
 )
 
 BLOCK_ARRAYS = tuple(f.name for f in BLOCK_FIELDS)
