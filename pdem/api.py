@@ -188,10 +188,11 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
     from .validate import check_model, time_step_errors
 
     rank = 0 if comm is None else comm.rank
+    t_setup = time.perf_counter()
     phases = memory.Phases()
     start_rss = memory.interpreter_bytes()
     phases.begin("restart" if restart is not None else "setup")
-    ck = None
+    ck = setup = None
     # before any output or step: the time step, and the strips at this rank count (every
     # rank finds the same). The model checked is the model run. A restart reads this rank's
     # share of the checkpoint (checked, and cut into the strips of this rank count on the
@@ -202,9 +203,14 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
         if errors:
             raise InputError(errors)
         model, n_blocks = ck.model, ck.n_blocks
+    elif job.specimen.generator == "tiled":  # each rank builds its share (pdem/driver/setup.py)
+        from .driver.setup import tiled_setup
+        setup = tiled_setup(job, mpi.normalise(comm))
+        model, n_blocks = setup.model, setup.n_blocks
     else:
         model = check_model(job, ranks=1 if comm is None else comm.size).model
         n_blocks = len(model.blocks.block_id)
+    t_built = time.perf_counter()
     need_bytes = BYTES_NEEDED_PER_BLOCK * n_blocks
     previous = None
     if out_dir is not None:
@@ -223,7 +229,8 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
     writer = ResultsWriter(out_dir, comm, job.output.writer) if out_dir is not None else None
     if writer is not None:
         writer.previous = previous
-    sim = Simulation(job, comm=comm, writer=writer, progress=progress, checkpoint=ck, model=model)
+    sim = Simulation(job, comm=comm, writer=writer, progress=progress, checkpoint=ck, model=model, setup=setup)
+    sim.timers["setup"] += t_built - t_setup  # building (or reading) the model, before the Simulation
     phases.end()
     sim.phases, sim.start_rss = phases, start_rss
     sim.stop_requested = stop_requested

@@ -88,20 +88,29 @@ def apply_groups(job, blocks, cell_data=None) -> tuple:
             j = int(blocks.group[sel[taken][0]])
             raise InputError(f"{job.source}: groups[{i}].{what}: block {int(sel[taken][0])} is already in "
                              f"groups[{j}] ({job.groups[j].name!r}); a block belongs to one group at most")
-        blocks.group[sel] = i
-        mass = blocks.mass[sel]
-        total = float(mass.sum())
-        bits = (PRESCRIBED_X if "x" in g.components else 0) | (PRESCRIBED_Y if "y" in g.components else 0)
-        if g.kind == "fixed" and g.components == "xy":
-            blocks.fixed[sel] = 1
-        elif g.kind in ("fixed", "velocity"):
-            blocks.prescribed[sel] = bits
-        else:
-            blocks.prescribed[sel] = EXTERNAL_FORCE
-        velocity = tuple(float(v) for v in g.velocity) if g.kind == "velocity" else (0.0, 0.0)
-        force = tuple(float(v) for v in g.force) if g.kind == "force" else (0.0, 0.0)
-        info.append(GroupInfo(g.name, g.kind, len(sel), total, velocity, force))
+        mark(blocks, sel, i, g)
+        info.append(group_info(g, len(sel), float(blocks.mass[sel].sum())))
     return tuple(info)
+
+
+def mark(blocks, sel, i: int, g) -> None:
+    """Put blocks ``sel`` (indices) into group ``i`` (the job's groups[i], ``g``): its index,
+    and the fixed / prescribed / external-force flags of its kind."""
+    blocks.group[sel] = i
+    bits = (PRESCRIBED_X if "x" in g.components else 0) | (PRESCRIBED_Y if "y" in g.components else 0)
+    if g.kind == "fixed" and g.components == "xy":
+        blocks.fixed[sel] = 1
+    elif g.kind in ("fixed", "velocity"):
+        blocks.prescribed[sel] = bits
+    else:
+        blocks.prescribed[sel] = EXTERNAL_FORCE
+
+
+def group_info(g, count: int, mass: float) -> GroupInfo:
+    """The GroupInfo of the job's group ``g`` with ``count`` blocks of total ``mass`` [kg]."""
+    velocity = tuple(float(v) for v in g.velocity) if g.kind == "velocity" else (0.0, 0.0)
+    force = tuple(float(v) for v in g.force) if g.kind == "force" else (0.0, 0.0)
+    return GroupInfo(g.name, g.kind, int(count), mass, velocity, force)
 
 
 def tables(groups) -> tuple:

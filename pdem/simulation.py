@@ -49,9 +49,12 @@ class Simulation:
     """A run of one job on a communicator (``comm=None`` or size 1: one strip). ``model``: an
     already built model of the job (`model.build_model`), else it is built here.
     ``checkpoint``: continue from a checkpoint.h5 (its path, or what `io.restart.load_checkpoint`
-    read of it for this communicator); the model is then the checkpoint's (no specimen is built)."""
+    read of it for this communicator); the model is then the checkpoint's (no specimen is built).
+    ``setup``: this rank's part of a tiled specimen (`driver.setup.tiled_setup` on this
+    communicator), placed in its strips already."""
 
-    def __init__(self, job, comm=None, writer=None, progress=None, assembly=None, checkpoint=None, model=None):
+    def __init__(self, job, comm=None, writer=None, progress=None, assembly=None, checkpoint=None, model=None,
+                 setup=None):
         self.job = job
         self.comm = mpi.normalise(comm)
         self.rank = mpi.rank(self.comm)
@@ -64,6 +67,12 @@ class Simulation:
         if isinstance(checkpoint, (str, os.PathLike)):
             from .io.restart import load_checkpoint
             checkpoint = load_checkpoint(os.fspath(checkpoint), self.comm, job)
+        if (setup is None and model is None and checkpoint is None and assembly is None
+                and job.specimen.generator == "tiled"):
+            from .driver.setup import tiled_setup
+            setup = tiled_setup(job, self.comm)
+        if setup is not None:
+            model = setup.model
         if model is None and checkpoint is not None:
             model = checkpoint.model
             errors = time_step_errors(job, model)
@@ -84,7 +93,8 @@ class Simulation:
         self.rebalances = 0
         self.busy_at_balance = 0.0
         self.n_touch = 0
-        self.n_global = checkpoint.n_blocks if checkpoint is not None else len(m.blocks.block_id)
+        self.n_global = (checkpoint.n_blocks if checkpoint is not None else setup.n_blocks if setup is not None
+                         else len(m.blocks.block_id))
         self.e0 = None
         self.rebuild_pending = False
         self.next_frame_strain = job.output.frame_strain
@@ -107,6 +117,9 @@ class Simulation:
         self.stick = job.contact.friction_model == "spring"  # contacts keep a tangential displacement
         if checkpoint is not None:
             self.restore(checkpoint)
+        if setup is not None:
+            self.restored_plan = (setup.axis, setup.cuts, setup.halo)
+            self.carried = setup.contacts
         self.start_step = self.step_count
         # the blocks of the lateral gauge: of every block before the decomposition, or of this
         # rank's owned blocks of a restart, summed over the ranks
@@ -114,7 +127,7 @@ class Simulation:
         counts = np.array([np.count_nonzero(gauge == GAUGE_LEFT), np.count_nonzero(gauge == GAUGE_RIGHT)], np.int64)
         if checkpoint is not None:
             counts = mpi.allreduce_sum(self.comm, counts)
-        self.gauge_counts = (int(counts[0]), int(counts[1]))
+        self.gauge_counts = setup.gauge_counts if setup is not None else (int(counts[0]), int(counts[1]))
         self.decompose()
         self.timers["setup"] += time.perf_counter() - t0
         self.last_sample = None

@@ -43,7 +43,12 @@ class ModelCheck:
 
 def time_step_errors(job, model: Model) -> list[str]:
     """A numeric ``time_step`` above the stable limit of the model (empty when 'auto')."""
-    dt, crit = job.solver.time_step, model.dt_critical
+    return time_step_limit_errors(job, model.dt_critical)
+
+
+def time_step_limit_errors(job, crit: float) -> list[str]:
+    """A numeric ``time_step`` above the stable limit ``crit`` [s] (empty when 'auto')."""
+    dt = job.solver.time_step
     if dt == "auto" or dt <= crit:
         return []
     return [f"{job.source}: [solver] time_step = {dt:g}: above the stable limit {crit:.3g} s of this specimen; "
@@ -56,11 +61,18 @@ def fracture_energy_errors(job, model: Model) -> list[str]:
 
     The bound is sigma_t^2 L / (2 E) for G_I and C_s^2 L / (2 G) for G_II, with L the largest
     paste gap of the specimen (and the strengths before any strength_spread)."""
-    mat = job.material
     f = model.ifaces
-    if mat.interface_law != "softening" or f.n == 0 or not f.breakable.any():
+    if job.material.interface_law != "softening" or f.n == 0 or not f.breakable.any():
         return []
-    length = float(f.length[f.breakable.astype(bool)].max())
+    return fracture_energy_bound_errors(job, float(f.length[f.breakable.astype(bool)].max()))
+
+
+def fracture_energy_bound_errors(job, length: float) -> list[str]:
+    """`fracture_energy_errors` for a specimen whose largest paste gap of a breakable
+    interface is ``length`` [m] (0: none)."""
+    mat = job.material
+    if mat.interface_law != "softening" or length <= 0.0:
+        return []
     shear_modulus = mat.young_modulus / (2.0 * (1.0 + mat.poisson_ratio))
     errors = []
     for key, strength, modulus, what in (("fracture_energy", mat.tensile_strength, mat.young_modulus,
@@ -76,12 +88,19 @@ def fracture_energy_errors(job, model: Model) -> list[str]:
 
 def gauge_errors(job, model: Model) -> list[str]:
     """Lateral control without a block of the left or the right face in the gauge band."""
+    g = model.blocks.gauge
+    return lateral_gauge_errors(job, (int(np.count_nonzero(g == GAUGE_LEFT)), int(np.count_nonzero(g == GAUGE_RIGHT))),
+                                model.bounds)
+
+
+def lateral_gauge_errors(job, counts: tuple, bounds) -> list[str]:
+    """`gauge_errors` from the counts of gauge blocks on the left and the right face."""
     if job.loading.control != "lateral":
         return []
-    x0, _, x1, _ = model.bounds
+    x0, _, x1, _ = bounds
     errors = []
-    for code, face, level in ((GAUGE_LEFT, "left", x0), (GAUGE_RIGHT, "right", x1)):
-        if not np.any(model.blocks.gauge == code):
+    for count, face, level in ((counts[0], "left", x0), (counts[1], "right", x1)):
+        if count == 0:
             errors.append(f"{job.source}: [loading] lateral_band = {job.loading.lateral_band:g}: no block of the "
                           f"{face} face x = {level:g} has its centroid in the band around mid-height, so "
                           "control = 'lateral' has no gauge; expected a wider band (or a specimen with straight "
@@ -119,14 +138,19 @@ def check_model(job, ranks: int = 1, assembly=None, strips: bool = True) -> Mode
     of the specimen itself (an unreadable mesh, no block edge on a bonded platen face)
     are raised as they are found.
     """
-    if assembly is None:
+    if assembly is None and job.specimen.generator == "tiled":  # the specimen a run builds, on one process
+        from .driver.setup import tiled_setup
+        m = tiled_setup(job, None).model
+        errors = []
+    elif assembly is None:
         if job.specimen.file:
             missing = mesh_file_errors(job.specimen.file, job.base_dir, f"{job.source}: [specimen] file")
             if missing:
                 raise InputError(missing)
         assembly = make_assembly(job)
-    m = build_model(job, assembly)
-    errors = time_step_errors(job, m) + fracture_energy_errors(job, m) + gauge_errors(job, m)
+    if assembly is not None or job.specimen.generator != "tiled":
+        m = build_model(job, assembly)
+        errors = time_step_errors(job, m) + fracture_energy_errors(job, m) + gauge_errors(job, m)
     plan = plan_strips(m, job, ranks if strips else 1)
     name = "xy"[plan.axis]
     usable = usable_ranks(plan.coord, plan.weight, plan.halo)

@@ -96,6 +96,7 @@ def cross_key_errors(s: dict, where, given=frozenset(), base_dir: str = ".", bad
 
     # outlines (pdem/specimen/outlines.py)
     errors += outline_errors(spec, where, ok)
+    errors += generator_errors(s, where, ok)
 
     # output events that could never happen (frames and checkpoints are decided at history samples)
     every = out["history_every"]
@@ -157,6 +158,26 @@ def gauge_errors(s: dict, groups, where, bad=frozenset(), groups_ok: bool = True
         elif pts[0] == pts[1]:
             errors.append(f"{at}: the two points coincide; expected two points, one on either side of the notch mouth")
     return errors
+
+
+def generator_errors(job: dict, where, ok) -> list[str]:
+    """The tiled set-up (pdem/driver/setup.py) builds generated Voronoi rectangles."""
+    spec = job["specimen"]
+    if not ok("specimen.generator") or spec["generator"] != "tiled":
+        return []
+    bad = []
+    if ok("specimen.file") and spec["file"]:
+        bad.append("specimen.file (a mesh is read, not generated)")
+    if ok("specimen.outline") and spec["outline"] != "rectangle":
+        bad.append(f"outline = {spec['outline']!r}")
+    if ok("specimen.tessellation") and spec["tessellation"] != "voronoi":
+        bad.append(f"tessellation = {spec['tessellation']!r}")
+    if ok("output.cmod_points") and job["output"]["cmod_points"]:
+        bad.append("output.cmod_points")
+    if not bad:
+        return []
+    return [f"{where('specimen', 'generator')} = 'tiled': builds a generated Voronoi rectangle, not with "
+            f"{', '.join(bad)}; expected generator = 'whole' for it"]
 
 
 def outline_errors(spec: dict, where, ok) -> list[str]:

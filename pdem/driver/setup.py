@@ -1,0 +1,304 @@
+"""The distributed set-up (``specimen.generator = "tiled"``): every rank builds only its share
+of the specimen, in O(N/P) memory and time, the same specimen on any rank count.
+
+1. **Tiles** (`pdem.specimen.tiles`): the rectangle is cut into fixed tiles, each with a
+   known block count and its own random stream. Rank q generates the tiles
+   ``tb[q]`` to ``tb[q + 1] - 1`` (contiguous block ids, near-equal counts) and takes the
+   seeds of those tiles and those of the ring of tiles around them within
+   `MARGIN_SPACINGS` mean spacings (all of the ring if a cell needs more).
+2. **Cells** (`pdem.specimen.local_voronoi`) of its blocks and of their neighbours, with
+   the same bits wherever they are computed.
+3. **Blocks and interfaces** (`state.build_blocks`, `state.build_interfaces`) of its
+   blocks. A block-block interface is made by the rank of its lower block id; interface ids
+   come from exclusive prefix sums over the ranks in block-id order: the block-block
+   interfaces in (block a, block b) order, then the bottom and the top platen bonds.
+4. **Global values** by reductions: the mean block size (an exact sum of the areas,
+   `parallel.reduce`), the stable time step (a maximum over the blocks of each block's
+   Gershgorin bound, summed over all its interfaces in that order), the largest radius,
+   the groups (a region by the centroids; ``near`` by the ``count`` smallest (distance,
+   id) over the ranks), the lateral gauge's blocks.
+5. **Placement** (`parallel.placement.place_rows`): the strips of this rank count are cut
+   and every row goes to its owner, as a restart does.
+
+No rank holds more than its tiles, the ring around them and its strip; no message carries
+more than O(N/P) rows. The specimen differs from the whole generator's
+(``generator = "whole"``, `pdem.specimen.make_assembly`): its seeds come from the tiles'
+streams.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+from ..fields import BLOCK_ARRAYS, GAUGE_LEFT, GAUGE_RIGHT, IFACE_ARRAYS
+from ..groups import group_info, mark
+from ..kernels.springs import stable_time_step_bound
+from ..model import Model, lateral_gauge, restored_model
+from ..parallel import comm as mpi
+from ..parallel.reduce import exact_sums
+from ..parallel.strips import choose_axis
+from ..specimen import block_count
+from ..specimen.assembly import Assembly
+from ..specimen.local_voronoi import local_cells
+from ..specimen.strength import strength_factors
+from ..specimen.tiles import TileGrid
+from ..state import BOTTOM, TOP, build_blocks, build_interfaces
+from .detection import empty_history
+from ..parallel.placement import place_rows
+
+
+@dataclass
+class Setup:
+    """What a `Simulation` starts from after the distributed set-up: this rank's part."""
+
+    model: Model  # its blocks (owned, then ghosts) and interfaces are this rank's
+    contacts: tuple  # (key, amax, fnmax, ut): none yet
+    n_blocks: int
+    n_interfaces: int
+    axis: int
+    cuts: np.ndarray
+    halo: float
+    gauge_counts: tuple  # blocks of the lateral gauge on the left and the right face, all ranks
+
+
+MARGIN_SPACINGS = 8.0  # how far beyond its tiles a rank takes the seeds it tessellates with
+
+
+def _near(grid: TileGrid, mine: np.ndarray, x, y, margin: float):
+    """True where (x, y), a point of the specimen, lies in a tile of ``mine`` (a mask over the
+    tiles) or within ``margin`` of one."""
+    tx = np.clip(np.floor(x / grid.tw).astype(np.int64), 0, grid.nx - 1)
+    ty = np.clip(np.floor(y / grid.th).astype(np.int64), 0, grid.ny - 1)
+    out = mine[grid.tile(tx, ty)]
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            if dx == dy == 0:
+                continue
+            ux, uy = tx + dx, ty + dy
+            inside = (ux >= 0) & (ux < grid.nx) & (uy >= 0) & (uy < grid.ny)
+            has = inside & mine[grid.tile(np.clip(ux, 0, grid.nx - 1), np.clip(uy, 0, grid.ny - 1))]
+            ex = np.maximum(np.maximum(ux * grid.tw - x, x - (ux + 1) * grid.tw), 0.0)
+            ey = np.maximum(np.maximum(uy * grid.th - y, y - (uy + 1) * grid.th), 0.0)
+            out |= has & (np.hypot(ex, ey) <= margin)
+    return out
+
+
+def _known(grid: TileGrid, mine: np.ndarray, band: float, margin: float):
+    """``known(x, y)``: True where every seed near (x, y) is held: within ``margin`` of a tile
+    of ``mine`` (a mask over the tiles), or beyond a side (within ``band``) over such a
+    place's mirror."""
+    w, h = grid.width, grid.height
+
+    def known(x, y):
+        ok = (x > -band) & (x < w + band) & (y > -band) & (y < h + band)
+        xr = np.where(x < 0, -x, np.where(x > w, 2 * w - x, x))
+        yr = np.where(y < 0, -y, np.where(y > h, 2 * h - y, y))
+        return ok & _near(grid, mine, xr, yr, margin)
+    return known
+
+
+def _cells(grid: TileGrid, mine_tiles: list, lo: int, hi: int, band: float):
+    """(gid of the seeds held, the cells of `local_voronoi.local_cells`) of this rank's blocks
+    lo..hi-1: the seeds of its tiles and of the ring around them within `MARGIN_SPACINGS`
+    of its tiles (all of the ring when that is not enough for a cell)."""
+    loaded = np.array(sorted(grid.ring(mine_tiles)), dtype=np.int64)
+    seeds = grid.seeds(loaded)
+    pts = np.vstack([seeds[int(t)] for t in loaded])
+    gid = np.concatenate([grid.gids(int(t)) for t in loaded])
+    del seeds
+    mine = np.zeros(grid.n_tiles, dtype=bool)
+    mine[mine_tiles] = True
+    for margin in (MARGIN_SPACINGS * grid.spacing, np.inf):
+        keep = np.nonzero(_near(grid, mine, pts[:, 0], pts[:, 1], margin))[0] if np.isfinite(margin) else None
+        p, g = (pts, gid) if keep is None else (pts[keep], gid[keep])
+        own = np.nonzero((g >= lo) & (g < hi))[0]
+        known = _known(grid, mine, band, margin) if keep is not None else _known_tiles(grid, loaded, band)
+        try:
+            return g, local_cells(p, g, own, grid.width, grid.height, band, grid.spacing, known)
+        except RuntimeError:
+            if keep is None:
+                raise
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+def _known_tiles(grid: TileGrid, loaded: np.ndarray, band: float):
+    """``known(x, y)`` for all the seeds of the tiles ``loaded`` (and their mirrors)."""
+    mask = np.zeros(grid.n_tiles, dtype=bool)
+    mask[loaded] = True
+    w, h = grid.width, grid.height
+
+    def known(x, y):
+        ok = (x > -band) & (x < w + band) & (y > -band) & (y < h + band)
+        xr = np.where(x < 0, -x, np.where(x > w, 2 * w - x, x))
+        yr = np.where(y < 0, -y, np.where(y > h, 2 * h - y, y))
+        tx = np.clip(np.floor(xr / grid.tw).astype(np.int64), 0, grid.nx - 1)
+        ty = np.clip(np.floor(yr / grid.th).astype(np.int64), 0, grid.ny - 1)
+        return ok & mask[grid.tile(tx, ty)]
+    return known
+
+
+def _groups(job, comm, b, mine: slice):
+    """Set the group arrays of this rank's blocks ``mine`` of ``b`` (all ranks agree on the
+    selection); returns the GroupInfo tuple. Raises `InputError` as `groups.apply_groups`."""
+    pos, gid = b.position[mine], b.block_id[mine]
+    info = []
+    for i, g in enumerate(job.groups):
+        where = f"{job.source}: groups[{i}]"
+        if g.cell_data:
+            raise InputError(f"{where}.cell_data = {g.cell_data!r}: a generated specimen has no cell data "
+                             "(cell_data groups select cells of an imported mesh, specimen.file)")
+        if g.region:
+            x0, y0, x1, y1 = g.region
+            sel = np.nonzero((pos[:, 0] >= x0) & (pos[:, 0] <= x1) & (pos[:, 1] >= y0) & (pos[:, 1] <= y1))[0]
+            what = f"region = {list(g.region)}"
+        else:
+            d = np.hypot(pos[:, 0] - g.near[0], pos[:, 1] - g.near[1])
+            best = np.lexsort((gid, d))[:g.count]
+            cand = mpi.allgather(comm, (d[best], gid[best]))
+            dd = np.concatenate([c[0] for c in cand])
+            gg = np.concatenate([c[1] for c in cand]).astype(np.int64)
+            chosen = gg[np.lexsort((gg, dd))[:g.count]]
+            sel = np.nonzero(np.isin(gid, chosen))[0]
+            what = f"near = {list(g.near)}"
+        count = mpi.total(comm, len(sel))
+        if count == 0:
+            lo = mpi.allreduce_min(comm, pos.min(axis=0) if len(pos) else np.full(2, np.inf))
+            hi = mpi.allreduce_max(comm, pos.max(axis=0) if len(pos) else np.full(2, -np.inf))
+            raise InputError(f"{where}.{what}: selects no block (block centroids lie in [{lo[0]:.4g}, {hi[0]:.4g}] x "
+                             f"[{lo[1]:.4g}, {hi[1]:.4g}] m)")
+        grp = b.group[mine]
+        taken = np.nonzero(grp[sel] >= 0)[0]
+        msg = ""
+        if len(taken):
+            j = int(grp[sel[taken[0]]])
+            msg = (f"{where}.{what}: block {int(gid[sel[taken[0]]])} is already in groups[{j}] "
+                   f"({job.groups[j].name!r}); a block belongs to one group at most")
+        msg = mpi.first_message(comm, msg)
+        if msg:
+            raise InputError(msg)
+        idx = np.arange(mine.start, mine.stop)[sel]
+        mark(b, idx, i, g)
+        info.append(group_info(g, count, float(exact_sums(comm, [b.mass[idx]])[0])))
+    return tuple(info)
+
+
+def tiled_setup(job, comm=None) -> Setup:
+    """This rank's part of the job's tiled specimen, placed in the strips of this rank count
+    (collective; see the module's docstring). Raises `InputError` for what needs the
+    specimen (as `validate.check_model` does for the whole generator), on every rank."""
+    comm = mpi.normalise(comm)
+    rank, size = mpi.rank(comm), mpi.size(comm)
+    spec, load, mat, con = job.specimen, job.loading, job.material, job.contact
+    n = block_count(spec)
+    w, h = float(spec.width), float(spec.height)
+    axis = choose_axis(w, h, job.parallel.axis)
+    grid = TileGrid(w, h, n, axis, spec.seed, spec.seeding)
+    tb = grid.rank_tiles(size)
+    bb = grid.offsets[tb]
+    lo, hi = int(bb[rank]), int(bb[rank + 1])
+    mine_tiles = list(range(int(tb[rank]), int(tb[rank + 1])))
+    band = min(6.0 * grid.spacing, max(w, h))
+    if hi > lo:
+        gid, (want, ptr, verts, pairs, edges) = _cells(grid, mine_tiles, lo, hi, band)
+    else:
+        gid, want, ptr = np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(1, np.int64)
+        verts, pairs, edges = np.zeros((0, 2)), np.zeros((0, 2), np.int64), np.zeros((0, 2, 2))
+    wgid = gid[want]
+    s0, s1 = int(np.searchsorted(wgid, lo)), int(np.searchsorted(wgid, hi))  # this rank's blocks in `want`
+    own = slice(s0, s1)
+    asm = _assembly(ptr, verts, pairs, edges, (0.0, 0.0, w, h))
+
+    # global constants: the mean block size, by an exact sum of the areas
+    area_sum = exact_sums(comm, [asm.area[own]])[0]
+    mean_size = math.sqrt(area_sum / n)
+    tol = 1e-7 * mean_size
+    active = load.test != "none"
+    bonded = active and load.platens in ("fixed", "glued")
+    platen_edges = []
+    if bonded:
+        for k, level, outward in ((BOTTOM, 0.0, (0.0, -1.0)), (TOP, h, (0.0, 1.0))):
+            cells, p, q = asm.boundary_edges(level, tol)
+            keep = (cells >= s0) & (cells < s1)
+            if mpi.total(comm, int(np.count_nonzero(keep))) == 0:
+                raise InputError(f"{job.source}: [loading] platens = {load.platens!r}: no block edge lies on the "
+                                 f"{'bottom' if k == BOTTOM else 'top'} face y = {level:g}")
+            platen_edges.append((k, cells[keep], p[keep], q[keep], outward))
+    b = build_blocks(asm, job)
+    b.block_id[:] = wgid
+    b.gauge[:] = lateral_gauge(asm, load.lateral_band, tol)
+    groups = _groups(job, comm, b, own)
+    f = build_interfaces(asm, job, platen_edges)
+
+    # the stable time step: each own block's bound from all its interfaces (as build_model)
+    omega2 = stable_time_step_bound(f.ia, f.ib, f.rho_a, f.rho_b, f.tangent, f.width, f.kn, f.ks,
+                                    mat.springs_per_interface, b.mass, b.inertia)[own]
+    t = spec.thickness
+    l0 = con.reference_length
+    k_contact = t * (con.a1 / l0 + 2.0 * con.a2 * 0.01 * b.area[own] / l0 ** 3) * 2.0 * b.radius[own]
+    if con.friction_model == "spring":
+        k_contact = k_contact * (1.0 + con.tangential_stiffness_ratio)
+    omega2 = omega2 + 2.0 * 2.0 * k_contact * (1.0 / b.mass[own] + b.radius[own] ** 2 / b.inertia[own])
+    top = mpi.allreduce_max(comm, np.array([omega2.max() if len(omega2) else 0.0,
+                                            float(f.length[f.breakable.astype(bool)].max())
+                                            if f.breakable.any() else 0.0]))
+    dt_crit = 2.0 / math.sqrt(top[0]) if top[0] > 0 else math.inf
+
+    # interface ids: this rank's block-block interfaces (the lower block is its), then platen bonds
+    ia, ib = f.ia.astype(np.int64), f.ib.astype(np.int64)
+    pair = ib >= 0
+    emit_bb = pair & (ia >= s0) & (ia < s1)
+    k_bb = int(np.count_nonzero(emit_bb))
+    first_bb, total_bb = mpi.exscan(comm, k_bb), mpi.total(comm, k_bb)
+    ids = np.full(f.n, -1, dtype=np.int64)
+    ids[emit_bb] = first_bb + np.arange(k_bb)
+    base = total_bb
+    for k in (BOTTOM, TOP):
+        on = ib == -1 - k
+        c = int(np.count_nonzero(on))
+        ids[on] = base + mpi.exscan(comm, c) + np.arange(c)
+        base += mpi.total(comm, c)
+    emit = ids >= 0
+    f.interface_id[:] = ids
+    f.block_a[:] = wgid[ia]
+    f.block_b[:] = np.where(pair, wgid[np.maximum(ib, 0)], ib)
+    if mat.strength_spread > 0:
+        f.strength_factor[emit, 0] = strength_factors(spec.seed, ids[emit], mat.strength_spread)
+
+    counts = mpi.allreduce_sum(comm, np.array([np.count_nonzero(b.gauge[own] == GAUGE_LEFT),
+                                               np.count_nonzero(b.gauge[own] == GAUGE_RIGHT)], dtype=np.int64))
+    gauge_counts = (int(counts[0]), int(counts[1]))
+    errors = _errors(job, dt_crit, float(top[1]), gauge_counts)
+    if errors:
+        raise InputError(errors)
+
+    # the rows of this rank's blocks and interfaces, to their owners
+    blocks = {name: np.ascontiguousarray(getattr(b, name)[own]) for name in BLOCK_ARRAYS}
+    blocks["shape_count"] = np.diff(b.shape_ptr)[own]
+    rows = {"blocks": blocks, "xy": np.ascontiguousarray(b.shape_xy[b.shape_ptr[s0]:b.shape_ptr[s1]]),
+            "ifaces": {name: np.ascontiguousarray(getattr(f, name)[emit]) for name in IFACE_ARRAYS},
+            "contacts": dict(zip(("key", "amax", "fnmax", "ut"), empty_history(con.friction_model == "spring")))}
+    del b, f, asm
+    nb, nf, history, axis, cuts, halo = place_rows(comm, job, bb, rows, (0.0, 0.0, w, h), mean_size)
+    model = restored_model(job, nb, nf, (0.0, 0.0, w, h), mean_size, dt_crit, groups, None)
+    return Setup(model, history, n, base, axis, cuts, halo, gauge_counts)
+
+
+def _assembly(ptr, verts, pairs, edges, bounds) -> Assembly:
+    if len(ptr) == 1:  # no cell on this rank
+        a = Assembly.__new__(Assembly)
+        a.vert_ptr, a.verts, a.pairs, a.edges, a.bounds = ptr, verts, pairs, edges, bounds
+        a.fixed, a.seeds = np.zeros(0, np.int8), None
+        a.area, a.centroid, a.polar_moment = np.zeros(0), np.zeros((0, 2)), np.zeros(0)
+        return a
+    return Assembly.from_csr(ptr, verts, pairs, edges, bounds=bounds)
+
+
+def _errors(job, dt_crit: float, longest_paste: float, gauge_counts: tuple) -> list[str]:
+    """What `validate.check_model` refuses that needs the specimen, from the global values."""
+    from ..validate import fracture_energy_bound_errors, lateral_gauge_errors, time_step_limit_errors
+    return (time_step_limit_errors(job, dt_crit) + fracture_energy_bound_errors(job, longest_paste)
+            + lateral_gauge_errors(job, gauge_counts, (0.0, 0.0, job.specimen.width, job.specimen.height)))

@@ -1,0 +1,73 @@
+"""The tiled set-up under MPI (``specimen.generator = "tiled"``, pdem/driver/setup.py): run
+under ``mpirun -n P python -m pytest tests/mpi`` (P = 2, 3, ...).
+
+Every rank builds only its share of the specimen; the specimen, and the run on it, must be
+bit for bit those of one rank (``comm=None``, on every rank). Collectives come before any
+rank-local assertion.
+"""
+
+import numpy as np
+import pytest
+
+mpi4py = pytest.importorskip("mpi4py")
+from mpi4py import MPI  # noqa: E402
+
+from pdem.config import build_job  # noqa: E402
+from pdem.simulation import Simulation  # noqa: E402
+
+COMM = MPI.COMM_WORLD
+
+
+def job(**sections):
+    data = {"specimen": {"generator": "tiled", "width": 0.2, "height": 0.1, "n_blocks": 2500},
+            "loading": {"test": "compression", "platens": "fixed", "strain_rate": 20.0},
+            "material": {"strength_spread": 0.2}}
+    for key, value in sections.items():
+        data.setdefault(key, {}).update(value) if isinstance(value, dict) else data.__setitem__(key, value)
+    return build_job(data, source="setup-mpi")
+
+
+def run(j, comm, steps):
+    sim = Simulation(j, comm=comm)
+    for _ in range(steps):
+        sim.step()
+        if sim.step_count % 50 == 0:
+            sim.sampled(sim.history, sim.sample())
+    return sim
+
+
+def test_tiled_specimen_and_run_are_the_same_on_any_rank_count():
+    j = job()
+    ser, par = run(j, None, 400), run(j, COMM, 400)
+    same = ser.state_sha256() == par.state_sha256()  # collective
+    owned = COMM.allreduce(par.model.blocks.n_owned)
+    assert same
+    assert owned == ser.n_global == 2500
+    assert par.model.dt_critical == ser.model.dt_critical and par.model.mean_size == ser.model.mean_size
+    for key, values in ser.history.items():
+        assert np.array_equal(np.asarray(values), np.asarray(par.history[key])), key
+    assert ser.last_sample["stress"] > 0
+
+
+def test_tiled_groups_select_the_same_blocks_on_any_rank_count():
+    groups = [{"name": "pin", "near": [0.1, 0.0], "count": 3, "fixed": True},
+              {"name": "push", "region": [0.0, 0.04, 0.02, 0.06], "force": [1.0e4, 0.0]}]
+    j = job(loading={"test": "none", "ramp_time": 1e-5}, groups=groups)
+    ser, par = run(j, None, 200), run(j, COMM, 200)
+    same = ser.state_sha256() == par.state_sha256()
+    counts = [COMM.allreduce(int(np.count_nonzero(par.model.blocks.group[:par.model.blocks.n_owned] == g)))
+              for g in (0, 1)]
+    assert same
+    assert counts == [ser.model.groups[0].count, ser.model.groups[1].count] and counts[0] == 3
+    assert [g.mass for g in par.model.groups] == [g.mass for g in ser.model.groups]
+
+
+def test_a_margin_too_narrow_for_a_cell_falls_back_to_the_whole_ring(monkeypatch):
+    import pdem.driver.setup as setup
+    j = job(loading={"test": "none", "ramp_time": 1e-5})
+    wide = Simulation(j, comm=COMM)
+    monkeypatch.setattr(setup, "MARGIN_SPACINGS", 0.3)  # too narrow for any cell at a strip's edge
+    narrow = Simulation(j, comm=COMM)
+    same = wide.state_sha256() == narrow.state_sha256()
+    assert same
+    assert narrow.model.dt_critical == wide.model.dt_critical
