@@ -299,9 +299,10 @@ def ifaces_from_records(recs: list, local_gid: np.ndarray) -> Interfaces:
     given = recs
     recs = [r for r in recs if len(r["interface_id"])]
     if recs:
-        cat = {k: np.concatenate([r[k] for r in recs]) for k in IFACE_ARRAYS}
+        cat = {k: recs[0][k] if len(recs) == 1 else np.concatenate([r[k] for r in recs]) for k in IFACE_ARRAYS}
         _, first = np.unique(cat["interface_id"], return_index=True)
-        cat = {k: np.ascontiguousarray(v[first]) for k, v in cat.items()}
+        for k in IFACE_ARRAYS:  # one field at a time, so that one more copy of a field is alive
+            cat[k] = np.ascontiguousarray(cat[k][first])
     elif given:  # no rows, but the per-spring width of the records
         cat = {k: np.ascontiguousarray(given[0][k][:0]) for k in IFACE_ARRAYS}
     else:

@@ -14,7 +14,8 @@ import numpy as np
 from ..errors import InputError, SimulationError
 from ..model import interface_adjacency
 from ..parallel import comm as mpi
-from ..parallel.strips import Strips, balanced_cuts, plan_strips
+from ..parallel.cuts import distributed_cuts
+from ..parallel.strips import Strips, plan_strips
 from ..fields import CRACKED
 from ..state import BOTTOM, IFACE_ARRAYS, TOP, blocks_from_records, ifaces_from_records, take_blocks, take_ifaces
 
@@ -111,15 +112,19 @@ def maybe_rebalance(sim):
     if sim.imbalance <= par.rebalance_threshold:
         return
     ax = sim.strips.axis
-    cost = spent / max(no, 1)
-    parts = mpi.allgather(sim.comm, (b.position[:no, ax].copy(), np.full(no, cost)))
-    coord = np.concatenate([p[0] for p in parts])
-    weight = np.concatenate([p[1] for p in parts])
-    cuts = balanced_cuts(coord, weight, sim.size)
+    # each block weighs its rank's cost per block, in integer units (2^20 for the costliest
+    # rank) so that the cuts come from the distributed bisection (`parallel.cuts`), with
+    # no gather of the coordinates
+    per_block = np.array([t / max(n, 1) for t, n in allt])
+    unit = float(per_block.max())
+    w2 = max(1, int(round(per_block[sim.rank] / unit * (1 << 20)))) if unit > 0 else 1
+    coord = b.position[:no, ax]
+    cuts = distributed_cuts(sim.comm, coord, b.block_id[:no], np.full(no, w2, dtype=np.int64), sim.size)
+    ext = mpi.allreduce_max(sim.comm, np.array([-coord.min() if no else -np.inf, coord.max() if no else -np.inf]))
     old = sim.strips.cuts
     sim.strips.cuts = cuts
     try:
-        sim.strips.check_widths(sim.job.source, float(coord.min()), float(coord.max()))
+        sim.strips.check_widths(sim.job.source, float(-ext[0]), float(ext[1]))
     except InputError:
         sim.strips.cuts = old
         return

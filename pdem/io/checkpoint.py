@@ -61,7 +61,8 @@ from .. import __version__
 from ..errors import InputError
 from ..fields import BLOCK_FIELDS, INTERFACE_FIELDS, SPRINGS, STICK, features_of, trailing
 from ..parallel import comm as mpi
-from ..parallel.rows import chunk_bounds, exclusive_prefix, gather_rows, pack, recv_rows, route_each, send_rows, \
+from ..parallel.rows import alltoallv_rows, chunk_bounds, exclusive_prefix, gather_rows, pack, received_counts, \
+    recv_rows, route_each, send_rows, \
     slab_rank
 from . import events as event_log
 from .outdir import part_name, remove_quietly
@@ -177,15 +178,80 @@ def _routed(comm, bounds, ids, columns: dict):
     return got.pop("_id")[order], {key: got.pop(key)[order] for key in columns}
 
 
+class _Router:
+    """Columns of rows keyed by ``ids`` to the ranks whose range of ``bounds`` holds their
+    id, sorted by id (stable), one column at a time: the ids travel once, and a column's
+    send and receive buffers are the only copies alive (collective per column)."""
+
+    def __init__(self, comm, bounds, ids):
+        self.comm = comm
+        ids = np.asarray(ids, dtype=np.int64)
+        if mpi.size(comm) == 1:
+            self.send = None
+            self.recv = None if len(ids) < 2 or np.all(ids[1:] >= ids[:-1]) else np.argsort(ids, kind="stable")
+            self.ids = ids if self.recv is None else ids[self.recv]
+            return
+        dest = slab_rank(bounds, ids)
+        self.dest = dest
+        self.send = np.argsort(dest, kind="stable")
+        self.counts = np.bincount(dest, minlength=comm.size)
+        self.got = received_counts(comm, self.counts)
+        rid = alltoallv_rows(comm, ids[self.send], self.counts, self.got)
+        self.recv = np.argsort(rid, kind="stable")
+        self.ids = rid[self.recv]
+
+    def __call__(self, column: np.ndarray) -> np.ndarray:
+        if self.send is None:
+            return column if self.recv is None else column[self.recv]
+        return alltoallv_rows(self.comm, column[self.send], self.counts, self.got)[self.recv]
+
+    def ragged(self, rows: np.ndarray, counts: np.ndarray) -> np.ndarray:
+        """``rows`` in runs of ``counts`` per keyed row (a block's vertices), routed and
+        ordered as the keyed rows are, each run kept in its order."""
+        from ..parallel.moves import segments
+        ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        if self.send is None:
+            return rows if self.recv is None else rows[segments(ptr, self.recv)]
+        per_rank = np.bincount(self.dest, weights=counts, minlength=self.comm.size).astype(np.int64)
+        arrived = alltoallv_rows(self.comm, rows[segments(ptr, self.send)], per_rank,
+                                 received_counts(self.comm, per_rank))
+        runs = alltoallv_rows(self.comm, np.asarray(counts)[self.send], self.counts, self.got)  # in arrival order
+        aptr = np.concatenate([[0], np.cumsum(runs)]).astype(np.int64)
+        return arrived[segments(aptr, self.recv)]
+
+
+def _column_table(sink, router, group: str, columns: dict, spec: dict, start: int, n_total: int, chunk_cut,
+                  extra=None):
+    """Write ``columns`` (this rank's rows, any order) as ``group``, routed by ``router`` a
+    column at a time, and return the SHA-256 of each chunk of rows as `chunk_sha256` gives
+    it (``chunk_cut``: the row limits of the chunks in the routed rows; ``extra``: a
+    callable giving the chunk's vertices, (the routed vertices, their limits per chunk))."""
+    hashers = [hashlib.sha256() for _ in range(len(chunk_cut) - 1)]
+    for name in sorted(columns):
+        a = np.ascontiguousarray(router(columns[name]))
+        sink.table(group, {name: a}, {name: spec[name]}, start, n_total)
+        head = f"{name}:{a.dtype.str}{a.shape[1:]};".encode()
+        for j, h in enumerate(hashers):
+            h.update(head)
+            h.update(a[chunk_cut[j]:chunk_cut[j + 1]].tobytes())
+        del a
+    if extra is not None:
+        xy, cut = extra
+        for j, h in enumerate(hashers):
+            h.update(b"shape_xy;")
+            h.update(np.ascontiguousarray(xy[cut[j]:cut[j + 1]], dtype=np.float64).tobytes())
+    return np.array([np.frombuffer(h.digest(), dtype=np.uint8) for h in hashers], dtype=np.uint8).reshape(-1, 32)
+
+
 def _owned_blocks(sim, features: dict):
-    """This rank's owned blocks (views of the state), their vertices and the gid of each vertex."""
+    """This rank's owned blocks (views of the state) and their vertices."""
     b = sim.model.blocks
     no = b.n_owned
     counts = np.diff(b.shape_ptr[:no + 1])
     blocks = {name: np.asarray(getattr(b, name)[:no], dt).reshape((no,) + tr)
               for name, (dt, tr) in block_columns(features).items() if name != "shape_count"}
     blocks["shape_count"] = counts.astype(np.int64)
-    return blocks, b.shape_xy[:b.shape_ptr[no]], np.repeat(b.block_id[:no], counts)
+    return blocks, b.shape_xy[:b.shape_ptr[no]]
 
 
 def _canonical_interfaces(sim, features: dict) -> dict:
@@ -376,18 +442,20 @@ def write_checkpoint(sim, path: str, writer: str | None = None, chunk_rows: int 
     sink = _Sink(comm, part, collective)
     starts = np.arange(lo, hi, chunk_rows)
     # one table at a time, each routed so that every rank holds whole chunks of rows in id order
-    blocks, verts, vgid = _owned_blocks(sim, features)
-    gid, blocks = _routed(comm, bb, blocks["block_id"], blocks)
-    if not np.array_equal(gid, np.arange(lo, hi)):
+    blocks, verts = _owned_blocks(sim, features)
+    router = _Router(comm, bb, blocks["block_id"])
+    if not np.array_equal(router.ids, np.arange(lo, hi)):
         raise RuntimeError(f"checkpoint: block ids of rank {rank} are not {lo}..{hi - 1}")
-    verts = _routed(comm, bb, vgid, {"xy": verts})[1]["xy"]
-    vptr = np.concatenate([[0], np.cumsum(blocks["shape_count"])]).astype(np.int64)
-    sink.table("blocks", blocks, block_columns(features), lo, n)
+    counts = router(blocks["shape_count"])
+    vptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    verts = router.ragged(verts, blocks["shape_count"])
     sink.table("blocks", {"shape_xy": verts}, {"shape_xy": (np.dtype(np.float64), (2,))},
                exclusive_prefix(comm, len(verts)), n_verts)
-    dig_b = _chunk_digests(lo, hi, chunk_rows, blocks, extra=verts, extra_ptr=vptr)
-    vcount = np.diff(vptr[np.append(starts, hi) - lo]) if hi > lo else np.zeros(0, np.int64)
-    del blocks, verts, vgid, gid
+    cut = np.append(starts, hi) - lo if hi > lo else np.zeros(1, np.int64)
+    dig_b = _column_table(sink, router, "blocks", blocks, block_columns(features), lo, n, cut,
+                          extra=(verts, vptr[cut]))
+    vcount = np.diff(vptr[cut]) if hi > lo else np.zeros(0, np.int64)
+    del blocks, verts, router, counts
     contacts = _touching_contacts(sim)
     contacts = _routed(comm, bb, contacts["key"] // n, contacts)[1]
     order = np.argsort(contacts["key"], kind="stable")
@@ -398,10 +466,10 @@ def write_checkpoint(sim, path: str, writer: str | None = None, chunk_rows: int 
     dig_c = _chunk_digests(lo, hi, chunk_rows, contacts, cut=ccut)
     del contacts
     ifaces = _canonical_interfaces(sim, features)
-    ifaces = _routed(comm, fb, ifaces["interface_id"], ifaces)[1]
-    sink.table("interfaces", ifaces, iface_columns(features), ilo, k)
-    dig_f = _chunk_digests(ilo, ihi, chunk_rows, ifaces)
-    del ifaces
+    router = _Router(comm, fb, ifaces["interface_id"])
+    icut = np.append(np.arange(ilo, ihi, chunk_rows), ihi) - ilo if ihi > ilo else np.zeros(1, np.int64)
+    dig_f = _column_table(sink, router, "interfaces", ifaces, iface_columns(features), ilo, k, icut)
+    del ifaces, router
     sink.table("digests", {"blocks": dig_b, "contacts": dig_c}, {"blocks": DIGEST, "contacts": DIGEST},
                lo // chunk_rows, n_chunks)
     sink.table("digests", {"interfaces": dig_f}, {"interfaces": DIGEST}, ilo // chunk_rows, k_chunks)

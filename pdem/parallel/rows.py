@@ -81,18 +81,24 @@ def route_columns(comm, dest: np.ndarray, columns: dict) -> np.ndarray:
     return alltoallv_rows(comm, pack(columns, order), np.bincount(dest, minlength=comm.size))
 
 
-def route_each(comm, dest: np.ndarray, columns: dict) -> dict:
+def route_each(comm, dest: np.ndarray, columns: dict, consume: bool = False) -> dict:
     """`route` of the rows of ``columns`` (name -> array, or anything indexed by an index
     array), one ``Alltoallv`` per column: no interleaving into rows and out again, and one
     column's buffers at a time. Returns the columns sent here (rank 0's rows first).
-    Collective."""
+    ``consume``: take each column out of ``columns`` as it is sent (so that, held nowhere
+    else, it is freed before the next one). Collective."""
     if comm is None or comm.size == 1:
-        return {key: np.asarray(val) for key, val in columns.items()}
+        return {key: np.asarray(columns.pop(key) if consume else columns[key]) for key in list(columns)}
     dest = np.asarray(dest, dtype=np.int64)
     order = np.argsort(dest, kind="stable")
     counts = np.bincount(dest, minlength=comm.size)
     got = received_counts(comm, counts)
-    return {key: alltoallv_rows(comm, val[order], counts, got) for key, val in columns.items()}
+    out = {}
+    for key in list(columns):
+        val = columns.pop(key) if consume else columns[key]
+        out[key] = alltoallv_rows(comm, val[order], counts, got)
+        del val
+    return out
 
 
 def slab_rank(bounds: np.ndarray, ids: np.ndarray) -> np.ndarray:

@@ -30,7 +30,8 @@ import numpy as np
 
 from ..errors import InputError
 from ..kernels.halo import pack_ghosts, unpack_ghosts
-from ..state import blocks_from_records, ifaces_from_records, take_blocks, take_ifaces
+from ..fields import BLOCK_ARRAYS, IFACE_ARRAYS
+from ..state import ifaces_from_records
 
 TAG_GHOSTS = 11
 GHOST_WIDTH = 9
@@ -156,52 +157,33 @@ class Strips:
 
         ``contact_records`` = (keys, *history, gid_a, gid_b) of touching candidate pairs whose
         block A is owned here (history: amax, fnmax, ut); the history comes back in that
-        layout. Collective.
+        layout. Collective: NumPy rows to the new owners (`pdem.parallel.moves`), no pickles.
         """
+        from .moves import send_blocks, send_to_owners
         b, f = blocks, ifaces
         no = b.n_owned
-        ax = self.axis
-        owner = self.owner_of(b.position[:, ax])  # for owned and ghost blocks
+        owner = self.owner_of(b.position[:, self.axis])  # for owned and ghost blocks
         # 1. owned blocks -> owner (as owned) and neighbours within the halo (as ghosts)
-        dest_owned = [[] for _ in range(self.size)]
-        dest_ghost = [[] for _ in range(self.size)]
-        for i in range(no):
-            q = int(owner[i])
-            dest_owned[q].append(i)
-            for g in self.ghost_targets(b.position[i, ax], q):
-                dest_ghost[g].append(i)
+        columns = {name: getattr(b, name)[:no] for name in BLOCK_ARRAYS}
+        columns["shape_count"] = np.diff(b.shape_ptr)[:no]
+        nb = send_blocks(self.comm, self, columns, b.shape_xy[:b.shape_ptr[no]], b.position[:no, self.axis],
+                         owner[:no])
         # 2. canonical interfaces (A owned here) -> owners of A and B
         canon = np.nonzero(f.ia < no)[0]
-        dest_if = [[] for _ in range(self.size)]
-        for k in canon:
-            qa = int(owner[f.ia[k]])
-            dest_if[qa].append(k)
-            if f.ib[k] >= 0:
-                qb = int(owner[f.ib[k]])
-                if qb != qa:
-                    dest_if[qb].append(k)
+        qa = owner[f.ia[canon]]
+        ib = f.ib[canon]
+        qb = np.where(ib >= 0, owner[np.maximum(ib, 0)], -1)
+        frows = send_to_owners(self.comm, {name: getattr(f, name)[canon] for name in IFACE_ARRAYS}, qa, qb)
+        nf = ifaces_from_records([frows], nb.block_id)
         # 3. contact history -> owners of A and B (keys encode gids; owners from local positions)
         keys, ga, gb = contact_records[0], contact_records[-2], contact_records[-1]
-        dest_c = [[] for _ in range(self.size)]
         if len(keys):
             from ..state import local_index
-            la = local_index(b.block_id, ga)
-            lb = local_index(b.block_id, gb)
-            for j in range(len(keys)):
-                qa, qb = int(owner[la[j]]), int(owner[lb[j]])
-                dest_c[qa].append(j)
-                if qb != qa:
-                    dest_c[qb].append(j)
-        send = []
-        for q in range(self.size):
-            cj = np.array(dest_c[q], dtype=np.int64)
-            send.append((take_blocks(b, dest_owned[q]), take_blocks(b, dest_ghost[q]),
-                         take_ifaces(f, dest_if[q]), tuple(r[cj] for r in contact_records)))
-        recv = self.comm.alltoall(send) if self.size > 1 else send
-        nb = blocks_from_records([r[0] for r in recv], [r[1] for r in recv])
-        nf = ifaces_from_records([r[2] for r in recv], nb.block_id)
-        ck = [r[3] for r in recv]
-        hist = tuple(np.concatenate([c[i] for c in ck]) for i in range(len(contact_records)))
+            ca, cb = owner[local_index(b.block_id, ga)], owner[local_index(b.block_id, gb)]
+        else:
+            ca = cb = np.zeros(0, dtype=np.int64)
+        crows = send_to_owners(self.comm, {f"c{i}": r for i, r in enumerate(contact_records)}, ca, cb)
+        hist = tuple(crows[f"c{i}"] for i in range(len(contact_records)))
         if len(hist[0]):
             _, first = np.unique(hist[0], return_index=True)
             hist = tuple(h[first] for h in hist)

@@ -1,0 +1,103 @@
+"""Blocks, interfaces and contacts moved to the ranks that own them, as NumPy rows.
+
+The one way rows move between strips: at a restart and after the tiled set-up
+(`pdem.parallel.placement`), and at a Verlet rebuild when blocks have crossed a cut
+(`Strips.redistribute`). Every send is an ``Alltoallv`` of NumPy rows (`rows.route_each`),
+O(N/P) per rank and in pieces below MPI's 2 GiB count limit (`comm.alltoallv_rows`); no
+pickles. A block goes to its owner and, as a ghost, to the neighbours within the halo; an
+interface or a contact to the owners of its two blocks. The blocks that arrive are ordered
+as `state.blocks_from_records` orders them: owned then ghosts, each by global id, so a
+move never changes a result.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..fields import BLOCK_ARRAYS, BLOCK_DTYPES
+from ..state import Blocks
+from .rows import route_each
+
+
+def ghost_targets(strips, coord: np.ndarray, owner: np.ndarray):
+    """(block index, rank) pairs: the neighbours whose strip lies within the halo of each
+    centroid (`Strips.ghost_targets`, for many blocks)."""
+    idx, dest = [], []
+    edges = np.concatenate([[-np.inf], strips.cuts, [np.inf]])  # strip q is [edges[q], edges[q + 1])
+    for side in (-1, 1):
+        q = owner + side
+        qc = np.clip(q, 0, strips.size - 1)
+        ok = (q >= 0) & (q < strips.size) & (edges[qc] - strips.halo <= coord) & (coord < edges[qc + 1] + strips.halo)
+        idx.append(np.nonzero(ok)[0])
+        dest.append(q[ok])
+    return np.concatenate(idx), np.concatenate(dest)
+
+
+class RowsView:
+    """Rows ``idx`` of an array, taken only when they are sent (`rows.route_each` indexes
+    what it is given by the order of the destinations): one copy, in that order."""
+
+    def __init__(self, a: np.ndarray, idx: np.ndarray):
+        self.a, self.idx = a, idx
+        self.dtype, self.shape = a.dtype, (len(idx),) + a.shape[1:]
+
+    def __len__(self):
+        return len(self.idx)
+
+    def __getitem__(self, order):
+        return self.a[self.idx[order]]
+
+    def __array__(self, dtype=None, copy=None):
+        out = self.a[self.idx]
+        return out if dtype is None else out.astype(dtype, copy=False)
+
+
+def segments(ptr: np.ndarray, sel: np.ndarray) -> np.ndarray:
+    """The indices ptr[i] .. ptr[i + 1] - 1 of every i of ``sel``, in that order."""
+    counts = (ptr[1:] - ptr[:-1])[sel]
+    first = np.repeat(ptr[:-1][sel], counts)
+    within = np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts, counts)
+    return (first + within).astype(np.int64)
+
+
+def blocks_from_rows(rows: dict, xy: dict) -> Blocks:
+    """Blocks from routed rows (columns; ``ghost``: 0 owned, 1 ghost; the block columns are
+    taken out of ``rows``) and their vertex rows (``gid``, ``ghost``, ``xy``, in the order of
+    each block's vertices): owned first, then ghosts, each sorted by gid."""
+    order = np.lexsort((rows["block_id"], rows["ghost"]))
+    counts = rows["shape_count"][order]
+    n_owned = int(np.count_nonzero(rows["ghost"] == 0))
+    arrs = {}
+    for k in BLOCK_ARRAYS:  # each routed column freed once it is in order (``rows`` is emptied)
+        arrs[k] = np.ascontiguousarray(rows.pop(k)[order], dtype=BLOCK_DTYPES[k])
+    ptr = np.zeros(len(order) + 1, dtype=np.int64)
+    np.cumsum(counts, out=ptr[1:])
+    vorder = np.lexsort((xy["gid"], xy["ghost"]))  # stable: a block's vertices keep their order
+    return Blocks(**arrs, shape_ptr=ptr, shape_xy=np.ascontiguousarray(xy["xy"][vorder]), n_owned=n_owned,
+                  n_ghost=len(order) - n_owned)
+
+
+def send_blocks(comm, strips, columns: dict, xy: np.ndarray, coord: np.ndarray, owner: np.ndarray) -> Blocks:
+    """This rank's blocks (owned, then ghosts) after every rank has sent its rows ``columns``
+    (`fields.BLOCK_ARRAYS` and ``shape_count``; ``xy`` their vertices in order) to the owner
+    ``owner`` of each and as ghosts to the neighbours within the halo of ``coord`` (collective)."""
+    n = len(owner)
+    gi, gq = ghost_targets(strips, coord, owner)
+    sel = np.concatenate([np.arange(n), gi])
+    dest = np.concatenate([owner, gq])
+    ghost = np.concatenate([np.zeros(n, np.int8), np.ones(len(gi), np.int8)])
+    got = route_each(comm, dest, {"ghost": ghost, **{key: RowsView(val, sel) for key, val in columns.items()}})
+    counts = columns["shape_count"]
+    vptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    vrep = np.repeat(np.arange(len(sel)), counts[sel])
+    vgot = route_each(comm, dest[vrep], {"gid": columns["block_id"][sel][vrep], "ghost": ghost[vrep],
+                                         "xy": RowsView(xy, segments(vptr, sel))})
+    return blocks_from_rows(got, vgot)
+
+
+def send_to_owners(comm, columns: dict, oa: np.ndarray, ob: np.ndarray) -> dict:
+    """Each row of ``columns`` to the rank ``oa`` and, where it is another one (>= 0), ``ob``
+    (collective): the rows this rank gets."""
+    twice = np.nonzero((ob >= 0) & (ob != oa))[0]
+    rows = np.concatenate([np.arange(len(oa)), twice])
+    return route_each(comm, np.concatenate([oa, ob[twice]]), {key: RowsView(val, rows) for key, val in columns.items()})
