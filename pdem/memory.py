@@ -19,6 +19,10 @@ Example::
             with phases("frame"):
                 ...
     phases.peaks  # {"setup": bytes, "run": bytes, "frame": bytes}
+
+`release` gives the heap's free memory back to the system (glibc's ``malloc_trim``) after
+the phases that allocate much and free it (the set-up, a frame, a checkpoint), so that the
+next phase's RSS is what it holds, not what the last one left in the allocator.
 """
 
 from __future__ import annotations
@@ -80,8 +84,9 @@ class Phases:
         self._stack.append(name)
 
     def end(self) -> None:
-        """Leave the phase entered last."""
+        """Leave the phase entered last (and give what it freed back to the system, `release`)."""
         self._book(self._stack.pop())
+        release()
         if self.exact:
             _reset()
 
@@ -102,6 +107,22 @@ class Phases:
             cur = self._stack[-1]
             out[cur] = max(out.get(cur, 0), now)
         return out
+
+
+_TRIM = []
+
+
+def release() -> None:
+    """Return the allocator's free memory to the system (glibc ``malloc_trim(0)``; nothing
+    elsewhere)."""
+    if not _TRIM:
+        try:
+            import ctypes
+            _TRIM.append(ctypes.CDLL("libc.so.6").malloc_trim)
+        except (OSError, AttributeError):
+            _TRIM.append(None)
+    if _TRIM[0] is not None:
+        _TRIM[0](0)
 
 
 def interpreter_bytes() -> int:

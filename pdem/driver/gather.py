@@ -1,5 +1,12 @@
 """Gathers of the owned blocks and of the events, in canonical (global-id) order, and the
-state digest that compares runs on different rank counts (collective)."""
+state digest that compares runs on different rank counts (collective).
+
+`state_sha256` is O(N/P) per rank: the SHA-256 of the rows (x, y, angle, vx, vy, omega as
+little-endian doubles) of every block in global-id order when there are at most
+`DIGEST_CHUNK` blocks; above, the SHA-256 of the concatenated SHA-256 digests of the rows
+of each chunk of `DIGEST_CHUNK` consecutive ids. Each rank gets whole chunks of rows
+(`rows.route_rows`, one ``Alltoallv``) and hashes them; only the 32-byte chunk digests
+travel further. The value depends on the state alone, never on the rank count."""
 
 from __future__ import annotations
 
@@ -8,7 +15,10 @@ import hashlib
 import numpy as np
 
 from ..parallel import comm as mpi
+from ..parallel.rows import chunk_bounds, route_rows
 from ..state import EVENT_KEYS, EVENT_TYPES
+
+DIGEST_CHUNK = 1 << 16  # blocks per chunk of the state digest
 
 
 def gather_arrays(comm, parts: tuple, root_only: bool):
@@ -49,7 +59,19 @@ def gathered_events(comm, events: dict, start: int, root_only=True):
 
 
 def state_sha256(comm, blocks) -> str:
-    """SHA-256 of every block's position, angle and velocities in gid order (collective)."""
-    gid, pos, ang, vel, om = gathered_state(comm, blocks)
-    rows = np.column_stack([pos[:, 0], pos[:, 1], ang, vel[:, 0], vel[:, 1], om]).astype("<f8")
-    return hashlib.sha256(np.ascontiguousarray(rows).tobytes()).hexdigest()
+    """SHA-256 of every block's position, angle and velocities in gid order (collective; see
+    the module's docstring)."""
+    b = blocks
+    no = b.n_owned
+    rows = np.ascontiguousarray(np.column_stack([b.position[:no, 0], b.position[:no, 1], b.angle[:no],
+                                                 b.velocity[:no, 0], b.velocity[:no, 1],
+                                                 b.angular_velocity[:no]]).astype("<f8"))
+    n = mpi.total(comm, no)
+    bounds = chunk_bounds(n, DIGEST_CHUNK, mpi.size(comm))
+    _, rows = route_rows(comm, bounds, b.block_id[:no], rows)
+    if n <= DIGEST_CHUNK:  # one chunk, on one rank: the digest of the rows themselves
+        mine = hashlib.sha256(rows.tobytes()).hexdigest() if len(rows) else ""
+        return max(mpi.allgather(comm, mine)) or hashlib.sha256(b"").hexdigest()
+    digests = b"".join(hashlib.sha256(rows[k:k + DIGEST_CHUNK].tobytes()).digest()
+                       for k in range(0, len(rows), DIGEST_CHUNK))
+    return hashlib.sha256(b"".join(mpi.allgather(comm, digests))).hexdigest()
