@@ -226,6 +226,35 @@ def check(net: dict = LOCAL_NET, studies: dict | None = None) -> list[dict]:
     return rows
 
 
+# Outside the step, per rank, with the tiled set-up (`specimen.generator = "tiled"`): measured
+# on this machine, scaling/README.md "Memory per rank" and "5 x 10^6 blocks"
+# (results/memory-*-tiled.json, large-5000000.json, checkpoint-200000-after.json). Memory is
+# per block of the rank above the interpreter's RSS at the start of the run.
+OUTSIDE = {
+    "interpreter_bytes": 0.13 * 2 ** 30,
+    "setup_s_per_block": 47e-6,  # 11.7 s for 250,000 blocks on one rank, alone
+    "checkpoint_write_s_per_block": 5.6e-6,  # 1.12 s for 200,000 blocks on one rank
+    "restart_s_per_block": 17e-6,  # 3.4 s for 200,000 on one rank; 28 s for 1.67 x 10^6 on each of 3
+    "checkpoint_file_bytes_per_block": 732.0,  # 3.41 GiB for 5 x 10^6 blocks
+    "file_system_bytes_per_s": 10e9,  # an assumed share of a cluster's parallel file system (not measured)
+    "bytes_per_block": {"setup": 1.95e3, "run": 1.42e3, "frame": 2.27e3, "checkpoint": 2.0e3, "restart": 1.47e3},
+}
+
+
+def outside_step(blocks: float, ranks: int, c: dict = OUTSIDE) -> dict:
+    """Set-up, checkpoint and restart seconds per rank, the peak RSS per rank of each phase
+    [bytes] and the checkpoint's size [bytes] of a tiled run of ``blocks`` on ``ranks`` ranks:
+    the measured per-block coefficients ``c`` times the blocks per rank (all O(N/P)); a
+    checkpoint's write and read take at least its size over the file system's bandwidth."""
+    n = blocks / ranks
+    size = c["checkpoint_file_bytes_per_block"] * blocks
+    io = size / c["file_system_bytes_per_s"]
+    return {"blocks_per_rank": n, "setup_s": c["setup_s_per_block"] * n,
+            "checkpoint_write_s": max(c["checkpoint_write_s_per_block"] * n, io),
+            "restart_s": max(c["restart_s_per_block"] * n, io), "checkpoint_bytes": size,
+            "peak_bytes_per_rank": {k: c["interpreter_bytes"] + v * n for k, v in c["bytes_per_block"].items()}}
+
+
 def report(blocks: float, ranks: int, cal: dict, net: dict, aspect: float = 2.0, steps: float = 1e5,
            history_every: int = 0, **kw):
     """Print the prediction for one run, term by term, and the strong- and weak-scaling
@@ -251,6 +280,12 @@ def report(blocks: float, ranks: int, cal: dict, net: dict, aspect: float = 2.0,
              if history_every else ""))
     print(f"{steps:.3g} steps: {total * steps:.0f} s = {total * steps / 3600:.2f} h wall, "
           f"{total * steps * ranks / 3600:.0f} core-hours")
+    o = outside_step(blocks, ranks)
+    print(f"outside the step (tiled set-up, this machine's measured costs per block): set-up {o['setup_s']:.3g} s, "
+          f"a checkpoint of {o['checkpoint_bytes'] / 2 ** 30:.3g} GiB written in {o['checkpoint_write_s']:.3g} s "
+          f"and read back by a restart in {o['restart_s']:.3g} s (at least its size over "
+          f"{OUTSIDE['file_system_bytes_per_s'] / 1e9:g} GB/s of file system); peak RSS per rank "
+          + ", ".join(f"{k} {v / 2 ** 30:.3g} GiB" for k, v in o["peak_bytes_per_rank"].items()))
     print("strong scaling of this specimen (no history sampling):")
     for p, e, q in efficiency_curve(blocks, cal, net, aspect, **kw):
         print(f"  P = {p:>6}: {q['time_per_step_s'] * 1e3:9.3f} ms/step, efficiency {e * 100:5.1f} %, "

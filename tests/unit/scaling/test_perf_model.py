@@ -48,3 +48,18 @@ def test_history_sampling_grows_with_log_p_at_fixed_blocks_per_rank():
     assert sample[2] - sample[1] == pytest.approx(one_round + net["call"] / every, rel=1e-9)
     assert sample[2048] - sample[1024] == pytest.approx(one_round, rel=1e-9)
     assert model.HOST["sample_bytes"] == 19 * 71 * 8  # 19 history columns of N_SLOTS int64
+
+
+def test_outside_the_step_every_cost_is_per_block_of_the_rank():
+    from scaling.model import OUTSIDE, outside_step
+    a, b = outside_step(1e8, 1024), outside_step(1e8, 2048)
+    assert b["setup_s"] == pytest.approx(a["setup_s"] / 2)
+    # 68 GiB of checkpoint: the file system, not the ranks, sets its write and read
+    assert a["restart_s"] == b["restart_s"] == pytest.approx(a["checkpoint_bytes"] / OUTSIDE["file_system_bytes_per_s"])
+    base = OUTSIDE["interpreter_bytes"]
+    for phase, peak in a["peak_bytes_per_rank"].items():
+        assert peak - base == pytest.approx(2 * (b["peak_bytes_per_rank"][phase] - base))
+    assert a["checkpoint_bytes"] == b["checkpoint_bytes"] > 2 ** 36  # 10^8 blocks: about 68 GiB
+    # the measured 5 x 10^6-block run on 4 ranks: a 2.4-2.5 GiB set-up, a 2.8 GiB frame per rank
+    m = outside_step(5e6, 4)["peak_bytes_per_rank"]
+    assert 2.3 * 2 ** 30 < m["setup"] < 2.6 * 2 ** 30 and 2.6 * 2 ** 30 < m["frame"] < 2.9 * 2 ** 30
