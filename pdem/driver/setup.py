@@ -112,33 +112,17 @@ def _cells(grid: TileGrid, mine_tiles: list, lo: int, hi: int, band: float):
     del seeds
     mine = np.zeros(grid.n_tiles, dtype=bool)
     mine[mine_tiles] = True
-    for margin in (MARGIN_SPACINGS * grid.spacing, np.inf):
-        keep = np.nonzero(_near(grid, mine, pts[:, 0], pts[:, 1], margin))[0] if np.isfinite(margin) else None
-        p, g = (pts, gid) if keep is None else (pts[keep], gid[keep])
+    for margin in (MARGIN_SPACINGS * grid.spacing, np.inf):  # inf: every seed of the ring
+        keep = np.nonzero(_near(grid, mine, pts[:, 0], pts[:, 1], margin))[0]
+        p, g = pts[keep], gid[keep]
         own = np.nonzero((g >= lo) & (g < hi))[0]
-        known = _known(grid, mine, band, margin) if keep is not None else _known_tiles(grid, loaded, band)
         try:
-            return g, local_cells(p, g, own, grid.width, grid.height, band, grid.spacing, known)
+            return g, local_cells(p, g, own, grid.width, grid.height, band, grid.spacing,
+                                  _known(grid, mine, band, margin))
         except RuntimeError:
-            if keep is None:
+            if np.isinf(margin):
                 raise
     raise AssertionError("unreachable")  # pragma: no cover
-
-
-def _known_tiles(grid: TileGrid, loaded: np.ndarray, band: float):
-    """``known(x, y)`` for all the seeds of the tiles ``loaded`` (and their mirrors)."""
-    mask = np.zeros(grid.n_tiles, dtype=bool)
-    mask[loaded] = True
-    w, h = grid.width, grid.height
-
-    def known(x, y):
-        ok = (x > -band) & (x < w + band) & (y > -band) & (y < h + band)
-        xr = np.where(x < 0, -x, np.where(x > w, 2 * w - x, x))
-        yr = np.where(y < 0, -y, np.where(y > h, 2 * h - y, y))
-        tx = np.clip(np.floor(xr / grid.tw).astype(np.int64), 0, grid.nx - 1)
-        ty = np.clip(np.floor(yr / grid.th).astype(np.int64), 0, grid.ny - 1)
-        return ok & mask[grid.tile(tx, ty)]
-    return known
 
 
 def _groups(job, comm, b, mine: slice):
