@@ -172,6 +172,9 @@ def build_blocks(asm, job) -> Blocks:
         gauge=np.zeros(n, dtype=np.int8), n_owned=n)
 
 
+GEOMETRY_ROWS = 65536  # interfaces per piece of the geometry (elementwise: any piece size gives the same bits)
+
+
 def build_interfaces(asm, job, platen_edges=None) -> Interfaces:
     """Block-block interfaces of the assembly, plus block-platen bonds when given.
 
@@ -186,9 +189,17 @@ def build_interfaces(asm, job, platen_edges=None) -> Interfaces:
     c = asm.centroid
     ia = asm.pairs[:, 0].copy()
     ib = asm.pairs[:, 1].copy()
-    geo = block_pair_geometry(c[ia], c[ib], asm.edges[:, 0], asm.edges[:, 1], f)
-    rho_a = geo["center"] - c[ia]
-    rho_b = geo["center"] - c[ib]
+    geo = {"tangent": np.empty((len(ia), 2)), "length": np.empty(len(ia)), "width": np.empty(len(ia))}
+    rho_a, rho_b = np.empty((len(ia), 2)), np.empty((len(ia), 2))
+    for a in range(0, len(ia), GEOMETRY_ROWS):  # a piece at a time: no temporaries of every pair
+        s = slice(a, a + GEOMETRY_ROWS)
+        ca, cb = c[ia[s]], c[ib[s]]
+        piece = block_pair_geometry(ca, cb, asm.edges[s, 0], asm.edges[s, 1], f, first=a)
+        for key in geo:
+            geo[key][s] = piece[key]
+        rho_a[s] = piece["center"] - ca
+        rho_b[s] = piece["center"] - cb
+        del piece, ca, cb
     parts = [(ia, ib, rho_a, rho_b, geo, np.ones(len(ia), dtype=np.int8))]
     for k, cells, p, q, outward in platen_edges or []:
         if len(cells) == 0:
@@ -198,12 +209,18 @@ def build_interfaces(asm, job, platen_edges=None) -> Interfaces:
         ref = np.stack([np.zeros_like(level), level], axis=1)  # platen reference point (0, y_platen)
         parts.append((cells, np.full(len(cells), -1 - k, dtype=np.int64), gp["center"] - c[cells],
                       gp["center"] - ref, gp, np.zeros(len(cells), dtype=np.int8)))
-    cat = lambda i: np.concatenate([pt[i] for pt in parts])  # noqa: E731
-    geo_cat = {key: np.concatenate([pt[4][key] for pt in parts]) for key in ("tangent", "length", "width")}
+    # one part: its arrays as they are (no concatenated copies alive beside them)
+    one = len(parts) == 1
+    cols = [parts[0][i] if one else np.concatenate([p[i] for p in parts]) for i in (0, 1, 2, 3, 5)]
+    geo_cat = {key: parts[0][4][key] if one else np.concatenate([p[4][key] for p in parts])
+               for key in ("tangent", "length", "width")}
+    del geo, parts, ia, ib
     length, width = geo_cat["length"], geo_cat["width"]
     if np.any(length <= 0) or np.any(width <= 0):
         raise InputError("specimen: an interface has zero paste length or width (degenerate cell)")
-    ia_all, ib_all = cat(0), cat(1)
+    ia_all, ib_all = cols[0].astype(np.int64), cols[1].astype(np.int64)  # copies: block_a, block_b
+    rho_a, rho_b, breakable = cols[2], cols[3], cols[4]
+    del cols
     k = len(ia_all)
     kn = e * width * t / (length * nsp)
     ks = g * width * t / (length * nsp)
@@ -215,9 +232,9 @@ def build_interfaces(asm, job, platen_edges=None) -> Interfaces:
         opt["strength_factor"][:, 0] = strength_factors(spec.seed, np.arange(k), mat.strength_spread)
     return Interfaces(
         interface_id=np.arange(k, dtype=np.int64), ia=ia_all.astype(np.int32), ib=ib_all.astype(np.int32),
-        block_a=ia_all.astype(np.int64), block_b=ib_all.astype(np.int64),
-        rho_a=cat(2), rho_b=cat(3), tangent=geo_cat["tangent"], length=length, width=width, kn=kn, ks=ks,
-        breakable=cat(5), failed=np.zeros(k, dtype=np.int32), interface_mode=np.zeros(k, dtype=np.int8),
+        block_a=ia_all, block_b=ib_all,
+        rho_a=rho_a, rho_b=rho_b, tangent=geo_cat["tangent"], length=length, width=width, kn=kn, ks=ks,
+        breakable=breakable, failed=np.zeros(k, dtype=np.int32), interface_mode=np.zeros(k, dtype=np.int8),
         fres=np.zeros(k), fres_pending=np.zeros(k, dtype=np.int8), contact_amax=np.zeros(k),
         contact_fnmax=np.zeros(k), fracture_energy=np.zeros(k), **opt)
 
@@ -290,19 +307,27 @@ def take_ifaces(f: Interfaces, idx) -> dict:
     return {name: getattr(f, name)[idx] for name in IFACE_ARRAYS}
 
 
-def ifaces_from_records(recs: list, local_gid: np.ndarray) -> Interfaces:
+def ifaces_from_records(recs: list, local_gid: np.ndarray, consume: bool = False) -> Interfaces:
     """Interfaces from record dicts, deduplicated and sorted by gid; ia/ib index ``local_gid``.
 
     ``local_gid`` are the gids of the local blocks in local order (owned sorted, then ghosts
-    sorted).
+    sorted). ``consume``: take the fields out of the records (so that, held nowhere else,
+    a field's rows are freed as its sorted copy is made; rows already unique and sorted are
+    kept as they are).
     """
     given = recs
     recs = [r for r in recs if len(r["interface_id"])]
     if recs:
-        cat = {k: recs[0][k] if len(recs) == 1 else np.concatenate([r[k] for r in recs]) for k in IFACE_ARRAYS}
-        _, first = np.unique(cat["interface_id"], return_index=True)
+        take = (lambda r, k: r.pop(k)) if consume else (lambda r, k: r[k])  # noqa: E731
+        ids = recs[0]["interface_id"] if len(recs) == 1 else np.concatenate([r["interface_id"] for r in recs])
+        _, first = np.unique(ids, return_index=True)
+        done = len(first) == len(ids) and bool(np.all(first == np.arange(len(first))))
+        del ids
+        cat = {}
         for k in IFACE_ARRAYS:  # one field at a time, so that one more copy of a field is alive
-            cat[k] = np.ascontiguousarray(cat[k][first])
+            col = take(recs[0], k) if len(recs) == 1 else np.concatenate([take(r, k) for r in recs])
+            cat[k] = np.ascontiguousarray(col) if done else np.ascontiguousarray(col[first])
+            del col
     elif given:  # no rows, but the per-spring width of the records
         cat = {k: np.ascontiguousarray(given[0][k][:0]) for k in IFACE_ARRAYS}
     else:

@@ -195,6 +195,7 @@ def tiled_setup(job, comm=None) -> Setup:
     s0, s1 = int(np.searchsorted(wgid, lo)), int(np.searchsorted(wgid, hi))  # this rank's blocks in `want`
     own = slice(s0, s1)
     asm = _assembly(ptr, verts, pairs, edges, (0.0, 0.0, w, h))
+    del gid, want, ptr, verts, pairs, edges
 
     # global constants: the mean block size, by an exact sum of the areas
     area_sum = exact_sums(comm, [asm.area[own]])[0]
@@ -263,12 +264,25 @@ def tiled_setup(job, comm=None) -> Setup:
     blocks = {name: np.ascontiguousarray(getattr(b, name)[own]) for name in BLOCK_ARRAYS}
     blocks["shape_count"] = np.diff(b.shape_ptr)[own]
     rows = {"blocks": blocks, "xy": np.ascontiguousarray(b.shape_xy[b.shape_ptr[s0]:b.shape_ptr[s1]]),
-            "ifaces": {name: np.ascontiguousarray(getattr(f, name)[emit]) for name in IFACE_ARRAYS},
+            "ifaces": _emitted(f, emit),
             "contacts": dict(zip(("key", "amax", "fnmax", "ut"), empty_history(con.friction_model == "spring")))}
     del b, f, asm
     nb, nf, history, axis, cuts, halo = place_rows(comm, job, bb, rows, (0.0, 0.0, w, h), mean_size)
     model = restored_model(job, nb, nf, (0.0, 0.0, w, h), mean_size, dt_crit, groups, None)
     return Setup(model, history, n, base, axis, cuts, halo, gauge_counts)
+
+
+def _emitted(f, emit: np.ndarray) -> dict:
+    """The rows ``emit`` of every interface column, each column taken out of ``f`` as it is
+    copied (one column's two copies alive at a time; none when every row is emitted)."""
+    every = bool(np.all(emit))
+    out = {}
+    for name in IFACE_ARRAYS:
+        col = getattr(f, name)
+        setattr(f, name, None)
+        out[name] = col if every else np.ascontiguousarray(col[emit])
+        del col
+    return out
 
 
 def _assembly(ptr, verts, pairs, edges, bounds) -> Assembly:

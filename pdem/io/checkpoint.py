@@ -61,12 +61,11 @@ from .. import __version__
 from ..errors import InputError
 from ..fields import BLOCK_FIELDS, INTERFACE_FIELDS, SPRINGS, STICK, features_of, trailing
 from ..parallel import comm as mpi
-from ..parallel.rows import alltoallv_rows, chunk_bounds, exclusive_prefix, gather_rows, pack, received_counts, \
-    recv_rows, route_each, send_rows, \
-    slab_rank
+from ..parallel.rows import Router, chunk_bounds, exclusive_prefix, gather_rows, pack, recv_rows, route_each, \
+    send_rows, slab_rank
 from . import events as event_log
 from .outdir import part_name, remove_quietly
-from .results import choose_writer
+from .results import canonical_rows, choose_writer
 
 FORMAT = 8  # 2: with the sha256 digest of the content; 3: the scalars of `Simulation.scalars`, all of them;
 # 4: the arrays under the names of pdem/fields.py (block_id, interface_id, block_a, ...); 5: the tangential
@@ -178,48 +177,6 @@ def _routed(comm, bounds, ids, columns: dict):
     return got.pop("_id")[order], {key: got.pop(key)[order] for key in columns}
 
 
-class _Router:
-    """Columns of rows keyed by ``ids`` to the ranks whose range of ``bounds`` holds their
-    id, sorted by id (stable), one column at a time: the ids travel once, and a column's
-    send and receive buffers are the only copies alive (collective per column)."""
-
-    def __init__(self, comm, bounds, ids):
-        self.comm = comm
-        ids = np.asarray(ids, dtype=np.int64)
-        if mpi.size(comm) == 1:
-            self.send = None
-            self.recv = None if len(ids) < 2 or np.all(ids[1:] >= ids[:-1]) else np.argsort(ids, kind="stable")
-            self.ids = ids if self.recv is None else ids[self.recv]
-            return
-        dest = slab_rank(bounds, ids)
-        self.dest = dest
-        self.send = np.argsort(dest, kind="stable")
-        self.counts = np.bincount(dest, minlength=comm.size)
-        self.got = received_counts(comm, self.counts)
-        rid = alltoallv_rows(comm, ids[self.send], self.counts, self.got)
-        self.recv = np.argsort(rid, kind="stable")
-        self.ids = rid[self.recv]
-
-    def __call__(self, column: np.ndarray) -> np.ndarray:
-        if self.send is None:
-            return column if self.recv is None else column[self.recv]
-        return alltoallv_rows(self.comm, column[self.send], self.counts, self.got)[self.recv]
-
-    def ragged(self, rows: np.ndarray, counts: np.ndarray) -> np.ndarray:
-        """``rows`` in runs of ``counts`` per keyed row (a block's vertices), routed and
-        ordered as the keyed rows are, each run kept in its order."""
-        from ..parallel.moves import segments
-        ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        if self.send is None:
-            return rows if self.recv is None else rows[segments(ptr, self.recv)]
-        per_rank = np.bincount(self.dest, weights=counts, minlength=self.comm.size).astype(np.int64)
-        arrived = alltoallv_rows(self.comm, rows[segments(ptr, self.send)], per_rank,
-                                 received_counts(self.comm, per_rank))
-        runs = alltoallv_rows(self.comm, np.asarray(counts)[self.send], self.counts, self.got)  # in arrival order
-        aptr = np.concatenate([[0], np.cumsum(runs)]).astype(np.int64)
-        return arrived[segments(aptr, self.recv)]
-
-
 def _column_table(sink, router, group: str, columns: dict, spec: dict, start: int, n_total: int, chunk_cut,
                   extra=None):
     """Write ``columns`` (this rank's rows, any order) as ``group``, routed by ``router`` a
@@ -254,11 +211,13 @@ def _owned_blocks(sim, features: dict):
     return blocks, b.shape_xy[:b.shape_ptr[no]]
 
 
-def _canonical_interfaces(sim, features: dict) -> dict:
+def _interface_columns(sim, features: dict) -> dict:
+    """Every interface's columns of the checkpoint (views of the state, no copies) and the
+    indices of this rank's canonical ones."""
     f = sim.model.ifaces
-    canon = np.nonzero(sim.canonical)[0]
-    return {name: np.asarray(getattr(f, name)[canon], dt).reshape((len(canon),) + tr)
-            for name, (dt, tr) in iface_columns(features).items()}
+    nf = len(f.interface_id)
+    return ({name: np.asarray(getattr(f, name), dt).reshape((nf,) + tr)
+             for name, (dt, tr) in iface_columns(features).items()}, canonical_rows(sim))
 
 
 def _touching_contacts(sim) -> dict:
@@ -443,12 +402,12 @@ def write_checkpoint(sim, path: str, writer: str | None = None, chunk_rows: int 
     starts = np.arange(lo, hi, chunk_rows)
     # one table at a time, each routed so that every rank holds whole chunks of rows in id order
     blocks, verts = _owned_blocks(sim, features)
-    router = _Router(comm, bb, blocks["block_id"])
+    router = Router(comm, bb, blocks["block_id"])
     if not np.array_equal(router.ids, np.arange(lo, hi)):
         raise RuntimeError(f"checkpoint: block ids of rank {rank} are not {lo}..{hi - 1}")
     counts = router(blocks["shape_count"])
     vptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    verts = router.ragged(verts, blocks["shape_count"])
+    verts = router.runs(verts, blocks["shape_count"])
     sink.table("blocks", {"shape_xy": verts}, {"shape_xy": (np.dtype(np.float64), (2,))},
                exclusive_prefix(comm, len(verts)), n_verts)
     cut = np.append(starts, hi) - lo if hi > lo else np.zeros(1, np.int64)
@@ -465,11 +424,11 @@ def write_checkpoint(sim, path: str, writer: str | None = None, chunk_rows: int 
     ccut = np.searchsorted(contacts["key"] // n, np.append(starts, hi)) if hi > lo else np.zeros(1, np.int64)
     dig_c = _chunk_digests(lo, hi, chunk_rows, contacts, cut=ccut)
     del contacts
-    ifaces = _canonical_interfaces(sim, features)
-    router = _Router(comm, fb, ifaces["interface_id"])
+    ifaces, canon = _interface_columns(sim, features)
+    router = Router(comm, fb, ifaces["interface_id"], take=canon)
     icut = np.append(np.arange(ilo, ihi, chunk_rows), ihi) - ilo if ihi > ilo else np.zeros(1, np.int64)
     dig_f = _column_table(sink, router, "interfaces", ifaces, iface_columns(features), ilo, k, icut)
-    del ifaces, router
+    del ifaces, canon, router
     sink.table("digests", {"blocks": dig_b, "contacts": dig_c}, {"blocks": DIGEST, "contacts": DIGEST},
                lo // chunk_rows, n_chunks)
     sink.table("digests", {"interfaces": dig_f}, {"interfaces": DIGEST}, ilo // chunk_rows, k_chunks)

@@ -29,13 +29,13 @@ import numpy as np
 from .. import __version__
 from ..errors import InputError
 from ..parallel import comm as mpi
-from ..parallel.rows import even_bounds, exclusive_prefix, root_bounds, route_rows, total
+from ..parallel.rows import Router, even_bounds, exclusive_prefix, root_bounds, total
 from ..specimen.polygons import rotate
 from ..fields import BLOCK_FRAME, BLOCK_STATIC, EVENT_KEYS, EVENT_TYPES, IFACE_FRAME, IFACE_STATIC
 from ..gauges import CMOD_FIELDS, LOAD_FIELDS
 from ..state import failed_count
 from .outdir import RESULTS, XDMF, part_name
-from .xdmf import CELL_FIELDS, VECTOR_FIELDS, block_cell_fields, interface_cell_fields, topology_slabs, write_xdmf
+from .xdmf import CELL_FIELDS, VECTOR_FIELDS, block_cell_field, interface_cell_field, topology_slabs, write_xdmf
 
 # Raw data goes as independent MPI-IO transfers (each rank its own slab) inside the
 # collective file: on 2 ranks at 100,000 blocks a frame took 0.66-0.87 s that way against
@@ -136,35 +136,23 @@ class ResultsWriter:
     def _open(self, sim):
         self.opened = True
         b, f, m = sim.model.blocks, sim.model.ifaces, sim.model
-        no, c = b.n_owned, sim.canonical
+        no = b.n_owned
+        canon = canonical_rows(sim)
         self.n = total(self.comm, no)
-        self.k = total(self.comm, int(np.count_nonzero(c)))
+        self.k = total(self.comm, no_rows(canon, len(f.interface_id)))
         self.bb, self.fb = self._bounds(self.n), self._bounds(self.k)
-        lo, hi = self.bb[self.rank], self.bb[self.rank + 1]
+        lo = self.bb[self.rank]
         ilo, ihi = self.fb[self.rank], self.fb[self.rank + 1]
-        # static block rows and their vertices (owned blocks' shapes are contiguous); the
-        # rows at t = 0 are those of now (a restart copies them from the earlier file)
+        # static block rows and their vertices (owned blocks' shapes are contiguous), routed
+        # and written a column at a time; the rows at t = 0 are those of now (a restart
+        # copies them from the earlier file)
+        rb = self._block_router(b)
         counts = np.diff(b.shape_ptr[:no + 1])
-        source = dict(initial_position=b.position)
-        rows = route_rows(self.comm, self.bb, *(source.get(fl.name, getattr(b, fl.name))[:no]
-                                                for fl in BLOCK_STATIC))
-        static_blocks = dict(zip((fl.name for fl in BLOCK_STATIC), rows))
-        gid = static_blocks["block_id"]
-        _, shape = route_rows(self.comm, self.bb, np.repeat(b.block_id[:no], counts), b.shape_xy[:b.shape_ptr[no]])
-        vid = route_rows(self.comm, self.bb, np.repeat(b.block_id[:no], counts))[0]
-        if not np.array_equal(gid, np.arange(lo, hi)):
-            raise RuntimeError(f"results writer: block ids of rank {self.rank} are not {lo}..{hi - 1}")
-        my_counts = np.bincount(vid - lo, minlength=hi - lo) if hi > lo else np.zeros(0, dtype=np.int64)
-        self.voff = exclusive_prefix(self.comm, len(shape))
-        self.m = total(self.comm, len(shape))
-        self.my_ptr = np.concatenate([[0], np.cumsum(my_counts)]).astype(np.int64)
-        self.my_shape = shape
-        rows = route_rows(self.comm, self.fb, *(getattr(f, fl.name)[c] for fl in IFACE_STATIC))
-        static_ifaces = dict(zip((fl.name for fl in IFACE_STATIC), rows))
-        iid = static_ifaces["interface_id"]
-        if not np.array_equal(iid, np.arange(ilo, ihi)):
-            raise RuntimeError(f"results writer: interface ids of rank {self.rank} are not {ilo}..{ihi - 1}")
-        self.my_iid = iid
+        my_counts = rb(counts)
+        self.voff = exclusive_prefix(self.comm, int(my_counts.sum()))
+        self.m = total(self.comm, int(my_counts.sum()))
+        my_ptr = np.concatenate([[0], np.cumsum(my_counts)]).astype(np.int64)
+        del my_counts
         if self.io:
             import h5py
             kw = dict(driver="mpio", comm=self.comm) if self.collective else {}
@@ -175,16 +163,27 @@ class ResultsWriter:
                          ("damping_alpha", m.alpha), ("springs_per_interface", sim.nsp)):
             self._attr(h5, key, val)
         g = h5.create_group("blocks") if self.io else None
+        source = dict(initial_position=b.position)
         for fl in BLOCK_STATIC:
-            self._put(g, fl.h5_name, lo, static_blocks[fl.name], self.n, fl.dtype)
+            rows = rb.ids if fl.name == "block_id" else rb(source.get(fl.name, getattr(b, fl.name))[:no])
+            self._put(g, fl.h5_name, lo, rows, self.n, fl.dtype)
+            del rows
             if fl.name == "block_id":  # the CSR vertices of the blocks, after their ids
-                ptr = self.voff + self.my_ptr
+                ptr = self.voff + my_ptr
                 self._put(g, "shape_ptr", lo if lo == 0 else lo + 1, ptr if lo == 0 else ptr[1:], self.n + 1,
                           np.int64)
+                del ptr
+                shape = rb.runs(b.shape_xy[:b.shape_ptr[no]], counts)
                 self._put(g, "shape_xy", self.voff, shape.reshape(-1, 2), self.m, np.float64)
+                del shape
+        del rb
+        rf = self._interface_router(f, canon, ilo, ihi)
         g = h5.create_group("interfaces") if self.io else None
         for fl in IFACE_STATIC:
-            self._put(g, fl.h5_name, ilo, static_ifaces[fl.name], self.k, fl.dtype)
+            rows = rf.ids if fl.name == "interface_id" else rf(getattr(f, fl.name))
+            self._put(g, fl.h5_name, ilo, rows, self.k, fl.dtype)
+            del rows
+        del rf
         hist = h5.create_group("history") if self.io else None
         for key in sim.history_fields:
             self._dataset(hist, key, (0,), np.float64, chunk=1024)
@@ -194,58 +193,86 @@ class ResultsWriter:
         if self.io:
             h5.create_group("frames")
         x = h5.create_group("xdmf") if self.io else None
-        (blk_start, blk), (if_start, lines) = topology_slabs(self.my_ptr, lo, self.voff, ilo, ihi - ilo, self.n,
+        (blk_start, blk), (if_start, lines) = topology_slabs(my_ptr, lo, self.voff, ilo, ihi - ilo, self.n,
                                                              self.m)
         self.topo_len = 2 * self.n + self.m + 4 * self.k
         ds = self._dataset(x, "topology", (self.topo_len,), np.int64)
         self._write(ds, blk_start, blk)
         self._write(ds, if_start, lines)
 
+    def _block_router(self, b):
+        """The `Router` of the owned blocks to this rank's range of block ids (checked)."""
+        lo, hi = self.bb[self.rank], self.bb[self.rank + 1]
+        rb = Router(self.comm, self.bb, b.block_id[:b.n_owned])
+        if not np.array_equal(rb.ids, np.arange(lo, hi)):
+            raise RuntimeError(f"results writer: block ids of rank {self.rank} are not {lo}..{hi - 1}")
+        return rb
+
+    def _interface_router(self, f, canon, ilo, ihi):
+        """The `Router` of the canonical interfaces to this rank's range of ids (checked)."""
+        rf = Router(self.comm, self.fb, f.interface_id, take=canon)
+        if not np.array_equal(rf.ids, np.arange(ilo, ihi)):
+            raise RuntimeError(f"results writer: interface ids of rank {self.rank} are not {ilo}..{ihi - 1}")
+        return rf
+
     def frame(self, sim, sample):
-        """Write a frame of the current state (collective)."""
+        """Write a frame of the current state (collective). Every column is routed, written
+        and dropped before the next: the frame holds one column's copies at a time."""
         if not self.opened:
             self._open(sim)
         b, f = sim.model.blocks, sim.model.ifaces
-        no, c = b.n_owned, sim.canonical
-        lo, ilo = self.bb[self.rank], self.fb[self.rank]
-        damage = _block_damage(b, f, sim.nsp)
-        # the frame fields of the table (block_id first: the rows' key), then what only the
-        # XDMF cells need
-        *rows, rank, dmg = route_rows(self.comm, self.bb, *(getattr(b, fl.name)[:no] for fl in BLOCK_FRAME),
-                                      np.full(no, self.rank, dtype=np.int64), damage)
-        fb = dict(zip((fl.name for fl in BLOCK_FRAME), rows))
-        gid, pos, ang, vel, om = (fb[key] for key in ("block_id", "position", "angle", "velocity",
-                                                      "angular_velocity"))
-        ends = _interface_line_ends(b, f, c)
-        iid, *rows, line = route_rows(self.comm, self.fb, f.interface_id[c],
-                                      *(getattr(f, fl.name)[c] for fl in IFACE_FRAME), ends)
-        fi = dict(zip((fl.name for fl in IFACE_FRAME), rows))
-        mode, failed = fi["interface_mode"], fi["failed"]
+        no = b.n_owned
+        canon = canonical_rows(sim)
+        lo, hi = self.bb[self.rank], self.bb[self.rank + 1]
+        ilo, ihi = self.fb[self.rank], self.fb[self.rank + 1]
+        nb, ki = hi - lo, ihi - ilo
+        rb = self._block_router(b)
         name = f"{self.n_frames:05d}"
         g = self.h5["frames"].create_group(name) if self.io else None
         for key in ("step", "time", "strain", "stress") + FRAME_MEASURES:
             if key in sample:
                 self._attr(g, key, sample[key])
+        nbytes = 0
+        kept = {}  # the routed block columns the XDMF cell fields are made of
         for fl in BLOCK_FRAME:
-            self._put(g, fl.h5_name, lo, fb[fl.name], self.n, fl.dtype)
+            rows = rb.ids if fl.name == "block_id" else rb(getattr(b, fl.name)[:no])
+            self._put(g, fl.h5_name, lo, rows, self.n, fl.dtype)
+            nbytes += rows.nbytes
+            if fl.name in ("angle", "angular_velocity", "velocity"):
+                kept[fl.name] = rows
+            del rows
+        rf = self._interface_router(f, canon, ilo, ihi)
         for fl in IFACE_FRAME:
-            self._put(g, fl.h5_name, ilo, fi[fl.name], self.k, fl.dtype)
+            rows = rf.ids if fl.name == "interface_id" else rf(getattr(f, fl.name))
+            self._put(g, fl.h5_name, ilo, rows, self.k, fl.dtype)
+            nbytes += rows.nbytes
+            if fl.name == "interface_mode":
+                kept["interface_mode"] = rows
+            del rows
         x = g.create_group("xdmf") if self.io else None
-        counts = np.diff(self.my_ptr)
-        owner = np.repeat(np.arange(len(gid)), counts)
-        verts = pos[owner] + rotate(self.my_shape, ang[owner])
         ds = self._dataset(x, "points", (self.m + 2 * self.k, 2), np.float64)
+        counts = np.diff(b.shape_ptr[:no + 1])
+        verts = rb.moved_runs(_world_vertices(b, rb.order), counts)  # made in the order they are sent
         self._write(ds, self.voff, verts)
+        nbytes += verts.nbytes
+        del verts, counts
+        line = rf.moved(_interface_line_ends(b, f, rf.order))
         self._write(ds, self.m + 2 * ilo, line.reshape(-1, 2))
-        bf = block_cell_fields(gid, rank, ang, om, vel, dmg)
-        jf = interface_cell_fields(iid, mode)
+        nbytes += line.nbytes
+        del line
+        kept["rank"] = rb(np.full(no, self.rank, dtype=np.int32))
+        kept["damage"] = rb(_block_damage(b, f, sim.nsp))
+        kept["block_id"], kept["interface_id"] = rb.ids, rf.ids
+        del rb, rf
         for field in CELL_FIELDS + VECTOR_FIELDS:
-            ds = self._dataset(x, field, (self.n + self.k,) + bf[field].shape[1:], np.float64)
-            self._write(ds, lo, bf[field])
-            self._write(ds, self.n + ilo, jf[field])
+            blk = block_cell_field(field, kept)
+            ds = self._dataset(x, field, (self.n + self.k,) + blk.shape[1:], np.float64)
+            self._write(ds, lo, blk)
+            del blk
+            self._write(ds, self.n + ilo, interface_cell_field(field, kept, ki))
+        nbytes += 8 * (len(CELL_FIELDS) + 3 * len(VECTOR_FIELDS)) * (nb + ki)
+        del kept
         self.frame_names.append((name, float(sample["time"])))
-        nbytes = sum(a.nbytes for a in (gid, pos, ang, vel, om, mode, failed, verts, line))
-        nbytes += 8 * (len(CELL_FIELDS) + 3 * len(VECTOR_FIELDS)) * (len(gid) + len(iid))
         self.bytes_frames += total(self.comm, nbytes)
         self.n_frames += 1
         self.flush(sim)
@@ -336,13 +363,51 @@ class ResultsWriter:
             os.remove(self.previous)
 
 
+ROWS_AT_ONCE = 65536  # blocks or interfaces per piece where a frame computes coordinates
+
+
+def canonical_rows(sim):
+    """Indices of this rank's canonical interfaces (None: all of them, as on one rank)."""
+    c = sim.canonical
+    return None if np.all(c) else np.flatnonzero(c)
+
+
+def no_rows(sel, n_all: int) -> int:
+    """How many rows the selection ``sel`` (indices, or None for all ``n_all``) takes."""
+    return n_all if sel is None else len(sel)
+
+
+def _world_vertices(b, order=None) -> np.ndarray:
+    """(m, 2) world coordinates of the vertices of the owned blocks ``order`` (indices, or
+    None for all in their order), each block's in its CSR order; computed a piece of blocks
+    at a time (no per-vertex temporaries of the whole rank)."""
+    from ..kernels.runs import take_runs
+    order = np.arange(b.n_owned) if order is None else order
+    ptr = b.shape_ptr
+    counts = (ptr[1:] - ptr[:-1])[order]
+    start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    out = np.empty((int(start[-1]), 2))
+    for a in range(0, len(order), ROWS_AT_ONCE):
+        sel = order[a:a + ROWS_AT_ONCE]
+        owner = np.repeat(sel, counts[a:a + ROWS_AT_ONCE])
+        out[start[a]:start[a + len(sel)]] = b.position[owner] + rotate(take_runs(b.shape_xy, ptr, sel),
+                                                                       b.angle[owner])
+    return out
+
+
 def _interface_line_ends(b, f, sel):
-    """(k, 4) world coordinates of the two ends of the spring line of interfaces ``sel``."""
-    ia = f.ia[sel]
-    half = 0.5 * f.width[sel][:, None] * f.tangent[sel]
-    ends = np.stack([f.rho_a[sel] - half, f.rho_a[sel] + half], axis=1)
-    pts = b.position[ia][:, None, :] + rotate(ends, b.angle[ia][:, None])
-    return pts.reshape(-1, 4)
+    """(k, 4) world coordinates of the two ends of the spring line of interfaces ``sel``
+    (indices, in that order, or None for all), a piece at a time."""
+    sel = np.arange(len(f.ia)) if sel is None else sel
+    out = np.empty((len(sel), 4))
+    for a in range(0, len(sel), ROWS_AT_ONCE):
+        s = sel[a:a + ROWS_AT_ONCE]
+        ia = f.ia[s]
+        half = 0.5 * f.width[s][:, None] * f.tangent[s]
+        ends = np.stack([f.rho_a[s] - half, f.rho_a[s] + half], axis=1)
+        pts = b.position[ia][:, None, :] + rotate(ends, b.angle[ia][:, None])
+        out[a:a + len(s)] = pts.reshape(-1, 4)
+    return out
 
 
 def _block_damage(b, f, nsp):

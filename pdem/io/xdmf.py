@@ -27,36 +27,44 @@ def topology_slabs(ptr, lo, voff, ilo, nk, n, m):
     Blocks lo.. (local CSR ``ptr`` of their vertex counts, first vertex id ``voff``) as
     ``3, count, vertex ids...``; interfaces ilo..ilo+nk-1 as ``2, 2, id, id`` after all
     n blocks' m vertices. Returns ((start, slab), (start, slab)) in the global array."""
-    counts = np.diff(ptr)
-    nb = len(counts)
-    blk = np.empty(2 * nb + int(ptr[-1]), dtype=np.int64)
-    head = 2 * np.arange(nb, dtype=np.int64) + ptr[:-1]
-    blk[head] = 3
-    blk[head + 1] = counts
-    body = np.ones(len(blk), dtype=bool)
-    body[head] = body[head + 1] = False
-    blk[body] = voff + np.arange(int(ptr[-1]), dtype=np.int64)
-    j = ilo + np.arange(nk, dtype=np.int64)
-    lines = np.column_stack([np.full(nk, 2), np.full(nk, 2), m + 2 * j, m + 2 * j + 1]).reshape(-1)
-    return (2 * lo + voff, blk), (2 * n + m + 4 * ilo, lines.astype(np.int64))
+    from ..kernels.runs import mixed_polygons
+    ptr = np.asarray(ptr, dtype=np.int64)
+    blk = np.empty(2 * (len(ptr) - 1) + int(ptr[-1]), dtype=np.int64)
+    mixed_polygons(ptr, int(voff), blk)
+    lines = np.empty(4 * nk, dtype=np.int64)
+    lines[0::4] = 2
+    lines[1::4] = 2
+    lines[2::4] = m + 2 * (ilo + np.arange(nk, dtype=np.int64))
+    lines[3::4] = lines[2::4] + 1
+    return (2 * lo + voff, blk), (2 * n + m + 4 * ilo, lines)
 
 
-def block_cell_fields(gid, rank, ang, om, vel, damage):
-    """Cell fields of block cells (fields of interfaces hold -1 or NaN)."""
-    minus = np.full(len(gid), -1.0)
-    return {"block_id": gid.astype(float), "rank": rank.astype(float), "angle": ang, "angular_velocity": om,
-            "speed": np.hypot(vel[:, 0], vel[:, 1]), "damage": damage, "interface_id": minus,
-            "velocity": np.column_stack([vel, np.zeros(len(gid))]),
-            "interface_mode": minus}
+def block_cell_field(name: str, cols: dict) -> np.ndarray:
+    """Cell field ``name`` of the block cells, from the blocks' routed columns ``cols``
+    (block_id, rank, angle, angular_velocity, velocity, damage); fields of interfaces
+    hold -1."""
+    if name in ("block_id", "rank"):
+        return cols[name].astype(float)
+    if name in ("angle", "angular_velocity", "damage"):
+        return cols[name]
+    vel = cols["velocity"]
+    if name == "speed":
+        return np.hypot(vel[:, 0], vel[:, 1])
+    if name == "velocity":
+        return np.column_stack([vel, np.zeros(len(vel))])
+    return np.full(len(vel), -1.0)  # interface_id, interface_mode
 
 
-def interface_cell_fields(iid, mode):
-    """Cell fields of interface cells (fields of blocks hold -1 or NaN)."""
-    k = len(iid)
-    minus, nan = np.full(k, -1.0), np.full(k, np.nan)
-    return {"block_id": minus, "rank": minus, "angle": nan, "angular_velocity": nan, "speed": nan,
-            "velocity": np.full((k, 3), np.nan),
-            "damage": nan, "interface_id": iid.astype(float), "interface_mode": mode.astype(float)}
+def interface_cell_field(name: str, cols: dict, k: int) -> np.ndarray:
+    """Cell field ``name`` of the ``k`` interface cells, from their routed columns ``cols``
+    (interface_id, interface_mode); fields of blocks hold -1 (ids) or NaN."""
+    if name in ("interface_id", "interface_mode"):
+        return cols[name].astype(float)
+    if name in ("block_id", "rank"):
+        return np.full(k, -1.0)
+    if name == "velocity":
+        return np.full((k, 3), np.nan)
+    return np.full(k, np.nan)
 
 
 def write_xdmf(path_xdmf: str, h5_name: str, frames: list, n_cells: int, topo_len: int, n_points: int):

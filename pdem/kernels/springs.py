@@ -471,14 +471,18 @@ def stable_time_step_bound(ia, ib, rho_a, rho_b, tangent, width, kn, ks, springs
     offs = (np.arange(springs_per_interface) + 0.5) / springs_per_interface - 0.5
     t = tangent
     nrm = np.stack([-t[:, 1], t[:, 0]], axis=1)
+    rows = 65536  # interfaces at a time (the sums keep their order: side, spring, interface)
     for side, idx, rho in ((0, ia, rho_a), (1, ib, rho_b)):
-        ok = idx >= 0
-        j = idx[ok]
         for o in offs:
-            r = rho[ok] + (o * width[ok])[:, None] * t[ok]
-            rxn = r[:, 0] * nrm[ok, 1] - r[:, 1] * nrm[ok, 0]
-            rxt = r[:, 0] * t[ok, 1] - r[:, 1] * t[ok, 0]
-            val = (kn[ok] * (1.0 / mass[j] + rxn ** 2 / inertia[j])
-                   + ks[ok] * (1.0 / mass[j] + rxt ** 2 / inertia[j]))
-            np.add.at(bound, j, val)
+            for a in range(0, len(idx), rows):
+                s = slice(a, a + rows)
+                ok = np.nonzero(idx[s] >= 0)[0] + a
+                j = idx[ok]
+                tk = t[ok]
+                r = rho[ok] + (o * width[ok])[:, None] * tk
+                rxn = r[:, 0] * nrm[ok, 1] - r[:, 1] * nrm[ok, 0]
+                rxt = r[:, 0] * tk[:, 1] - r[:, 1] * tk[:, 0]
+                val = (kn[ok] * (1.0 / mass[j] + rxn ** 2 / inertia[j])
+                       + ks[ok] * (1.0 / mass[j] + rxt ** 2 / inertia[j]))
+                np.add.at(bound, j, val)
     return 2.0 * bound

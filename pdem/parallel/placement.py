@@ -59,7 +59,7 @@ def place_rows(comm, job, bb: np.ndarray, rows: dict, bounds, mean_size: float) 
         vptr = np.concatenate([[0], np.cumsum(blocks["shape_count"])]).astype(np.int64)
         b = Blocks(**{key: np.ascontiguousarray(blocks[key], dtype=BLOCK_DTYPES[key]) for key in BLOCK_ARRAYS},
                    shape_ptr=vptr, shape_xy=np.ascontiguousarray(xy, dtype=np.float64), n_owned=n)
-        f = ifaces_from_records([ifaces], b.block_id)
+        f = ifaces_from_records([ifaces], b.block_id, consume=True)
         order = np.argsort(contacts["key"], kind="stable")
         history = tuple(np.ascontiguousarray(contacts[key][order]) for key in ("key", "amax", "fnmax", "ut"))
         return b, f, history, axis, cuts, halo
@@ -96,7 +96,7 @@ def place_rows(comm, job, bb: np.ndarray, rows: dict, bounds, mean_size: float) 
 
     frows = to_owners(ifaces, ifaces["block_a"], ifaces["block_b"])
     del ifaces
-    f = ifaces_from_records([frows], b.block_id)
+    f = ifaces_from_records([frows], b.block_id, consume=True)
     del frows
     crows = to_owners(contacts, contacts["key"] // n, contacts["key"] % n)  # (the keys are copies)
     order = np.argsort(crows["key"], kind="stable")

@@ -127,6 +127,87 @@ def route_rows(comm, bounds: np.ndarray, ids: np.ndarray, *arrays):
     return (ids[order],) + tuple(a[order] for a in arrays)
 
 
+class Router:
+    """Columns of rows keyed by ``ids`` to the ranks whose range of ``bounds`` holds their
+    id, sorted by id (stable), one column at a time: the ids travel once, and a column's
+    send and receive buffers are the only copies alive (collective per column).
+
+    ``take``: the rows are ``column[take]`` of the columns given (an index array, e.g. the
+    canonical interfaces), taken once, straight into the send buffer. ``order`` is the index
+    into the columns of the rows in the order they are sent (None: all rows as they are), so
+    that a column computed for the rows can be made in that order and handed to `moved`. On
+    one rank nothing travels: a column comes back as it is when its rows are in id order."""
+
+    def __init__(self, comm, bounds, ids, take=None):
+        self.comm = comm
+        ids = np.asarray(ids, dtype=np.int64)
+        if take is not None:
+            take = np.asarray(take, dtype=np.int64)
+            ids = ids[take]
+        self.take = take
+        self.recv = self.counts = self.per_rank = None
+        if comm is None or comm.size == 1:
+            self.multi = False
+            perm = None if len(ids) < 2 or np.all(ids[1:] >= ids[:-1]) else np.argsort(ids, kind="stable")
+            self.within = perm
+            self.order = take if perm is None else perm if take is None else take[perm]
+            self.ids = ids if perm is None else ids[perm]
+            return
+        self.multi = True
+        dest = slab_rank(bounds, ids)
+        send = np.argsort(dest, kind="stable")
+        self.counts = np.bincount(dest, minlength=comm.size)
+        self.got = received_counts(comm, self.counts)
+        self.dest = dest if take is None else None  # for runs of rows behind the keyed rows
+        rid = alltoallv_rows(comm, ids[send], self.counts, self.got)
+        del ids
+        self.within = send
+        self.order = send if take is None else take[send]
+        self.recv = np.argsort(rid, kind="stable")
+        self.ids = rid[self.recv]
+
+    def __call__(self, column: np.ndarray) -> np.ndarray:
+        """The rows of ``column`` (all rows; ``take`` is applied here), routed and sorted."""
+        return self.moved(column if self.order is None else column[self.order])
+
+    def taken(self, rows: np.ndarray) -> np.ndarray:
+        """As a call, for ``rows`` that are ``column[take]`` already (one per keyed row)."""
+        return self.moved(rows if self.within is None else rows[self.within])
+
+    def moved(self, rows: np.ndarray) -> np.ndarray:
+        """``rows`` in the order `order` sends them, routed and sorted by id."""
+        if not self.multi:
+            return rows
+        rows = alltoallv_rows(self.comm, rows, self.counts, self.got)
+        return rows[self.recv]
+
+    def runs(self, rows: np.ndarray, counts: np.ndarray) -> np.ndarray:
+        """``rows`` in runs of ``counts`` per keyed row (a block's vertices; ``take`` not
+        given), routed and ordered as the keyed rows are, each run kept in its order."""
+        from ..kernels.runs import take_runs
+        counts = np.asarray(counts, dtype=np.int64)
+        if self.order is None:
+            return self.moved_runs(rows, counts)
+        ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        return self.moved_runs(take_runs(rows, ptr, self.order), counts)
+
+    def moved_runs(self, rows: np.ndarray, counts: np.ndarray) -> np.ndarray:
+        """`runs` for ``rows`` already in the runs of the order `order` sends them
+        (``counts`` per keyed row in the columns' order)."""
+        from ..kernels.runs import take_runs
+        assert self.take is None, "Router.runs: rows of all keyed rows only"
+        if not self.multi:
+            return rows
+        counts = np.asarray(counts, dtype=np.int64)
+        per_rank = np.bincount(self.dest, weights=counts, minlength=self.comm.size).astype(np.int64)
+        arrived = alltoallv_rows(self.comm, rows, per_rank, received_counts(self.comm, per_rank))
+        del rows
+        runs = alltoallv_rows(self.comm, counts[self.order], self.counts, self.got)  # in arrival order
+        aptr = np.concatenate([[0], np.cumsum(runs)]).astype(np.int64)
+        del runs
+        return take_runs(arrived, aptr, self.recv)
+
+
 def owners_of(comm, bounds: np.ndarray, ids: np.ndarray, slab_owner: np.ndarray) -> np.ndarray:
     """For each of ``ids``, ``slab_owner[id - bounds[r]]`` on the rank r whose range holds
     it: a question to that rank and its answer, two ``Alltoallv`` (collective).

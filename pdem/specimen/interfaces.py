@@ -24,7 +24,7 @@ def _shoelace(poly: np.ndarray) -> np.ndarray:
     return 0.5 * (np.sum(x * np.roll(y, -1, axis=-1), axis=-1) - np.sum(np.roll(x, -1, axis=-1) * y, axis=-1))
 
 
-def block_pair_geometry(ca, cb, p, q, fraction):
+def block_pair_geometry(ca, cb, p, q, fraction, first: int = 0):
     """Geometry of block-block interfaces.
 
     Parameters
@@ -32,6 +32,7 @@ def block_pair_geometry(ca, cb, p, q, fraction):
     ca, cb : (k, 2) centroids of the two cells [m]
     p, q : (k, 2) ends of the shared edge [m]
     fraction : aggregate area fraction
+    first : the index of the first of these interfaces (for the message of a bad one)
 
     Returns
     -------
@@ -50,7 +51,7 @@ def block_pair_geometry(ca, cb, p, q, fraction):
     db = np.einsum("ij,ij->i", cb - p, n)
     bad = np.nonzero((da <= 0) | (db <= 0))[0]
     if len(bad):
-        raise InputError(f"specimen: interface {bad[0]}: a cell centroid lies on the wrong side of its shared "
+        raise InputError(f"specimen: interface {first + bad[0]}: a cell centroid lies on the wrong side of its shared "
                          "edge (non-convex or inverted cell)")
     a1, a2 = ca + s * (p - ca), ca + s * (q - ca)
     b3, b2 = cb + s * (p - cb), cb + s * (q - cb)

@@ -10,7 +10,7 @@ mpi4py = pytest.importorskip("mpi4py")
 from mpi4py import MPI  # noqa: E402
 
 from pdem.parallel.cuts import distributed_cuts, from_keys, order_keys  # noqa: E402
-from pdem.parallel.rows import chunk_bounds, count_ids, gather_rows, owners_of, pack, route_rows  # noqa: E402
+from pdem.parallel.rows import Router, chunk_bounds, count_ids, gather_rows, owners_of, pack, route_rows  # noqa: E402
 from pdem.parallel.comm import recv_rows, send_rows  # noqa: E402
 from pdem.parallel.strips import balanced_cuts  # noqa: E402
 
@@ -33,6 +33,30 @@ def test_route_rows_sorts_by_id_on_the_rank_of_the_range():
     assert np.array_equal(ids, np.arange(lo, hi))
     assert np.array_equal(xy[:, 1], -ids.astype(float)) and np.array_equal(flag, (ids % 3).astype(np.int8))
     assert np.all((bounds[1:-1] % 64 == 0) | (bounds[1:-1] == n))
+
+
+def test_router_moves_columns_taken_rows_and_runs_as_route_rows():
+    n = 700
+    held = spread(n, seed=9)[::-1]  # this rank's rows, out of order, and a few it does not send
+    extra = np.arange(len(held) // 3) + n
+    ids_all = np.concatenate([held, extra])
+    take = np.nonzero(ids_all < n)[0][::-1]  # the rows sent, in any order
+    bounds = chunk_bounds(n, 32, COMM.size)
+    lo, hi = bounds[COMM.rank], bounds[COMM.rank + 1]
+    r = Router(COMM, bounds, ids_all, take=take)
+    assert np.array_equal(r.ids, np.arange(lo, hi))
+    col = np.column_stack([ids_all, 2 * ids_all]).astype(float)
+    assert np.array_equal(r(col)[:, 1], 2.0 * r.ids)
+    assert np.array_equal(r.taken(col[take])[:, 0], r.ids.astype(float))
+    # runs of vertices behind each keyed row: row i has i % 4 vertices valued i + j / 10
+    rb = Router(COMM, bounds, held)
+    counts = held % 4
+    xy = np.concatenate([i + np.arange(c)[:, None] / 10.0 * np.ones((1, 2)) for i, c in zip(held, counts)]
+                        or [np.zeros((0, 2))])
+    got = rb.runs(xy, counts)
+    mine = np.arange(lo, hi)
+    want = np.concatenate([i + np.arange(i % 4)[:, None] / 10.0 * np.ones((1, 2)) for i in mine] or [np.zeros((0, 2))])
+    assert np.array_equal(got, want)
 
 
 def test_owners_and_counts_come_from_the_rank_that_holds_the_range():
