@@ -29,7 +29,7 @@ from .errors import InputError, SimulationError
 from .io import outdir
 from .io.outdir import prepare_output  # noqa: F401  (re-exported)
 from .io.reader import Results, read_results  # noqa: F401  (re-exported)
-from .parallel import comm as mpi
+from .parallel import audit, comm as mpi
 
 
 @dataclass
@@ -189,7 +189,13 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
 
     rank = 0 if comm is None else comm.rank
     t_setup = time.perf_counter()
-    phases = memory.Phases()
+    book = None
+    if audit.enabled():  # PDEM_AUDIT=1: book every message and the largest arrays (pdem/parallel/audit.py)
+        book = audit.Book()
+        comm = audit.wrap(mpi.normalise(comm), book)
+        phases = audit.AuditPhases(book)
+    else:
+        phases = memory.Phases()
     start_rss = memory.interpreter_bytes()
     phases.begin("restart" if restart is not None else "setup")
     ck = setup = None
@@ -231,6 +237,8 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
         writer.previous = previous
     sim = Simulation(job, comm=comm, writer=writer, progress=progress, checkpoint=ck, model=model, setup=setup)
     sim.timers["setup"] += t_built - t_setup  # building (or reading) the model, before the Simulation
+    if book is not None:
+        phases.sim, sim.audit = sim, book
     phases.end()
     sim.phases, sim.start_rss = phases, start_rss
     sim.stop_requested = stop_requested
@@ -282,6 +290,9 @@ def _finish_output(sim, writer, out_dir, ckpt_path, error) -> dict:
                 write_checkpoint(sim, os.path.join(out_dir, outdir.ERROR_CHECKPOINT))
                 summary["error_checkpoint"] = outdir.ERROR_CHECKPOINT
         summary["memory"].update(_phase_memory(sim))  # with the final checkpoint's
+        if getattr(sim, "audit", None) is not None:
+            sim.phases.stop()
+            summary["audit"] = audit.report(sim.comm, sim.audit, sim)
         if sim.rank == 0:
             outdir.write_summary(out_dir, summary)
     else:
