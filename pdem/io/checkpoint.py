@@ -13,7 +13,7 @@ on the rank count that wrote it:
   ((n, 0) or (k, 0)), which is neither routed nor read, only shaped;
 - ``/platens/level, velocity``, ``/history/<column>``, ``/events/batch_end, batch_sha256``
   (the digests of checkpoint-events.bin, `pdem.io.events`, which holds the crack events);
-- ``/digests/blocks`` (one SHA-256 per chunk of `CHUNK_ROWS` block rows, over their fields
+- ``/digests/blocks`` (one SHA-256 per chunk of ``chunk_rows`` block rows, over their fields
   and vertices), ``/digests/interfaces`` (per chunk of interface rows), ``/digests/contacts``
   (over the contacts whose block A lies in each block chunk), ``/digests/vertex_count`` and
   ``/digests/contact_count`` (per block chunk: where a reader finds those rows);
@@ -78,7 +78,9 @@ FORMAT = 8  # 2: with the sha256 digest of the content; 3: the scalars of `Simul
 # collectively, digests per chunk of rows (/digests), the crack events in checkpoint-events.bin, the
 # specimen's constants (bounds, mean_size, dt_critical, groups, the CMOD gauge) so that a restart does not
 # build the specimen again, and the job's features (the widths of the FeatureDim fields)
-CHUNK_ROWS = 65536  # rows per digest chunk (and per unit of a rank's share of the rows)
+CHUNK_ROWS = 65536  # rows per digest chunk (and per unit of a rank's share of the rows), at most
+MIN_CHUNK_ROWS = 1024  # ... and at least
+MIN_CHUNKS = 64  # smaller chunks below MIN_CHUNKS x CHUNK_ROWS blocks (`chunk_rows_for`)
 CONTACT_KEYS = ("key", "amax", "fnmax", "ut")  # the history of the touching candidate pairs
 SAME_SECTIONS = ("specimen", "material", "contact")
 INFO_ATTRS = ("n_ranks", "writer", "header_sha256")  # not in the header digest
@@ -415,10 +417,25 @@ def _test_pause():
         time.sleep(pause)
 
 
-def write_checkpoint(sim, path: str, writer: str | None = None, chunk_rows: int = CHUNK_ROWS):
+def chunk_rows_for(n: int) -> int:
+    """Rows per digest chunk of a checkpoint of n blocks: `CHUNK_ROWS`, halved (down to
+    `MIN_CHUNK_ROWS`) while there are fewer than `MIN_CHUNKS` chunks of blocks. A rank holds
+    whole chunks while the file is written or read (ceil(chunks / P) of them at most, so
+    N/P + one chunk): with one 65,536-row chunk, one rank would hold every row of a specimen
+    of up to 65,536 blocks. The size depends on n alone, so the file does not depend on the
+    rank count."""
+    rows = CHUNK_ROWS
+    while rows > MIN_CHUNK_ROWS and -(-n // rows) < MIN_CHUNKS:
+        rows //= 2
+    return rows
+
+
+def write_checkpoint(sim, path: str, writer: str | None = None, chunk_rows: int | None = None):
     """Write the state of ``sim`` to ``path`` (collective). ``writer``: 'auto', 'mpio' or
-    'serial' (default: the job's ``output.writer``); ``chunk_rows``: rows per digest chunk."""
+    'serial' (default: the job's ``output.writer``); ``chunk_rows``: rows per digest chunk
+    (default `chunk_rows_for` the block count)."""
     comm, rank, size = sim.comm, sim.rank, sim.size
+    chunk_rows = chunk_rows or chunk_rows_for(sim.n_global)
     collective = choose_writer(writer or sim.job.output.writer, size) == "mpio"
     features = features_of(sim.job)
     n = sim.n_global

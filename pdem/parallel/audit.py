@@ -37,13 +37,14 @@ import numpy as np
 from .. import memory
 
 ENV = "PDEM_AUDIT"
-KEEP = 12  # the largest arrays kept per phase
+KEEP = 40  # the largest arrays kept per phase and rank
 _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the pdem package
 _HERE = os.path.abspath(__file__)
 _SKIP_MODULES = ("h5py", "mpi4py", "numba", "meshio", "matplotlib")
 # the hook does not look into these: this module, and the communication layer (its buffers
 # are booked as messages; its byte views would count bytes as rows)
 _UNSEEN = (_HERE, os.path.join(_ROOT, "parallel", "comm.py"))
+_PARALLEL = os.path.join(_ROOT, "parallel") + os.sep
 
 
 def enabled() -> bool:
@@ -247,6 +248,12 @@ def _hook(book: Book):
         if not code.co_filename.startswith(_ROOT) or code.co_filename in _UNSEEN:
             return
         name = f"{os.path.relpath(code.co_filename, os.path.dirname(_ROOT))}:{code.co_name}"
+        if code.co_filename.startswith(_PARALLEL):  # and the caller outside the parallel layer
+            up = frame.f_back
+            while up is not None and up.f_code.co_filename.startswith(_PARALLEL):
+                up = up.f_back
+            if up is not None and up.f_code.co_filename.startswith(_ROOT):
+                name += f" < {os.path.relpath(up.f_code.co_filename, os.path.dirname(_ROOT))}:{up.f_code.co_name}"
         book.paused += 1
         try:
             seen: set = set()
@@ -314,3 +321,54 @@ def report(comm, book: Book, sim) -> dict:
         book.paused -= 1
     return {"n_blocks": int(sim.n_global), "n_ranks": len(per_rank), "per_rank": per_rank,
             "block_row_bytes": max(r["block_row_bytes"] for r in per_rank)}
+
+
+def largest(report: dict) -> tuple[dict, dict]:
+    """From a `report`: per phase, the largest rows of each array (``where``) over the ranks,
+    and per phase and method, the largest bytes of one call sent or received by one rank."""
+    arrays: dict = {}
+    messages: dict = {}
+    for r in report["per_rank"]:
+        for phase, rows in r["arrays"].items():
+            book = arrays.setdefault(phase, {})
+            for a in rows:
+                book[a["where"]] = max(book.get(a["where"], 0), a["rows"])
+        for phase, calls in r["messages"].items():
+            book = messages.setdefault(phase, {})
+            for method, c in calls.items():
+                book[method] = max(book.get(method, 0), c["max_sent_bytes"], c["max_received_bytes"])
+    return arrays, messages
+
+
+def findings(report: dict, reference: dict, c: float, allowance: dict | None = None) -> list[str]:
+    """What breaks the O(N/P) rules in ``report`` (a run on P ranks) against ``reference``
+    (the same job's `report` on one rank, which holds the whole specimen), one line each:
+
+    - an array of at least half the rows of the same array (``where``) on one rank, or, where
+      the one-rank run has no such array, of the largest array of its phase (of any phase
+      when it has not that phase either);
+    - one call that sends or receives more than ``c`` x N/P x the bytes of a block's row
+      (``block_row_bytes``: the bytes of the Blocks arrays per block held, vertices included).
+
+    ``allowance``: {part of a ``where``: the fraction of the one-rank rows (above 1/2) that
+    such arrays may reach, 1.0: all of them}."""
+    n, p = report["n_blocks"], report["n_ranks"]
+    arrays, messages = largest(report)
+    ref, _ = largest(reference)
+    overall = max((r for book in ref.values() for r in book.values()), default=1)
+    limit = c * n / p * report["block_row_bytes"]
+    out = []
+    for phase, book in arrays.items():
+        top = max(ref.get(phase, {}).values(), default=overall)
+        for where, rows in book.items():
+            fraction = max([0.5] + [f for part, f in (allowance or {}).items() if part in where])
+            whole = ref.get(phase, {}).get(where, top)
+            if (rows > fraction * whole) if fraction > 0.5 else (rows >= 0.5 * whole):
+                of = "the one-rank run's" if where in ref.get(phase, {}) else "the largest one-rank array's"
+                out.append(f"{phase}: {where}: {rows} rows on one rank, {rows / whole:.2f} of {of} {whole}")
+    for phase, book in messages.items():
+        for method, size in book.items():
+            if size > limit:
+                out.append(f"{phase}: {method}: {size} bytes in one call on one rank, "
+                           f"{size / (n / p * report['block_row_bytes']):.2f} x N/P block rows")
+    return out
