@@ -283,8 +283,8 @@ class AuditPhases(memory.Phases):
         self.book.phase = name
 
     def end(self) -> None:
-        name = self._names.pop()
-        if self.sim is not None:
+        self._names.pop()
+        if self.sim is not None:  # what the run holds at the end of the phase (booked to it)
             self.book.paused += 1
             try:
                 walk(self.book, self.sim, "sim")
@@ -292,9 +292,9 @@ class AuditPhases(memory.Phases):
                 self.book.paused -= 1
         self.book.phase = self._names[-1] if self._names else "summary"
         super().end()
-        del name
 
     def stop(self) -> None:
+        """Remove the profile hook (at the end of the run)."""
         sys.setprofile(None)
 
 
