@@ -166,6 +166,32 @@ def _summary(sim, writer, error=None) -> dict:
     return out
 
 
+def validate(job, comm=None, ranks: int | None = None, batch_tiles: int | None = None):
+    """The checks and figures of ``pdem validate`` (`pdem.validate.Figures`), the same on any
+    rank count of ``comm`` and the values a run of the job uses; collective. ``ranks``: the
+    rank count whose strips are checked (default: the size of ``comm``).
+
+    A tiled specimen (``specimen.generator = "tiled"``) is built ``batch_tiles`` tiles at a
+    time (default: about 131,000 blocks) on every rank, each its tiles of the run's set-up,
+    and dropped batch by batch (`pdem.driver.tiled_check`): memory bounded by the batch.
+    Any other specimen is built whole, on rank 0. Raises `InputError` on every rank."""
+    from .validate import check_model, figures
+    comm = mpi.normalise(comm)
+    if job.specimen.generator == "tiled":
+        from .driver.tiled_check import check_tiled
+        return check_tiled(job, comm, ranks, batch_tiles)
+    result = None
+    if mpi.rank(comm) == 0:
+        try:
+            result = figures(check_model(job, ranks=mpi.size(comm) if ranks is None else ranks))
+        except InputError as exc:
+            result = exc.messages
+    result = mpi.bcast(comm, result)
+    if isinstance(result, list):
+        raise InputError(result)
+    return result
+
+
 def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, progress=None, restart=None,
         stop_requested=None) -> RunResult:
     """Run a job on ``comm`` (None: serial). Writes results.h5, summary.json and

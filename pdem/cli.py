@@ -74,7 +74,12 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("job")
     v.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     v.add_argument("--ranks", type=int, default=None, metavar="N",
-                   help="also check that the specimen can be cut into N strips (the rank count of the run)")
+                   help="also check that the specimen can be cut into N strips (the rank count of the run; "
+                   "default: the processes of this command, 1 without mpirun)")
+    v.add_argument("--batch-tiles", type=int, default=None, metavar="K",
+                   help="a tiled specimen (specimen.generator = 'tiled') is built and checked K tiles at a time "
+                   "on each process, in memory bounded by the batch (default: whole columns of tiles, about "
+                   "131,000 blocks); under mpirun each process takes its tiles of the run's set-up")
     e = sub.add_parser("export", help="export frames of an output folder (VTU files for ParaView)")
     e.add_argument("dir")
     e.add_argument("--vtu", action="store_true", required=True,
@@ -261,22 +266,27 @@ def cmd_sweep(args) -> int:
     return 0 if all(s == "done" for s in st) else (3 if "failed" in st else 1)
 
 
-def cmd_validate(args) -> int:
-    from .validate import check_model
+def cmd_validate(args, comm) -> int:
+    from . import api
     from .config import load_job
-    errors = [] if args.ranks is None or args.ranks >= 1 else [f"--ranks {args.ranks}: expected a positive integer"]
+    errors = [f"--{key.replace('_', '-')} {value}: expected a positive integer"
+              for key, value in (("ranks", args.ranks), ("batch_tiles", args.batch_tiles))
+              if value is not None and value < 1]
     try:
         job = load_job(args.job, overrides=args.set)
     except InputError as exc:
         raise InputError(errors + exc.messages) from None
+    if args.batch_tiles is not None and job.specimen.generator != "tiled":
+        errors.append(f"--batch-tiles {args.batch_tiles}: only for a tiled specimen (specimen.generator = 'tiled'); "
+                      f"{args.job} has generator = {job.specimen.generator!r}")
     if errors:
         raise InputError(errors)
-    c = check_model(job, ranks=args.ranks or 1)
-    m = c.model
-    damping = f"local {m.local_damping:g}" if m.local_damping > 0 else f"{m.alpha:.3g} 1/s"
-    print(f"{args.job}: ok: {len(m.blocks.block_id)} blocks, {m.ifaces.n} interfaces, time step {c.dt:.3g} s "
-          f"(critical {m.dt_critical:.3g} s), damping {damping}, strips along {c.axis} for up to "
-          f"{c.usable_ranks} ranks")
+    f = api.validate(job, comm=comm, ranks=args.ranks, batch_tiles=args.batch_tiles)
+    damping = f"local {f.local_damping:g}" if f.local_damping > 0 else f"{f.alpha:.3g} 1/s"
+    if mpi.rank(comm) == 0:
+        print(f"{args.job}: ok: {f.n_blocks} blocks, {f.n_interfaces} interfaces, time step {f.dt:.3g} s "
+              f"(critical {f.dt_critical:.3g} s), damping {damping}, strips along {f.axis} for up to "
+              f"{f.usable_ranks} ranks")
     return 0
 
 
@@ -327,7 +337,8 @@ def main(argv=None) -> int:
             comm = mpi.world()
             return cmd_run(args, comm)
         if args.command == "validate":
-            return cmd_validate(args)
+            comm = mpi.normalise(mpi.world())
+            return cmd_validate(args, comm)
         if args.command == "sweep":
             return cmd_sweep(args)
         if args.command == "export":

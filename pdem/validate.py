@@ -10,7 +10,9 @@ key, the value and what was expected (docs/jobs.md, "Validation"):
   plan `Simulation.decompose` cuts).
 
 `check_model` does all: `pdem validate` calls it, and `api.run` before the first step,
-then runs the model it checked. `build_checked_model` is all but the strips, for a
+then runs the model it checked. A tiled specimen (``generator = "tiled"``) is checked by
+`pdem.driver.tiled_check` instead, a batch of tiles at a time and on every rank, with the
+same `Figures`. `build_checked_model` is all but the strips, for a
 `Simulation` that builds its own model. The rules between keys of the job file, which need
 no geometry, are in `pdem.config.rules`.
 """
@@ -39,6 +41,32 @@ class ModelCheck:
     usable_ranks: int
     axis: str
     halo: float
+
+
+@dataclass(frozen=True)
+class Figures:
+    """What `pdem validate` reports of a job that passed its checks: the block and interface
+    counts, the time step and its stable limit [s], the damping (``alpha`` [1/s], or the
+    ``local_damping`` factor), the largest rank count the strips fit, the strip axis ("x" or
+    "y"), the halo width [m] and the mean block size [m]."""
+
+    n_blocks: int
+    n_interfaces: int
+    dt: float
+    dt_critical: float
+    alpha: float
+    local_damping: float
+    usable_ranks: int
+    axis: str
+    halo: float
+    mean_size: float
+
+
+def figures(check: ModelCheck) -> Figures:
+    """The `Figures` of a `check_model` result."""
+    m = check.model
+    return Figures(len(m.blocks.block_id), m.ifaces.n, check.dt, float(m.dt_critical), float(m.alpha),
+                   float(m.local_damping), check.usable_ranks, check.axis, check.halo, float(m.mean_size))
 
 
 def time_step_errors(job, model: Model) -> list[str]:

@@ -218,14 +218,7 @@ def tiled_setup(job, comm=None) -> Setup:
     f = build_interfaces(asm, job, platen_edges)
 
     # the stable time step: each own block's bound from all its interfaces (as build_model)
-    omega2 = stable_time_step_bound(f.ia, f.ib, f.rho_a, f.rho_b, f.tangent, f.width, f.kn, f.ks,
-                                    mat.springs_per_interface, b.mass, b.inertia)[own]
-    t = spec.thickness
-    l0 = con.reference_length
-    k_contact = t * (con.a1 / l0 + 2.0 * con.a2 * 0.01 * b.area[own] / l0 ** 3) * 2.0 * b.radius[own]
-    if con.friction_model == "spring":
-        k_contact = k_contact * (1.0 + con.tangential_stiffness_ratio)
-    omega2 = omega2 + 2.0 * 2.0 * k_contact * (1.0 / b.mass[own] + b.radius[own] ** 2 / b.inertia[own])
+    omega2 = stable_bounds(job, b, f, own)
     top = mpi.allreduce_max(comm, np.array([omega2.max() if len(omega2) else 0.0,
                                             float(f.length[f.breakable.astype(bool)].max())
                                             if f.breakable.any() else 0.0]))
@@ -269,6 +262,19 @@ def tiled_setup(job, comm=None) -> Setup:
     nb, nf, history, axis, cuts, halo = place_rows(comm, job, bb, rows, (0.0, 0.0, w, h), mean_size)
     model = restored_model(job, nb, nf, (0.0, 0.0, w, h), mean_size, dt_crit, groups, None)
     return Setup(model, history, n, base, axis, cuts, halo, gauge_counts)
+
+
+def stable_bounds(job, b, f, own: slice) -> np.ndarray:
+    """The Gershgorin bound omega^2 [1/s^2] of each block ``own`` of ``b``, from all its
+    interfaces in ``f`` and a contact at 1 % overlap (as `model.build_model`)."""
+    mat, con = job.material, job.contact
+    omega2 = stable_time_step_bound(f.ia, f.ib, f.rho_a, f.rho_b, f.tangent, f.width, f.kn, f.ks,
+                                    mat.springs_per_interface, b.mass, b.inertia)[own]
+    t, l0 = job.specimen.thickness, con.reference_length
+    k_contact = t * (con.a1 / l0 + 2.0 * con.a2 * 0.01 * b.area[own] / l0 ** 3) * 2.0 * b.radius[own]
+    if con.friction_model == "spring":
+        k_contact = k_contact * (1.0 + con.tangential_stiffness_ratio)
+    return omega2 + 2.0 * 2.0 * k_contact * (1.0 / b.mass[own] + b.radius[own] ** 2 / b.inertia[own])
 
 
 def _assembly(ptr, verts, pairs, edges, bounds) -> Assembly:
