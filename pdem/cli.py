@@ -360,6 +360,10 @@ def main(argv=None) -> int:
         if rank == 0 or not isinstance(exc, InputError):
             for line in str(exc).splitlines():
                 print(f"pdem: error: {line}", file=sys.stderr)
+        if args.command == "validate" and several and isinstance(exc, InputError):
+            # raised on every rank alike: none exits (and has mpirun end the others) before rank 0 has printed
+            sys.stderr.flush()
+            mpi.barrier(comm)
         return exc.exit_status
     except KeyboardInterrupt:
         print("pdem: interrupted at once; checkpoint.h5, if any, is the last one written", file=sys.stderr, flush=True)

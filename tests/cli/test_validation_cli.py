@@ -18,11 +18,12 @@ def pdem(*args, timeout=300, launcher=()):
                           timeout=timeout, env=env, cwd=ROOT)
 
 
-def _errors(r):
-    """The error lines of a failed command, checked for the common contract."""
+def _errors(r, launched=False):
+    """The error lines of a failed command, checked for the common contract (``launched``:
+    under mpirun, whose own notice of a non-zero exit status is left out)."""
     assert r.returncode == 2, (r.returncode, r.stderr)
     assert "Traceback" not in r.stderr, r.stderr
-    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip() and (not launched or ln.startswith("pdem"))]
     assert all(ln.startswith("pdem: error: ") for ln in lines), lines
     return [ln[len("pdem: error: "):] for ln in lines]
 
@@ -101,3 +102,36 @@ def test_too_many_ranks_under_mpirun(tmp_path):
     assert lines[0].startswith(f"pdem: error: {job}: ranks = 2: the strips along")
     assert lines[0].endswith("use at most 1 rank for this specimen")
     assert not out.exists()
+
+
+TILED = "[specimen]\ngenerator = 'tiled'\nn_blocks = 3000\nwidth = 0.2\nheight = 0.1\n"
+
+
+def test_tiled_validate_streamed_and_under_mpirun_prints_the_same_line_once(tmp_path):
+    """A tiled specimen is checked a batch of tiles at a time, and under mpirun on every
+    rank (its tiles of the run's set-up): the same line as on one process, printed once; a
+    problem is one line and exit status 2."""
+    exe = shutil.which("mpirun") or shutil.which("mpiexec")
+    if exe is None:
+        pytest.skip("no mpirun")
+    launcher = [exe] + (["--oversubscribe"] if 2 > (os.cpu_count() or 1) else []) + ["-n", "2"] + \
+        (["--allow-run-as-root"] if os.geteuid() == 0 else [])
+    job = tmp_path / "tiled.toml"
+    job.write_text(TILED)
+    serial = pdem("validate", str(job))
+    assert serial.returncode == 0 and serial.stdout.startswith(f"{job}: ok: 3000 blocks"), serial.stderr
+    assert pdem("validate", str(job), "--batch-tiles", "1").stdout == serial.stdout
+    par = pdem("validate", str(job), "--batch-tiles", "2", launcher=launcher, timeout=120)
+    assert par.returncode == 0 and par.stdout == serial.stdout, par.stderr
+    mpi = dict(launcher=launcher, timeout=120)
+    (line,) = _errors(pdem("validate", str(job), "--set", "solver.time_step=1e-3", **mpi), launched=True)
+    assert line.startswith(f"{job}: [solver] time_step = 0.001: above the stable limit")
+    (line,) = _errors(pdem("validate", str(job), "--ranks", "1000", **mpi), launched=True)
+    assert line.startswith(f"{job}: ranks = 1000: the strips along x") and "use at most" in line
+    (line,) = _errors(pdem("validate", str(job), "--batch-tiles", "0", **mpi), launched=True)
+    assert line == "--batch-tiles 0: expected a positive integer"
+    whole = tmp_path / "whole.toml"
+    whole.write_text(SMALL)
+    (line,) = _errors(pdem("validate", str(whole), "--batch-tiles", "4"))
+    assert line.startswith("--batch-tiles 4: only for a tiled specimen")
+    assert pdem("validate", str(whole), launcher=launcher, timeout=120).returncode == 0
