@@ -29,7 +29,8 @@ def whole_error(j, ranks=1):
     {},
     {"specimen": {"width": 0.1, "height": 0.25, "n_blocks": 3000, "seeding": "uniform"},
      "contact": {"friction_model": "spring"}, "solver": {"damping": "local"}},
-    {"loading": {"test": "none"}, "material": {"interface_law": "softening", "fracture_energy": 100.0, "shear_fracture_energy": 200.0}},
+    {"loading": {"test": "none"},
+     "material": {"interface_law": "softening", "fracture_energy": 100.0, "shear_fracture_energy": 200.0}},
 ])
 def test_streamed_figures_are_those_of_the_whole_build(sections):
     j = job(**sections)
@@ -90,3 +91,11 @@ def test_a_vertex_near_the_face_tolerance_builds_once_more_with_the_exact_one(mo
     j = job()
     assert check_tiled(j, batch=3) == figures(check_model(j))
     assert len(set(tolerances)) == 2 and tolerances[-1] == 1e-7 * figures(check_model(j)).mean_size
+
+
+def test_the_figures_are_the_time_step_of_the_run(tmp_path):
+    j = job(solver={"max_steps": 20}, specimen={"n_blocks": 1500})
+    s = api.run(j, out_dir=str(tmp_path / "run"), overwrite=True).summary
+    f = check_tiled(j, batch=1)
+    assert (s["time_step_s"], s["critical_time_step_s"], s["n_blocks"], s["n_interfaces"]) == \
+        (f.dt, f.dt_critical, f.n_blocks, f.n_interfaces)
