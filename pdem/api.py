@@ -172,7 +172,7 @@ def validate(job, comm=None, ranks: int | None = None, batch_tiles: int | None =
     rank count whose strips are checked (default: the size of ``comm``).
 
     A tiled specimen (``specimen.generator = "tiled"``) is built ``batch_tiles`` tiles at a
-    time (default: about 131,000 blocks) on every rank, each its tiles of the run's set-up,
+    time (default: whole columns of tiles, up to about 131,000 blocks) on every rank, each its tiles of the run's set-up,
     and dropped batch by batch (`pdem.driver.tiled_check`): memory bounded by the batch.
     Any other specimen is built whole, on rank 0. Raises `InputError` on every rank."""
     from .validate import check_model, figures

@@ -78,7 +78,7 @@ def _parser() -> argparse.ArgumentParser:
                    "default: the processes of this command, 1 without mpirun)")
     v.add_argument("--batch-tiles", type=int, default=None, metavar="K",
                    help="a tiled specimen (specimen.generator = 'tiled') is built and checked K tiles at a time "
-                   "on each process, in memory bounded by the batch (default: whole columns of tiles, about "
+                   "on each process, in memory bounded by the batch (default: whole columns of tiles, up to about "
                    "131,000 blocks); under mpirun each process takes its tiles of the run's set-up")
     e = sub.add_parser("export", help="export frames of an output folder (VTU files for ParaView)")
     e.add_argument("dir")
