@@ -1,4 +1,4 @@
-"""Command line: ``pdem run | resume | sweep | validate | info | export | plot``.
+"""Command line: ``pdem run | resume | sweep | validate | convert | info | export | plot``.
 
 This is the one place that starts MPI. A user mistake prints one line per problem and
 exits with status 2 (no traceback); a run that blows up exits with status 3 after writing
@@ -29,6 +29,10 @@ the last checkpoint is kept), 1 internal error, 130 a second Ctrl-C."""
 SWEEP_EPILOG = """exit status: 0 every point finished, 2 bad input (the sweep file or one of its points: nothing
 ran), 3 one or more points failed (the others ran; their errors are in DIR/sweep.csv), 1 not every
 point finished (stopped by a signal: run the same command again to go on)."""
+
+
+CONVERT_EPILOG = """exit status: 0 written, 2 bad input (an unreadable or refused mesh, an output that cannot
+be written: no file is left), 1 internal error."""
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -75,6 +79,14 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     v.add_argument("--ranks", type=int, default=None, metavar="N",
                    help="also check that the specimen can be cut into N strips (the rank count of the run)")
+    c = sub.add_parser("convert", help="check an imported mesh once and write it as HDF5 for a distributed set-up",
+                       description="Read MESH (any mesh meshio reads: .vtu, .msh, ...), check and repair its cells "
+                       "as a job would (docs/meshes.md: repairs are warned, problems refused, naming the cells by "
+                       "their ids in MESH) and write them to OUT.h5: the cells in CSR form (vertex pointer, vertex "
+                       "coordinates, point numbers), their ids in MESH, cell data. A job with specimen.file = "
+                       "OUT.h5 is set up by every rank reading only its slab of cells.", epilog=CONVERT_EPILOG)
+    c.add_argument("mesh", help="the mesh file to convert")
+    c.add_argument("out", help="the HDF5 file to write (OUT.h5; written as OUT.h5.part, then renamed)")
     e = sub.add_parser("export", help="export frames of an output folder (VTU files for ParaView)")
     e.add_argument("dir")
     e.add_argument("--vtu", action="store_true", required=True,
@@ -280,6 +292,14 @@ def cmd_validate(args) -> int:
     return 0
 
 
+def cmd_convert(args) -> int:
+    from .io.meshfile import convert
+    cells = convert(args.mesh, args.out)
+    print(f"pdem: {args.out}: {len(cells.vert_ptr) - 1} cells, {len(cells.verts)} vertices"
+          f"{f', {len(cells.notes)} kinds of repair' if cells.notes else ''} (from {args.mesh})")
+    return 0
+
+
 def cmd_export(args) -> int:
     from .io.vtu import export_vtu
     frames = None
@@ -332,6 +352,8 @@ def main(argv=None) -> int:
             return cmd_sweep(args)
         if args.command == "export":
             return cmd_export(args)
+        if args.command == "convert":
+            return cmd_convert(args)
         if args.command == "plot":
             from .plot import main as cmd_plot
             return cmd_plot(args)

@@ -14,6 +14,7 @@ import contextlib
 import io
 import os
 import warnings
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -27,6 +28,20 @@ CORNERS = {"triangle": 3, "quad": 4}  # triangle6, quad9, ...: the corner nodes 
 
 
 def read_assembly(path: str) -> Assembly:
+    """The assembly of a mesh file: any file meshio reads, or a converted mesh
+    (`pdem.io.meshfile`, ``pdem convert``) read whole."""
+    from ..io.meshfile import is_mesh_file, read_whole
+    if is_mesh_file(path):
+        return assembly_from_cells(read_whole(path), path)
+    return assembly_from_cells(*_read_checked(path))
+
+
+def read_checked(path: str) -> CheckedCells:
+    """The checked cells of a meshio-readable file (`checked_cells`), repairs warned."""
+    return _read_checked(path)[0]
+
+
+def _read_checked(path: str):
     import meshio
     if not os.path.exists(path):
         raise InputError(f"{path}: no such mesh file")
@@ -41,8 +56,11 @@ def read_assembly(path: str) -> Assembly:
         text = "; ".join([line for line in lines if line] + ([] if isinstance(exc, SystemExit) else [str(exc)]))
         raise InputError(f"{path}: cannot read the mesh: {' '.join(text.split()) or type(exc).__name__}") from None
     for line in filter(None, map(str.strip, said.getvalue().splitlines())):
-        warnings.warn(f"{path}: meshio: {line}", MeshWarning, stacklevel=2)
-    return assembly_from_mesh(mesh, path)
+        warnings.warn(f"{path}: meshio: {line}", MeshWarning, stacklevel=3)
+    cells = checked_cells(mesh, path)
+    for note in cells.notes:
+        warnings.warn(note, MeshWarning, stacklevel=3)
+    return cells, path
 
 
 def _cells(mesh, source):
@@ -87,7 +105,28 @@ def _cells(mesh, source):
     return rings, file_ids, fixed.astype(np.int8), fields
 
 
-def assembly_from_mesh(mesh, source: str = "<mesh>") -> Assembly:
+@dataclass
+class CheckedCells:
+    """The cells of a mesh after `check.check_and_repair`, in block order, in CSR form.
+
+    ``vert_ptr`` (n + 1,), ``verts`` (m, 2) [m]: counter-clockwise vertex rings; ``point_id``
+    (m,): the number of each vertex's point, shared by the cells that share it (points
+    numbered in lexicographic (x, y) order); ``file_id`` (n,): each cell's id in the file;
+    ``fixed`` (n,) int8; ``fields``: scalar numeric cell data (name -> (n,) float);
+    ``notes``: one line per kind of repair (the `MeshWarning` messages)."""
+
+    vert_ptr: np.ndarray
+    verts: np.ndarray
+    point_id: np.ndarray
+    file_id: np.ndarray
+    fixed: np.ndarray
+    fields: dict
+    notes: list
+
+
+def checked_cells(mesh, source: str = "<mesh>") -> CheckedCells:
+    """The cells of a meshio mesh, checked and repaired (raises `InputError` listing every
+    problem; docs/meshes.md)."""
     pts = np.asarray(mesh.points, dtype=float)
     if len(pts) == 0:
         raise InputError(f"{source}: the mesh has no points")
@@ -106,35 +145,68 @@ def assembly_from_mesh(mesh, source: str = "<mesh>") -> Assembly:
         raise InputError(f"{source}: cell {file_ids[c]} refers to point {int(allv[np.argmax(wrong)])}, but the "
                          f"mesh has {len(pts)} points")
     polys, notes = check_and_repair([pts[v] for v in rings], source, ids=file_ids)
-    for note in notes:
-        warnings.warn(note, MeshWarning, stacklevel=3)
-    # shared points are bitwise equal after the check: number them, then match edges
+    # shared points are bitwise equal after the check: number them
     counts = np.array([len(p) for p in polys], dtype=np.int64)
     ptr = np.zeros(len(polys) + 1, dtype=np.int64)
     np.cumsum(counts, out=ptr[1:])
     xy = np.vstack(polys)
-    uniq, vid = unique_rows(xy)
-    cell = np.repeat(np.arange(len(polys)), counts)
-    nxt = np.arange(1, len(vid) + 1)
-    nxt[ptr[1:] - 1] = ptr[:-1]
-    a, b = np.minimum(vid, vid[nxt]), np.maximum(vid, vid[nxt])
-    key = a * len(uniq) + b
-    order = np.argsort(key, kind="stable")
-    key, cell, a, b = key[order], cell[order], a[order], b[order]
-    starts = np.r_[0, np.nonzero(np.diff(key))[0] + 1]
-    sizes = np.diff(np.r_[starts, len(key)])
+    _, vid = unique_rows(xy)
+    return CheckedCells(ptr, xy, vid, np.asarray(file_ids, dtype=np.int64), fixed, fields, notes)
+
+
+def edge_records(vert_ptr, point_id, verts, first: int = 0) -> dict:
+    """One record per cell edge: its two point numbers ``a`` < ``b``, its ``cell``
+    (``first`` + the cell's index) and its ends ``p`` (the point a) and ``q`` [m]."""
+    cell = first + np.repeat(np.arange(len(vert_ptr) - 1, dtype=np.int64), np.diff(vert_ptr))
+    nxt = np.arange(1, len(point_id) + 1)
+    nxt[vert_ptr[1:][np.diff(vert_ptr) > 0] - 1] = vert_ptr[:-1][np.diff(vert_ptr) > 0]
+    u, v = point_id, point_id[nxt]
+    swap = u > v
+    p = np.where(swap[:, None], verts[nxt], verts)
+    q = np.where(swap[:, None], verts, verts[nxt])
+    return {"a": np.minimum(u, v), "b": np.maximum(u, v), "cell": cell, "p": p, "q": q}
+
+
+def pair_edges(rec: dict, name_of, source: str):
+    """Neighbour pairs from edge records (`edge_records`, in cell order, here all the
+    records of each edge): (pairs (k, 2) i < j, edges (k, 2, 2) P, Q, crowded), with
+    ``crowded`` a list of ((a, b), message) for an edge shared by more than two cells,
+    whose cells are named by ``name_of(cells)`` (their ids in the file)."""
+    order = np.lexsort((rec["b"], rec["a"]))
+    a, b, cell = rec["a"][order], rec["b"][order], rec["cell"][order]
+    new = np.r_[True, (a[1:] != a[:-1]) | (b[1:] != b[:-1])] if len(a) else np.zeros(0, dtype=bool)
+    starts = np.nonzero(new)[0]
+    sizes = np.diff(np.r_[starts, len(a)])
     pt = lambda p: f"({p[0]:.6g}, {p[1]:.6g})"  # noqa: E731
-    crowded = [f"{source}: the edge from {pt(uniq[a[s]])} to {pt(uniq[b[s]])} is shared by {k} cells "
-               f"({', '.join(str(file_ids[c]) for c in cell[s:s + k])})"
-               for s, k in zip(starts[sizes > 2], sizes[sizes > 2])]
-    if crowded:
-        raise InputError(crowded)
+    crowded = []
+    for s, k in zip(starts[sizes > 2], sizes[sizes > 2]):
+        names = name_of(cell[s:s + k])
+        crowded.append(((int(a[s]), int(b[s])), f"{source}: the edge from {pt(rec['p'][order[s]])} to "
+                        f"{pt(rec['q'][order[s]])} is shared by {k} cells ({', '.join(str(c) for c in names)})"))
     two = starts[sizes == 2]
     i, j = np.minimum(cell[two], cell[two + 1]), np.maximum(cell[two], cell[two + 1])
-    pairs = np.stack([i, j], axis=1)
-    edges = np.stack([uniq[a[two]], uniq[b[two]]], axis=1)
-    asm = Assembly.from_polygons(polys, pairs.reshape(-1, 2), edges.reshape(-1, 2, 2), fixed=fixed)
+    pairs = np.stack([i, j], axis=1).reshape(-1, 2)
+    edges = np.stack([rec["p"][order[two]], rec["q"][order[two]]], axis=1).reshape(-1, 2, 2)
+    return pairs, edges, crowded
+
+
+def assembly_from_mesh(mesh, source: str = "<mesh>") -> Assembly:
+    cells = checked_cells(mesh, source)
+    for note in cells.notes:
+        warnings.warn(note, MeshWarning, stacklevel=3)
+    return assembly_from_cells(cells, source)
+
+
+def assembly_from_cells(cells: CheckedCells, source: str = "<mesh>") -> Assembly:
+    """The whole assembly of checked cells: blocks in their order, an interface for every
+    edge that two cells share (refused: an edge shared by more than two)."""
+    rec = edge_records(cells.vert_ptr, cells.point_id, cells.verts)
+    pairs, edges, crowded = pair_edges(rec, lambda c: cells.file_id[c], source)
+    if crowded:
+        raise InputError([m for _, m in crowded])
+    asm = Assembly.from_csr(cells.vert_ptr, cells.verts, pairs, edges, fixed=np.asarray(cells.fixed, np.int8))
     # scalar numeric cell data, in block order ([[groups]] cell_data)
+    fields = cells.fields
     asm.cell_data = fields if all(len(c) == asm.n_cells for c in fields.values()) else {}
     return asm
 
