@@ -181,6 +181,7 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
     half-written files are removed, summary.json says what happened, and checkpoint.h5 is
     the last good one. After any other exception, too, no half-written file is left.
     """
+    from .driver.mesh_setup import distributed_setup, distributed_specimen
     from .io.checkpoint import write_checkpoint
     from .io.restart import load_checkpoint
     from .io.results import ResultsWriter
@@ -203,9 +204,8 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
         if errors:
             raise InputError(errors)
         model, n_blocks = ck.model, ck.n_blocks
-    elif job.specimen.generator == "tiled":  # each rank builds its share (pdem/driver/setup.py)
-        from .driver.setup import tiled_setup
-        setup = tiled_setup(job, mpi.normalise(comm))
+    elif distributed_specimen(job):  # each rank builds its share (driver/setup.py, driver/mesh_setup.py)
+        setup = distributed_setup(job, mpi.normalise(comm))
         model, n_blocks = setup.model, setup.n_blocks
     else:
         model = check_model(job, ranks=1 if comm is None else comm.size).model

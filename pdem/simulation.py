@@ -50,8 +50,8 @@ class Simulation:
     already built model of the job (`model.build_model`), else it is built here.
     ``checkpoint``: continue from a checkpoint.h5 (its path, or what `io.restart.load_checkpoint`
     read of it for this communicator); the model is then the checkpoint's (no specimen is built).
-    ``setup``: this rank's part of a tiled specimen (`driver.setup.tiled_setup` on this
-    communicator), placed in its strips already."""
+    ``setup``: this rank's part of a tiled specimen or a converted mesh
+    (`driver.mesh_setup.distributed_setup` on this communicator), placed in its strips already."""
 
     def __init__(self, job, comm=None, writer=None, progress=None, assembly=None, checkpoint=None, model=None,
                  setup=None):
@@ -67,10 +67,10 @@ class Simulation:
         if isinstance(checkpoint, (str, os.PathLike)):
             from .io.restart import load_checkpoint
             checkpoint = load_checkpoint(os.fspath(checkpoint), self.comm, job)
-        if (setup is None and model is None and checkpoint is None and assembly is None
-                and job.specimen.generator == "tiled"):
-            from .driver.setup import tiled_setup
-            setup = tiled_setup(job, self.comm)
+        if setup is None and model is None and checkpoint is None and assembly is None:
+            from .driver.mesh_setup import distributed_setup, distributed_specimen
+            if distributed_specimen(job):  # tiled, or a converted mesh
+                setup = distributed_setup(job, self.comm)
         if setup is not None:
             model = setup.model
         if model is None and checkpoint is not None:

@@ -138,9 +138,10 @@ def check_model(job, ranks: int = 1, assembly=None, strips: bool = True) -> Mode
     of the specimen itself (an unreadable mesh, no block edge on a bonded platen face)
     are raised as they are found.
     """
-    if assembly is None and job.specimen.generator == "tiled":  # the specimen a run builds, on one process
-        from .driver.setup import tiled_setup
-        m = tiled_setup(job, None).model
+    from .driver.mesh_setup import distributed_setup, distributed_specimen
+    distributed = assembly is None and distributed_specimen(job)
+    if distributed:  # the specimen a run builds (tiled, or a converted mesh), on one process
+        m = distributed_setup(job, None).model
         errors = []
     elif assembly is None:
         if job.specimen.file:
@@ -148,7 +149,7 @@ def check_model(job, ranks: int = 1, assembly=None, strips: bool = True) -> Mode
             if missing:
                 raise InputError(missing)
         assembly = make_assembly(job)
-    if assembly is not None or job.specimen.generator != "tiled":
+    if not distributed:
         m = build_model(job, assembly)
         errors = time_step_errors(job, m) + fracture_energy_errors(job, m) + gauge_errors(job, m)
     plan = plan_strips(m, job, ranks if strips else 1)

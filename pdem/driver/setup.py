@@ -125,17 +125,24 @@ def _cells(grid: TileGrid, mine_tiles: list, lo: int, hi: int, band: float):
     raise AssertionError("unreachable")  # pragma: no cover
 
 
-def _groups(job, comm, b, mine: slice):
+def _groups(job, comm, b, mine: slice, cell_data=None):
     """Set the group arrays of this rank's blocks ``mine`` of ``b`` (all ranks agree on the
-    selection); returns the GroupInfo tuple. Raises `InputError` as `groups.apply_groups`."""
+    selection); returns the GroupInfo tuple. Raises `InputError` as `groups.apply_groups`.
+    ``cell_data``: the cell-data fields of these blocks (a converted mesh), else None."""
     pos, gid = b.position[mine], b.block_id[mine]
     info = []
     for i, g in enumerate(job.groups):
         where = f"{job.source}: groups[{i}]"
-        if g.cell_data:
+        if g.cell_data and cell_data is not None:
+            if g.cell_data not in cell_data:
+                raise InputError(f"{where}.cell_data = {g.cell_data!r}: no such cell-data field in "
+                                 f"{job.specimen.file} (fields: {', '.join(sorted(cell_data)) or 'none'})")
+            sel = np.nonzero(cell_data[g.cell_data] == g.value)[0]
+            what = f"cell_data = {g.cell_data!r}, value = {g.value:g}"
+        elif g.cell_data:
             raise InputError(f"{where}.cell_data = {g.cell_data!r}: a generated specimen has no cell data "
                              "(cell_data groups select cells of an imported mesh, specimen.file)")
-        if g.region:
+        elif g.region:
             x0, y0, x1, y1 = g.region
             sel = np.nonzero((pos[:, 0] >= x0) & (pos[:, 0] <= x1) & (pos[:, 1] >= y0) & (pos[:, 1] <= y1))[0]
             what = f"region = {list(g.region)}"

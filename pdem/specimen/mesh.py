@@ -169,9 +169,9 @@ def edge_records(vert_ptr, point_id, verts, first: int = 0) -> dict:
 
 def pair_edges(rec: dict, name_of, source: str):
     """Neighbour pairs from edge records (`edge_records`, in cell order, here all the
-    records of each edge): (pairs (k, 2) i < j, edges (k, 2, 2) P, Q, crowded), with
-    ``crowded`` a list of ((a, b), message) for an edge shared by more than two cells,
-    whose cells are named by ``name_of(cells)`` (their ids in the file)."""
+    records of each edge): (pairs (k, 2) i < j, edges (k, 2, 2) P, Q, points (k, 2) a, b,
+    crowded), with ``crowded`` a list of ((a, b), message) for an edge shared by more than
+    two cells, whose cells are named by ``name_of(rows)`` (the records' ids in the file)."""
     order = np.lexsort((rec["b"], rec["a"]))
     a, b, cell = rec["a"][order], rec["b"][order], rec["cell"][order]
     new = np.r_[True, (a[1:] != a[:-1]) | (b[1:] != b[:-1])] if len(a) else np.zeros(0, dtype=bool)
@@ -180,14 +180,14 @@ def pair_edges(rec: dict, name_of, source: str):
     pt = lambda p: f"({p[0]:.6g}, {p[1]:.6g})"  # noqa: E731
     crowded = []
     for s, k in zip(starts[sizes > 2], sizes[sizes > 2]):
-        names = name_of(cell[s:s + k])
+        names = name_of(order[s:s + k])
         crowded.append(((int(a[s]), int(b[s])), f"{source}: the edge from {pt(rec['p'][order[s]])} to "
                         f"{pt(rec['q'][order[s]])} is shared by {k} cells ({', '.join(str(c) for c in names)})"))
     two = starts[sizes == 2]
     i, j = np.minimum(cell[two], cell[two + 1]), np.maximum(cell[two], cell[two + 1])
     pairs = np.stack([i, j], axis=1).reshape(-1, 2)
     edges = np.stack([rec["p"][order[two]], rec["q"][order[two]]], axis=1).reshape(-1, 2, 2)
-    return pairs, edges, crowded
+    return pairs, edges, np.stack([a[two], b[two]], axis=1).reshape(-1, 2), crowded
 
 
 def assembly_from_mesh(mesh, source: str = "<mesh>") -> Assembly:
@@ -201,7 +201,7 @@ def assembly_from_cells(cells: CheckedCells, source: str = "<mesh>") -> Assembly
     """The whole assembly of checked cells: blocks in their order, an interface for every
     edge that two cells share (refused: an edge shared by more than two)."""
     rec = edge_records(cells.vert_ptr, cells.point_id, cells.verts)
-    pairs, edges, crowded = pair_edges(rec, lambda c: cells.file_id[c], source)
+    pairs, edges, _, crowded = pair_edges(rec, lambda rows: cells.file_id[rec["cell"][rows]], source)
     if crowded:
         raise InputError([m for _, m in crowded])
     asm = Assembly.from_csr(cells.vert_ptr, cells.verts, pairs, edges, fixed=np.asarray(cells.fixed, np.int8))
