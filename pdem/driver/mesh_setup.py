@@ -96,7 +96,7 @@ def _pairs(comm, bb, cells, lo: int, path: str):
     rec["file_id"] = cells.file_id[rec["cell"] - lo]
     got = route_each(comm, edge_ranks(rec["a"], rec["b"], size), rec, consume=True)
     pairs, edges, ab, crowded = pair_edges(got, lambda rows: got["file_id"][rows], path)
-    del got
+    got = None  # the edge records that hashed here are done with
     crowded = [c for part in mpi.allgather(comm, crowded) for c in part]
     if crowded:
         raise InputError([m for _, m in sorted(crowded)])
@@ -239,7 +239,8 @@ def mesh_setup(job, comm=None) -> Setup:
     rows = {"blocks": blocks, "xy": np.ascontiguousarray(b.shape_xy[b.shape_ptr[s0]:b.shape_ptr[s1]]),
             "ifaces": {name: np.ascontiguousarray(getattr(f, name)[emit]) for name in IFACE_ARRAYS},
             "contacts": dict(zip(("key", "amax", "fnmax", "ut"), empty_history(con.friction_model == "spring")))}
-    del b, f, asm, cells
+    del b, f
+    asm = cells = None  # freed before the rows move
     nb, nf, history, axis, cuts, halo = place_rows(comm, job, bb, rows, bounds, mean_size)
     model = restored_model(job, nb, nf, bounds, mean_size, dt_crit, groups, None)
     return Setup(model, history, n, base, axis, cuts, halo, gauge_counts)
