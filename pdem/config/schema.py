@@ -43,7 +43,7 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
         Key("aggregate_fraction", "float", 0.75, "-", "area fraction of the rigid aggregate core in each cell", lo=0.0, hi=1.0, lo_open=True, hi_open=True),
         Key("seed", "int", 1, "-", "random seed of the specimen generator", lo=0),
         Key("generator", "str", "whole", "-", "how a generated specimen is built: 'whole' on every rank (Qhull over all seeds), or 'tiled', each rank only its share, from fixed tiles with their own random streams (O(N/P) memory and time; another specimen than 'whole' for the same seed; rectangle, voronoi, no cmod_points; docs/parallel.md)", choices=("whole", "tiled")),
-        Key("file", "str", "", "-", "meshio-readable polygon assembly (polygon/triangle/quad cells, optional integer cell data `fixed`); path relative to the job file; replaces the generator"),
+        Key("file", "str", "", "-", "meshio-readable polygon assembly (polygon/triangle/quad cells, optional integer cell data `fixed`), or a mesh converted by `pdem convert` (.h5, set up by every rank from its slab; docs/meshes.md); path relative to the job file; replaces the generator"),
         Key("outline", "str", "rectangle", "-", "specimen outline: width x height rectangle, disc of `diameter`, rectangle with a notch at mid-span from the bottom, or the convex polygon `outline_points` (voronoi only)", choices=("rectangle", "disc", "notched-beam", "polygon")),
         Key("diameter", "float", 0.0, "m", "disc diameter (0: width)", lo=0.0),
         Key("outline_segments", "int", 64, "-", "sides of the regular polygon that approximates a disc (even: flat edges at top and bottom)", lo=8, hi=4096),
