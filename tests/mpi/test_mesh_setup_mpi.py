@@ -125,3 +125,22 @@ def test_an_edge_of_three_cells_is_refused_on_every_rank_naming_its_cells(meshes
     with pytest.raises(InputError) as err:
         Simulation(job(path, loading={"test": "none"}, solver={"time_step": 1e-8}), comm=COMM)
     assert "is shared by 3 cells (4, 5, 6)" in str(err.value)
+
+
+def test_a_rank_without_cells_takes_part_in_every_collective(meshes):
+    if COMM.size == 1:
+        pytest.skip("needs a rank without cells")
+    folder = meshes[0]
+    path = os.path.join(folder, "one.h5")
+    if COMM.rank == 0:  # one cell: rank 0's slab is empty
+        from pdem.io.meshfile import write_mesh_file
+        from pdem.specimen.mesh import CheckedCells
+        xy = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)
+        write_mesh_file(CheckedCells(np.array([0, 4]), xy, np.array([0, 2, 3, 1]), np.array([0]),
+                                     np.zeros(1, np.int8), {}, []), path, "one.vtu")
+    COMM.barrier()
+    with pytest.raises(InputError) as err:
+        Simulation(job(path, loading={"test": "none"}, solver={"time_step": 1e-8}), comm=COMM)
+    assert "strips are too narrow for the halo width" in str(err.value)
+    one = Simulation(job(path, loading={"test": "none"}, solver={"time_step": 1e-8}), comm=None)
+    assert one.n_global == 1 and one.model.ifaces.n == 0
