@@ -158,6 +158,11 @@ BLOCK_ARRAYS = tuple(f.name for f in BLOCK_FIELDS)
 IFACE_ARRAYS = tuple(f.name for f in INTERFACE_FIELDS)
 EVENT_KEYS = tuple(f.name for f in EVENT_FIELDS)
 EVENT_TYPES = {f.name: f.dtype for f in EVENT_FIELDS}
+# one event as a row: the fields above, little-endian and packed (50 bytes), the same bytes
+# in memory, in messages and in checkpoint-events.bin
+EVENT_RECORD = np.dtype([(f.name, np.dtype(f.dtype).newbyteorder("<")) for f in EVENT_FIELDS])
+# the canonical order of the events (results.h5, checkpoint-events.bin), major key first
+EVENT_ORDER = ("step", "interface", "kind", "spring")
 BLOCK_DTYPES = {f.name: f.dtype for f in BLOCK_FIELDS}
 IFACE_DTYPES = {f.name: f.dtype for f in INTERFACE_FIELDS}
 BLOCK_SHAPES = {f.name: f.shape for f in BLOCK_FIELDS}

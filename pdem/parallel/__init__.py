@@ -6,4 +6,6 @@
   at rebuilds, the per-step ghost (halo) exchange (non-blocking, one buffer per neighbour).
 - `reduce`: rank-count-independent (exact, fixed-point) sums of floats.
 - `rows`: rows keyed by global id, routed to the rank that writes them (the results writer).
+- `sort`: rows of every rank sorted together by key fields, each rank keeping a contiguous
+  slab of the order and its offset (the crack events' canonical order).
 """

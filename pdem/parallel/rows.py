@@ -171,3 +171,30 @@ def gather_rows(comm, rows: np.ndarray, root: int = 0):
 
 
 exclusive_prefix = exscan
+
+
+def pieces_to_root(comm, rows: np.ndarray, root: int = 0):
+    """Every rank's ``rows`` (1-D, the same dtype) on ``root`` in rank order, as (position,
+    piece) pairs, the position counted over the rows of all ranks in rank order; pieces of
+    another rank are of at most `pdem.parallel.comm.PIECE_BYTES`, so ``root`` holds one at a
+    time besides its own rows. A generator to iterate to its end on every rank: off
+    ``root`` it sends this rank's rows and yields nothing."""
+    if comm is None or comm.size == 1:
+        if len(rows):
+            yield 0, rows
+        return
+    if comm.rank != root:
+        send_rows(comm, rows, root)
+        return
+    at = 0
+    for q in range(comm.size):
+        if q == root:
+            if len(rows):
+                yield at, rows
+            at += len(rows)
+            continue
+        got = 0
+        for k, piece in recv_rows(comm, q, rows.dtype):
+            yield at + k, piece
+            got = k + len(piece)
+        at += got
