@@ -39,7 +39,7 @@ from .kernels.geometry import MAXV
 from .kernels.motion import advance_kernel, bind_advance_blocks
 from .kernels.springs import LAWS, bind_interface_forces, interface_kernel
 from .parallel import comm as mpi
-from .state import EVENT_KEYS, EVENT_TYPES  # noqa: F401 (EVENT_TYPES)
+from .state import EVENT_KEYS, EVENT_TYPES, EventBuffer  # noqa: F401 (EVENT_TYPES)
 from .validate import build_checked_model, time_step_errors
 
 __all__ = ["Simulation", "HISTORY_FIELDS", "EVENT_KEYS", "EVENT_TYPES"]
@@ -109,7 +109,7 @@ class Simulation:
         self.group_tables = group_tables(m.groups)
         self.history_fields = HISTORY_FIELDS + group_history_fields(job.groups) + gauge_history_fields(job)
         self.history = {key: [] for key in self.history_fields}
-        self.events = {key: [] for key in EVENT_KEYS}
+        self.events = EventBuffer()  # the crack events this rank recorded (or restored), `driver.events`
         self.event_log = EventLog()  # where the events stand in checkpoint-events.bin (`io.events`)
         self.restored_plan = None  # (axis, cuts, halo) of the strips a restart read the checkpoint for
         self.contacts = None
@@ -167,8 +167,7 @@ class Simulation:
         if "load" in self.history:  # the peak load is not a checkpointed scalar: it is the history's
             for step, load, deflection in zip(*(self.history[key] for key in ("step", "load", "deflection"))):
                 sampling.track_peak_load(self, {"step": step, "load": load, "deflection": deflection})
-        if ck.events is not None:
-            self.events = {key: ck.events[key].tolist() for key in EVENT_KEYS}
+        self.events = EventBuffer(ck.events)  # this rank's slab of the events up to the checkpoint
         self.event_log = ck.log
         self.carried = ck.contacts
         self.restored_plan = (ck.axis, ck.cuts, ck.halo)
@@ -322,8 +321,8 @@ class Simulation:
         if n_new:
             cracked = record_failures(self.events, b, f, self.new_failed, self.new_shear, self.nsp, n_new,
                                       self.step_count + 1, self.time)
-            if cracked:
-                self.cracked = np.concatenate([self.cracked, np.array(cracked, dtype=np.int64)])
+            if len(cracked):
+                self.cracked = np.concatenate([self.cracked, cracked])
         t5 = time.perf_counter()
         if c.n_inner < c.n:
             n2, w2, c2 = self.contact_forces(c.n_inner, c.n, *bound["contacts"])
@@ -491,7 +490,9 @@ class Simulation:
         return gathered_state(self.comm, self.model.blocks, root_only)
 
     def gathered_events(self, start: int, root_only=True):
-        """Events since index ``start`` of this rank's lists, from all ranks (`gather.gathered_events`)."""
+        """Events since row ``start`` of every rank's buffer, in canonical order, on rank 0
+        (every rank with ``root_only`` False): a check for tests and small runs
+        (`gather.gathered_events`)."""
         return gathered_events(self.comm, self.events, start, root_only)
 
     def state_sha256(self) -> str:

@@ -275,8 +275,8 @@ class EventBuffer:
             view[key] = rows[key]
 
     def rows(self, start: int = 0, stop: int | None = None) -> np.ndarray:
-        """The rows ``start`` to ``stop`` (default: all held), a view."""
-        return self._data[start:self.n if stop is None else stop]
+        """The rows ``start`` to ``stop`` (default: all held; never past them), a view."""
+        return self._data[start:self.n if stop is None else min(stop, self.n)]
 
     def __getitem__(self, key: str) -> np.ndarray:
         return self._data[key][:self.n]

@@ -15,8 +15,9 @@ import hashlib
 import numpy as np
 
 from ..parallel import comm as mpi
-from ..parallel.rows import chunk_bounds, route_rows
-from ..state import EVENT_KEYS, EVENT_TYPES
+from ..parallel.rows import chunk_bounds, gather_rows, route_rows
+from ..parallel.sort import sort_rows
+from ..state import EVENT_KEYS, EVENT_ORDER, EVENT_TYPES
 
 DIGEST_CHUNK = 1 << 16  # blocks per chunk of the state digest
 
@@ -45,17 +46,19 @@ def gathered_state(comm, blocks, root_only=False):
     return tuple(p[order] for p in parts)
 
 
-def gathered_events(comm, events: dict, start: int, root_only=True):
-    """Events recorded since index ``start`` of this rank's lists, from all ranks, in
-    canonical order (step, interface, kind, spring). Returns (dict, new start)."""
-    ev = events
-    n = len(ev["step"])
-    parts = tuple(np.asarray(ev[k][start:n], dtype=EVENT_TYPES[k]) for k in EVENT_KEYS)
-    parts = gather_arrays(comm, parts, root_only)
-    if parts is None:
+def gathered_events(comm, events, start: int, root_only=True):
+    """Events held since row ``start`` of every rank's buffer (`state.EventBuffer`), in
+    canonical order (`fields.EVENT_ORDER`), on rank 0 (None elsewhere) or with
+    ``root_only`` False on every rank: O(events) on the receiving ranks, a check for tests
+    and small runs (the writers never gather them). Returns (dict of columns, new start)."""
+    n = len(events)
+    mine, _, _ = sort_rows(comm, np.ascontiguousarray(events.rows(start, n)), EVENT_ORDER)
+    rows = gather_rows(comm, mine)
+    if not root_only:
+        rows = mpi.bcast(comm, rows)
+    if rows is None:
         return None, n
-    order = np.lexsort((parts[3], parts[7], parts[2], parts[0]))
-    return {k: p[order] for k, p in zip(EVENT_KEYS, parts)}, n
+    return {k: np.asarray(rows[k], dtype=EVENT_TYPES[k]) for k in EVENT_KEYS}, n
 
 
 def state_sha256(comm, blocks) -> str:

@@ -11,7 +11,9 @@ and no specimen built again:
 3. the model is made from those rows and the specimen's constants the checkpoint stored
    (`model.restored_model`): the time step, damping and platen speed follow the job (the
    `Simulation` checks the time step against the stored stable limit);
-4. rank 0 reads the crack events up to the checkpoint from checkpoint-events.bin.
+4. every rank checks its share of the batches of checkpoint-events.bin against their
+   digests and reads its slab of the crack events up to the checkpoint
+   (`events.read`).
 
 A problem found on any rank (a corrupted chunk, an unreadable file, strips narrower than
 the halo) is raised on every rank as the same one-line `InputError`.
@@ -48,7 +50,7 @@ class Restored:
     axis: int
     cuts: np.ndarray
     halo: float
-    events: np.ndarray | None  # rank 0: the crack events up to the checkpoint (`events.RECORD` rows)
+    events: np.ndarray  # this rank's slab of the crack events up to the checkpoint (`events.RECORD` rows)
     log: event_log.EventLog = field(default_factory=event_log.EventLog)
 
 
@@ -125,7 +127,7 @@ def load_checkpoint(path: str, comm, job) -> Restored:
 
 
 def _finish(path, job, comm, head, b, f, history, groups, axis, cuts, halo) -> Restored:
-    """The model of this rank's rows, and (rank 0) the crack events up to the checkpoint."""
+    """The model of this rank's rows, and its slab of the crack events up to the checkpoint."""
     a = head["attrs"]
     rank = mpi.rank(comm)
     model = restored_model(job, b, f, a["bounds"], float(a["mean_size"]), float(a["dt_critical"]), groups,
@@ -133,12 +135,13 @@ def _finish(path, job, comm, head, b, f, history, groups, axis, cuts, halo) -> R
     model.platens.level[:] = head["platens"]["level"]
     model.platens.velocity[:] = head["platens"]["velocity"]
 
-    # the crack events up to the checkpoint (rank 0 holds the run's restored events)
+    # the crack events up to the checkpoint: every rank checks its share of the batches and
+    # holds its slab of the rows (already in the file: logged)
     ev = head["events"]
     count = int(a["events_count"])
     source = event_log.log_path(path)
-    events = _agreed(comm, lambda: event_log.read(source, count, ev["batch_end"], ev["batch_sha256"], path)
-                     if rank == 0 else None)
+    events = _agreed(comm, lambda: event_log.read(source, count, ev["batch_end"], ev["batch_sha256"], path, rank,
+                                                  mpi.size(comm)))
     log = event_log.EventLog(path=source, rows=count, batch_end=[int(e) for e in ev["batch_end"]],
-                             batch_sha256=[bytes(d) for d in ev["batch_sha256"]], logged=count if rank == 0 else 0)
+                             batch_sha256=[bytes(d) for d in ev["batch_sha256"]], logged=len(events))
     return Restored(path, a, head["history"], model, history, int(a["n_blocks"]), axis, cuts, halo, events, log)

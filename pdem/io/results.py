@@ -16,6 +16,12 @@ Two writers share one code path and produce the same file content:
 - serial (fallback): h5py without MPI, one rank, or ``output.writer = "serial"``: every
   range is rank 0's (`root_bounds`), so the same routing is a gather, and rank 0 writes.
 
+The crack events of each flush (those recorded since the previous one) are sorted across
+the ranks into their canonical order (`pdem.parallel.sort.sort_rows`: a sample sort, each
+rank then holding a contiguous slab of the batch and its offset) and appended to /events:
+each rank writes its slab (collective), or the slabs stream to rank 0 in rank order, in
+pieces of at most 64 MiB (serial). No rank gathers them.
+
 The file is written under a temporary name (``results.h5.part``) and renamed when the
 run ends, so a results.h5 in an output folder is always complete.
 """
@@ -29,9 +35,10 @@ import numpy as np
 from .. import __version__
 from ..errors import InputError
 from ..parallel import comm as mpi
-from ..parallel.rows import even_bounds, exclusive_prefix, root_bounds, route_rows, total
+from ..parallel.rows import even_bounds, exclusive_prefix, pieces_to_root, root_bounds, route_rows, total
+from ..parallel.sort import sort_rows
 from ..specimen.polygons import rotate
-from ..fields import BLOCK_FRAME, BLOCK_STATIC, EVENT_KEYS, EVENT_TYPES, IFACE_FRAME, IFACE_STATIC
+from ..fields import BLOCK_FRAME, BLOCK_STATIC, EVENT_KEYS, EVENT_ORDER, EVENT_TYPES, IFACE_FRAME, IFACE_STATIC
 from ..gauges import CMOD_FIELDS, LOAD_FIELDS
 from ..state import failed_count
 from .outdir import RESULTS, XDMF, part_name
@@ -294,9 +301,6 @@ class ResultsWriter:
 
     def flush(self, sim):
         """Append new history rows and events (collective)."""
-        events, self.events_start = sim.gathered_events(self.events_start, root_only=True)
-        m = len(events["step"]) if events is not None else 0
-        m = mpi.bcast(self.comm, m)
         hist = sim.history
         n = len(hist["step"])
         if self.io and n > self.hist_written:
@@ -306,15 +310,33 @@ class ResultsWriter:
                 rows = np.asarray(hist[key][self.hist_written:n], dtype=np.float64)
                 self._write(ds, self.hist_written, rows if self.rank == 0 else rows[:0])
         self.hist_written = n
-        if self.io and m:
-            for key in EVENT_KEYS:
-                ds = self.h5["events"][key]
-                ds.resize((self.events_written + m,))
-                rows = events[key] if self.rank == 0 else np.zeros(0, dtype=EVENT_TYPES[key])
-                self._write(ds, self.events_written, rows)
-        self.events_written += m
+        self._events(sim)
         if self.io:
             self.h5.flush()
+
+    def _events(self, sim):
+        """Append the events recorded since the last flush, in canonical order (collective):
+        sorted across the ranks (`parallel.sort.sort_rows`), each rank holding a contiguous
+        slab of the batch at a known offset, which it writes (mpio), or which streams to
+        rank 0 in rank order, piece by piece (serial). A batch's events are of later steps
+        than the previous batch's, so the batches in turn are in canonical order too."""
+        mine, off, m = sort_rows(self.comm, np.ascontiguousarray(sim.events.rows(self.events_start)), EVENT_ORDER)
+        self.events_start = len(sim.events)
+        if not m:
+            return
+        at = self.events_written
+        group = self.h5["events"] if self.io else None
+        if self.io:
+            for key in EVENT_KEYS:
+                group[key].resize((at + m,))
+        if self.collective:
+            for key in EVENT_KEYS:
+                self._write(group[key], at + off, mine[key])
+        else:
+            for start, piece in pieces_to_root(self.comm, mine):
+                for key in EVENT_KEYS:
+                    self._write(group[key], at + start, piece[key])
+        self.events_written += m
 
     def close(self, sim, summary=None):
         """Write what is left, close, and move the file into place (collective)."""

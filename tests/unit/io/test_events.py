@@ -9,20 +9,23 @@ import pytest
 
 from pdem.errors import InputError
 from pdem.io import events as ev
-from pdem.state import EVENT_KEYS
+from pdem.fields import EVENT_RECORD as RECORD
+from pdem.state import EVENT_KEYS, EventBuffer
 
 
 def recorded(n, step0=1):
-    """Event lists as `Simulation.events` holds them: n events, two per step."""
+    """An event buffer as `Simulation.events` holds it: n events, two per step."""
     steps = step0 + np.arange(n) // 2
-    return {"step": steps.tolist(), "time": (1e-7 * steps).tolist(), "interface": (np.arange(n)[::-1] % 9).tolist(),
-            "spring": (np.arange(n) % 4).tolist(), "x": np.linspace(0, 1, n).tolist(), "y": np.ones(n).tolist(),
-            "mode": (np.arange(n) % 2).tolist(), "kind": np.zeros(n, dtype=int).tolist()}
+    rows = np.zeros(n, dtype=RECORD)
+    cols = {"step": steps, "time": 1e-7 * steps, "interface": np.arange(n)[::-1] % 9, "spring": np.arange(n) % 4,
+            "x": np.linspace(0, 1, n), "y": np.ones(n), "mode": np.arange(n) % 2, "kind": np.zeros(n, dtype=int)}
+    for k in EVENT_KEYS:
+        rows[k] = cols[k]
+    return EventBuffer(rows)
 
 
 def grow(events, more):
-    for k in EVENT_KEYS:
-        events[k].extend(more[k])
+    events.append(more.rows())
 
 
 def test_batches_append_and_read_back_in_canonical_order(tmp_path):

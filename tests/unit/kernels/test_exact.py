@@ -119,7 +119,8 @@ def test_pair_pulled_by_a_dead_load_breaks_at_the_tension_strength(pair_sim, loa
     stretch = np.array(stretch)
     if breaks:
         assert f.failed[0] == ALL4 and f.interface_mode[0] == 2
-        assert sim.events["kind"].count(0) == nsp and sim.events["kind"].count(1) == 1
+        kinds = sim.events["kind"].tolist()
+        assert kinds.count(0) == nsp and kinds.count(1) == 1
         assert len(set(sim.events["step"])) == 1  # one step: all springs and the crack
         delta_t = job.material.tensile_strength * length / e
         assert f.fracture_energy[0] == pytest.approx(0.5 * f_t * delta_t, rel=1e-2)

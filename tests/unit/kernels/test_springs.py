@@ -377,8 +377,8 @@ def test_spring_failures_are_catalogued(pair_sim, shapes):
     sim.step()
     assert f.failed[0] == 1 << (N_SPRINGS - 1) and f.interface_mode[0] == 1
     ev = sim.events
-    assert ev["interface"] == [0] and ev["spring"] == [N_SPRINGS - 1]
-    assert ev["mode"] == [0] and ev["kind"] == [0] and ev["step"] == [1]
+    assert ev["interface"].tolist() == [0] and ev["spring"].tolist() == [N_SPRINGS - 1]
+    assert ev["mode"].tolist() == [0] and ev["kind"].tolist() == [0] and ev["step"].tolist() == [1]
     # spring 3 sits at offset o_3 along the tangent from the rectangle centre, on A's side
     t = f.tangent[0]
     assert [ev["x"][0], ev["y"][0]] == pytest.approx(centre + o[-1] * t, abs=1e-12)

@@ -39,6 +39,7 @@ def test_rows_keep_their_order_through_growth():
     for key in EVENT_KEYS:
         assert np.array_equal(buf[key], want[key])
     assert np.array_equal(buf.rows(4000), want[4000:]) and np.array_equal(buf.rows(10, 20), want[10:20])
+    assert len(buf.rows(4990, buf.capacity)) == 10  # never the unfilled capacity
     # doubling: few reallocations, and never more than twice the rows (or the minimum)
     assert len(capacities) <= 6 and buf.capacity <= max(2 * len(buf), EventBuffer.MIN_CAPACITY)
     assert buf.nbytes == buf.capacity * EVENT_RECORD.itemsize == buf.capacity * 50
