@@ -29,6 +29,7 @@ run ends, so a results.h5 in an output folder is always complete.
 from __future__ import annotations
 
 import os
+import warnings
 
 import numpy as np
 
@@ -57,6 +58,20 @@ def h5py_has_mpi() -> bool:
     return bool(h5py.get_config().mpi)
 
 
+SERIAL_CHEAP_BLOCKS = 1_000_000  # up to here gathering a frame or a checkpoint to rank 0 is cheap
+
+
+def serial_gather_warning(kind: str, n_ranks: int, n_blocks: int, requested: str) -> str:
+    """What to tell the user of a run whose results.h5 and checkpoint.h5 are gathered to rank
+    0 (``kind`` 'serial' on several ranks) when that is not cheap; '' otherwise."""
+    if kind != "serial" or n_ranks == 1 or n_blocks <= SERIAL_CHEAP_BLOCKS:
+        return ""
+    why = "output.writer = 'serial'" if requested == "serial" else "this h5py is built without MPI"
+    return (f"{why}: rank 0 gathers and writes every frame and checkpoint of the {n_blocks:,} blocks alone "
+            f"(its memory and time grow with the whole specimen, not its share); for runs this large use h5py "
+            "with MPI (docs/install.md) and output.writer = 'auto'")
+
+
 def choose_writer(requested: str, n_ranks: int) -> str:
     """'mpio' or 'serial' for a run on ``n_ranks`` (InputError if mpio is impossible)."""
     if requested == "serial" or n_ranks == 1:
@@ -76,6 +91,7 @@ class ResultsWriter:
         self.comm = comm if (comm is not None and comm.size > 1) else None
         self.size = 1 if self.comm is None else self.comm.size
         self.rank = 0 if self.comm is None else self.comm.rank
+        self.requested = writer
         self.kind = choose_writer(writer, self.size)
         self.collective = self.kind == "mpio"
         self.io = self.collective or self.rank == 0  # this rank has the file open
@@ -148,6 +164,9 @@ class ResultsWriter:
         self.n = total(self.comm, no)
         self.k = total(self.comm, no_rows(canon, len(f.interface_id)))
         self.bb, self.fb = self._bounds(self.n), self._bounds(self.k)
+        message = serial_gather_warning(self.kind, self.size, self.n, self.requested)
+        if message and self.rank == 0:
+            warnings.warn(message)
         lo = self.bb[self.rank]
         ilo, ihi = self.fb[self.rank], self.fb[self.rank + 1]
         # static block rows and their vertices (owned blocks' shapes are contiguous), routed
@@ -391,7 +410,7 @@ ROWS_AT_ONCE = 65536  # blocks or interfaces per piece where a frame computes co
 def canonical_rows(sim):
     """Indices of this rank's canonical interfaces (None: all of them, as on one rank)."""
     c = sim.canonical
-    return None if np.all(c) else np.flatnonzero(c)
+    return None if np.all(c) else np.flatnonzero(c).astype(np.int32)
 
 
 def no_rows(sel, n_all: int) -> int:

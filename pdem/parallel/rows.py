@@ -161,9 +161,10 @@ class Router:
         self.dest = dest if take is None else None  # for runs of rows behind the keyed rows
         rid = alltoallv_rows(comm, ids[send], self.counts, self.got)
         del ids
-        self.within = send
-        self.order = send if take is None else take[send]
-        self.recv = np.argsort(rid, kind="stable")
+        self.order = (send if take is None else take[send]).astype(np.int32)  # a rank's rows fit in int32
+        self.within = send.astype(np.int32) if take is not None else self.order
+        del send
+        self.recv = np.argsort(rid, kind="stable").astype(np.int32)
         self.ids = rid[self.recv]
 
     def __call__(self, column: np.ndarray) -> np.ndarray:
