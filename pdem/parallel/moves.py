@@ -16,7 +16,7 @@ import numpy as np
 
 from ..fields import BLOCK_ARRAYS, BLOCK_DTYPES
 from ..state import Blocks
-from .rows import route_each
+from .rows import alltoallv_rows, received_counts, route_each
 
 
 def ghost_targets(strips, coord: np.ndarray, owner: np.ndarray):
@@ -60,21 +60,49 @@ def segments(ptr: np.ndarray, sel: np.ndarray) -> np.ndarray:
     return (first + within).astype(np.int64)
 
 
-def blocks_from_rows(rows: dict, xy: dict) -> Blocks:
+def route_blocks(comm, dest: np.ndarray, sel: np.ndarray, ghost: np.ndarray, columns: dict, xy: np.ndarray,
+                 consume: bool = False) -> Blocks:
+    """Blocks (owned first, then ghosts, each sorted by gid) after every rank has sent the rows
+    ``sel`` of its block ``columns`` (`fields.BLOCK_ARRAYS` and ``shape_count``) to the ranks
+    ``dest`` (``ghost``: 1 where a row goes as a ghost), each with its run of vertices of
+    ``xy`` (collective). The vertices travel as runs behind their blocks, in the order the
+    blocks are sent: no per-vertex destinations or ids. ``consume``: take the columns out of
+    ``columns`` as they are sent."""
+    from ..kernels.runs import take_runs
+    counts = np.asarray(columns["shape_count"], dtype=np.int64)
+    vptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    if comm is None or comm.size == 1:
+        order = None
+        runs = take_runs(xy, vptr, sel)
+    else:
+        order = np.argsort(dest, kind="stable")  # the order route_each sends the rows in
+        runs = take_runs(xy, vptr, sel[order])
+        per_rank = np.bincount(dest, weights=counts[sel], minlength=comm.size).astype(np.int64)
+    del xy
+    got = route_each(comm, dest, {"ghost": ghost, **{key: RowsView(columns.pop(key) if consume else columns[key], sel)
+                                                     for key in list(columns)}}, consume=True)
+    if order is not None:
+        runs = alltoallv_rows(comm, runs, per_rank, received_counts(comm, per_rank))
+    return blocks_from_rows(got, runs)
+
+
+def blocks_from_rows(rows: dict, runs: np.ndarray) -> Blocks:
     """Blocks from routed rows (columns; ``ghost``: 0 owned, 1 ghost; the block columns are
-    taken out of ``rows``) and their vertex rows (``gid``, ``ghost``, ``xy``, in the order of
-    each block's vertices): owned first, then ghosts, each sorted by gid."""
+    taken out of ``rows``) and their vertices ``runs``, each block's run in the rows' order:
+    owned first, then ghosts, each sorted by gid."""
+    from ..kernels.runs import take_runs
     order = np.lexsort((rows["block_id"], rows["ghost"]))
-    counts = rows["shape_count"][order]
+    arrived = rows["shape_count"]
+    aptr = np.concatenate([[0], np.cumsum(arrived)]).astype(np.int64)
+    counts = arrived[order]
     n_owned = int(np.count_nonzero(rows["ghost"] == 0))
     arrs = {}
     for k in BLOCK_ARRAYS:  # each routed column freed once it is in order (``rows`` is emptied)
         arrs[k] = np.ascontiguousarray(rows.pop(k)[order], dtype=BLOCK_DTYPES[k])
     ptr = np.zeros(len(order) + 1, dtype=np.int64)
     np.cumsum(counts, out=ptr[1:])
-    vorder = np.lexsort((xy["gid"], xy["ghost"]))  # stable: a block's vertices keep their order
-    return Blocks(**arrs, shape_ptr=ptr, shape_xy=np.ascontiguousarray(xy["xy"][vorder]), n_owned=n_owned,
-                  n_ghost=len(order) - n_owned)
+    shape_xy = np.ascontiguousarray(take_runs(np.asarray(runs, dtype=np.float64), aptr, order))
+    return Blocks(**arrs, shape_ptr=ptr, shape_xy=shape_xy, n_owned=n_owned, n_ghost=len(order) - n_owned)
 
 
 def send_blocks(comm, strips, columns: dict, xy: np.ndarray, coord: np.ndarray, owner: np.ndarray) -> Blocks:
@@ -86,13 +114,7 @@ def send_blocks(comm, strips, columns: dict, xy: np.ndarray, coord: np.ndarray, 
     sel = np.concatenate([np.arange(n), gi])
     dest = np.concatenate([owner, gq])
     ghost = np.concatenate([np.zeros(n, np.int8), np.ones(len(gi), np.int8)])
-    got = route_each(comm, dest, {"ghost": ghost, **{key: RowsView(val, sel) for key, val in columns.items()}})
-    counts = columns["shape_count"]
-    vptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    vrep = np.repeat(np.arange(len(sel)), counts[sel])
-    vgot = route_each(comm, dest[vrep], {"gid": columns["block_id"][sel][vrep], "ghost": ghost[vrep],
-                                         "xy": RowsView(xy, segments(vptr, sel))})
-    return blocks_from_rows(got, vgot)
+    return route_blocks(comm, dest, sel, ghost, columns, xy)
 
 
 def send_to_owners(comm, columns: dict, oa: np.ndarray, ob: np.ndarray) -> dict:

@@ -21,7 +21,7 @@ from ..fields import BLOCK_ARRAYS, BLOCK_DTYPES
 from ..state import Blocks, ifaces_from_records
 from . import comm as mpi
 from .cuts import distributed_cuts
-from .moves import RowsView, blocks_from_rows, ghost_targets, segments
+from .moves import RowsView, ghost_targets, route_blocks
 from .rows import count_ids, owners_of, route_each
 from .strips import Strips, choose_axis
 
@@ -71,17 +71,8 @@ def place_rows(comm, job, bb: np.ndarray, rows: dict, bounds, mean_size: float) 
     sel = np.concatenate([np.arange(hi - lo), gi])
     dest = np.concatenate([owner, gq])
     ghost = np.concatenate([np.zeros(hi - lo, np.int8), np.ones(len(gi), np.int8)])
-    shape_count, gids = blocks["shape_count"], blocks["block_id"][sel]
-    got = route_each(comm, dest, {"ghost": ghost, **{key: RowsView(blocks.pop(key), sel) for key in list(blocks)}},
-                     consume=True)  # each column freed once sent
-    vptr = np.concatenate([[0], np.cumsum(shape_count)]).astype(np.int64)
-    vsel = segments(vptr, sel)
-    vrep = np.repeat(np.arange(len(sel)), shape_count[sel])
-    vgot = route_each(comm, dest[vrep], {"gid": gids[vrep], "ghost": ghost[vrep], "xy": RowsView(xy, vsel)},
-                      consume=True)
-    del blocks, xy, vsel, vrep, gids
-    b = blocks_from_rows(got, vgot)
-    del got, vgot
+    b = route_blocks(comm, dest, sel, ghost, blocks, xy, consume=True)  # each column freed once sent
+    del blocks, xy
 
     def to_owners(columns, ga, gb):
         """Each row to the owners of blocks ga and gb (gb < 0: none)."""
