@@ -227,17 +227,19 @@ def check(net: dict = LOCAL_NET, studies: dict | None = None) -> list[dict]:
 
 
 # Outside the step, per rank, with the tiled set-up (`specimen.generator = "tiled"`): measured
-# on this machine, scaling/README.md "Memory per rank" and "5 x 10^6 blocks"
-# (results/memory-*-tiled.json, large-5000000.json, checkpoint-200000-after.json). Memory is
-# per block of the rank above the interpreter's RSS at the start of the run.
+# on this machine, scaling/README.md "Memory per rank", "5 x 10^6 blocks" and "10^7 blocks"
+# (results/memory-*-tiled.json, large-5000000.json, large-10000000.json,
+# checkpoint-200000-after.json). Memory is per block of the rank above the interpreter's RSS
+# at the start of the run: the largest rank of the 10^7-block run on 4 ranks (2.5 x 10^6
+# blocks each; the restart: on 3 ranks).
 OUTSIDE = {
     "interpreter_bytes": 0.13 * 2 ** 30,
     "setup_s_per_block": 47e-6,  # 11.7 s for 250,000 blocks on one rank, alone
     "checkpoint_write_s_per_block": 5.6e-6,  # 1.12 s for 200,000 blocks on one rank
     "restart_s_per_block": 17e-6,  # 3.4 s for 200,000 on one rank; 28 s for 1.67 x 10^6 on each of 3
-    "checkpoint_file_bytes_per_block": 732.0,  # 3.41 GiB for 5 x 10^6 blocks
+    "checkpoint_file_bytes_per_block": 732.0,  # 3.41 GiB for 5 x 10^6 blocks, 6.82 GiB for 10^7
     "file_system_bytes_per_s": 10e9,  # an assumed share of a cluster's parallel file system (not measured)
-    "bytes_per_block": {"setup": 1.95e3, "run": 1.42e3, "frame": 2.27e3, "checkpoint": 2.0e3, "restart": 1.47e3},
+    "bytes_per_block": {"setup": 1.48e3, "run": 1.26e3, "frame": 1.56e3, "checkpoint": 1.42e3, "restart": 1.32e3},
 }
 
 

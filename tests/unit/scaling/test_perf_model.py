@@ -60,6 +60,6 @@ def test_outside_the_step_every_cost_is_per_block_of_the_rank():
     for phase, peak in a["peak_bytes_per_rank"].items():
         assert peak - base == pytest.approx(2 * (b["peak_bytes_per_rank"][phase] - base))
     assert a["checkpoint_bytes"] == b["checkpoint_bytes"] > 2 ** 36  # 10^8 blocks: about 68 GiB
-    # the measured 5 x 10^6-block run on 4 ranks: a 2.4-2.5 GiB set-up, a 2.8 GiB frame per rank
-    m = outside_step(5e6, 4)["peak_bytes_per_rank"]
-    assert 2.3 * 2 ** 30 < m["setup"] < 2.6 * 2 ** 30 and 2.6 * 2 ** 30 < m["frame"] < 2.9 * 2 ** 30
+    # the measured 10^7-block run on 4 ranks: a 3.3-3.6 GiB set-up, a 3.7-3.8 GiB frame per rank
+    m = outside_step(1e7, 4)["peak_bytes_per_rank"]
+    assert 3.3 * 2 ** 30 < m["setup"] < 3.65 * 2 ** 30 and 3.6 * 2 ** 30 < m["frame"] < 3.8 * 2 ** 30
