@@ -15,6 +15,18 @@ moments, so the ratio of each turn's times (this / base) does not carry the drif
 runs that separate processes suffer on a shared machine (`scaling.compare` without --paired).
 Reports each one's median time per step and the median of the per-turn ratios, in wall and
 in CPU time, and whether the two end in the same state (bitwise).
+
+    mpirun -n 2 python -m scaling.paired --base OTHER_CHECKOUT --two-ranks [--blocks 100000]
+        [--chunk 20] [--rounds 30] [--out FILE]
+
+compares the 2-rank strong-scaling efficiency instead: each checkout's bonded specimen is built
+on both ranks (``two``) and on rank 0 alone (``solo``, rank 1 waiting at a barrier), with
+``parallel.rebalance_threshold = 0`` (fixed strips), and the four are stepped in turn, --chunk
+steps each, in reverse order every other round. Per round, each checkout's efficiency is
+t_solo / (2 t_two) (the slower rank's time) and its block-steps per second per core N / (2
+t_two); the report gives their medians and the median of the per-round ratios this / base, and
+whether every run ends in its checkout's one-rank state (state_sha256) and the two checkouts'
+one-rank runs in the same state (bitwise).
 """
 
 from __future__ import annotations
@@ -92,6 +104,78 @@ def in_turn(sims: dict, chunk: int, rounds: int, history_every: int = 0) -> dict
     return out
 
 
+def bonded_overrides(blocks: int) -> list:
+    """The bonded specimen of ``blocks`` blocks (that of `scaling.bench`): the paper's block size."""
+    area = 0.15 * 0.30 * blocks / 626.0
+    width = (area / 2.0) ** 0.5
+    return [f"specimen.n_blocks={blocks}", f"specimen.width={width}", f"specimen.height={2 * width}",
+            "output.history_every=1000000", "solver.max_steps=100000000"]
+
+
+def two_ranks(a) -> int:
+    """The 2-rank efficiency of both checkouts, in turn, in one pair of processes (see the module's
+    text)."""
+    from mpi4py import MPI
+    comm = MPI.COMM_WORLD
+    if comm.size != 2:
+        raise SystemExit("scaling.paired --two-ranks: run it on 2 ranks (mpirun -n 2)")
+    res = {"date": time.strftime("%Y-%m-%d %H:%M:%S"), "base": os.path.abspath(a.base), "blocks": a.blocks,
+           "ranks": 2, "chunk": a.chunk, "load_average_before": os.getloadavg()}
+    if comm.rank == 0:
+        load(os.path.abspath(a.base))  # copies the packages once
+    comm.Barrier()
+    mods = load(os.path.abspath(a.base))
+    fixed = bonded_overrides(a.blocks) + ["parallel.rebalance_threshold=0"]
+    jobs = {name: cfg.load_job(PAPER_JOB, overrides=fixed) for name, (cfg, _) in mods.items()}
+    two = {name: sim.Simulation(jobs[name], comm=comm) for name, (_, sim) in mods.items()}
+    solo = {name: sim.Simulation(jobs[name]) for name, (_, sim) in mods.items()} if comm.rank == 0 else {}
+    runs = [(name, "two") for name in NAMES] + [(name, "solo") for name in NAMES]
+
+    def turn(name, kind):
+        sim = (two if kind == "two" else solo).get(name)
+        comm.Barrier()
+        t = time.perf_counter()
+        if sim is not None:
+            for _ in range(a.chunk):
+                sim.step(tally=False)
+        dt = (time.perf_counter() - t) / a.chunk
+        return comm.allreduce(dt, op=MPI.MAX)
+
+    for name, kind in runs:  # compile (or load) the kernels
+        turn(name, kind)
+    times = {f"{name}_{kind}": [] for name, kind in runs}
+    for r in range(a.rounds):
+        for name, kind in (runs if r % 2 == 0 else runs[::-1]):
+            times[f"{name}_{kind}"].append(turn(name, kind))
+    eff = {name: [s / (2.0 * t) for s, t in zip(times[f"{name}_solo"], times[f"{name}_two"])] for name in NAMES}
+    rate = {name: [a.blocks / (2.0 * t) for t in times[f"{name}_two"]] for name in NAMES}
+    digests = {name: two[name].state_sha256() for name in NAMES}
+    if comm.rank == 0:
+        same = {name: digests[name] == solo[name].state_sha256() for name in NAMES}
+        b, t = solo["base"].model.blocks, solo["this"].model.blocks
+        res.update({
+            "s_per_step_median": {k: statistics.median(v) for k, v in times.items()},
+            "efficiency_median": {name: statistics.median(v) for name, v in eff.items()},
+            "block_steps_per_s_per_core_median": {name: statistics.median(v) for name, v in rate.items()},
+            "efficiency_ratio_median": statistics.median(x / y for x, y in zip(eff["this"], eff["base"])),
+            "rate_ratio_median": statistics.median(x / y for x, y in zip(rate["this"], rate["base"])),
+            "times": times,
+            "two_ranks_same_as_one": same,
+            "same_state": bool(np.array_equal(b.position, t.position) and np.array_equal(b.angle, t.angle)),
+            "steps": two["this"].step_count,
+            "load_average_after": os.getloadavg(),
+        })
+        e, q = res["efficiency_median"], res["block_steps_per_s_per_core_median"]
+        print(f"2-rank efficiency: base {e['base']:.3f}, this {e['this']:.3f} (this / base "
+              f"{res['efficiency_ratio_median']:.3f}); block-steps/s per core: base {q['base']:.3g}, this "
+              f"{q['this']:.3g} (this / base {res['rate_ratio_median']:.3f}); median of {a.rounds} rounds; "
+              f"2 ranks end as 1: {same}; base and this the same state: {res['same_state']}", flush=True)
+        if a.out:
+            with open(a.out, "w") as fh:
+                json.dump(res, fh, indent=2)
+    return 0
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--base", required=True, help="the other checkout (its root folder)")
@@ -100,12 +184,13 @@ def main(argv=None) -> int:
     p.add_argument("--rounds", type=int, default=20)
     p.add_argument("--paper-chunk", type=int, default=250)
     p.add_argument("--paper-steps", type=int, default=21050)
+    p.add_argument("--two-ranks", action="store_true",
+                   help="under mpirun -n 2: the 2-rank efficiency of both checkouts, in turn")
     p.add_argument("--out", help="write the results (JSON) to this file")
     a = p.parse_args(argv)
-    area = 0.15 * 0.30 * a.blocks / 626.0  # the paper's block size, as scaling.bench
-    width = (area / 2.0) ** 0.5
-    bonded = [f"specimen.n_blocks={a.blocks}", f"specimen.width={width}", f"specimen.height={2 * width}",
-              "output.history_every=1000000", "solver.max_steps=100000000"]
+    if a.two_ranks:
+        return two_ranks(a)
+    bonded = bonded_overrides(a.blocks)
     res = {"date": time.strftime("%Y-%m-%d %H:%M:%S"), "base": os.path.abspath(a.base), "blocks": a.blocks,
            "load_average_before": os.getloadavg()}
     mods = load(os.path.abspath(a.base))
