@@ -25,26 +25,18 @@ docs/meshes.md ran when the file was converted; what needs the neighbours across
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from ..errors import InputError
-from ..fields import BLOCK_ARRAYS, GAUGE_LEFT, GAUGE_RIGHT, IFACE_ARRAYS
 from ..io.meshfile import is_mesh_file, read_header, read_slab
-from ..kernels.springs import stable_time_step_bound
-from ..model import lateral_gauge, restored_model
+from ..model import restored_model
 from ..parallel import comm as mpi
 from ..parallel.moves import segments
 from ..parallel.placement import place_rows
-from ..parallel.reduce import exact_sums
 from ..parallel.rows import even_bounds, route_each, slab_rank
 from ..specimen.assembly import Assembly
 from ..specimen.mesh import edge_records, pair_edges
-from ..specimen.strength import strength_factors
-from ..state import BOTTOM, TOP, build_blocks, build_interfaces
-from .detection import empty_history
-from .setup import Setup, _assembly, _groups
+from .setup import Setup, _assembly, own_rows
 
 
 def converted_mesh(job) -> bool:
@@ -67,17 +59,7 @@ def distributed_setup(job, comm=None) -> Setup:
 
 def _agreed(comm, fn):
     """``fn()`` on every rank; an `InputError` on any is raised on all (the first rank's)."""
-    msg, out = "", None
-    try:
-        out = fn()
-    except InputError as exc:
-        msg = str(exc)
-    except OSError as exc:
-        msg = f"cannot read the converted mesh ({exc})"
-    msg = mpi.first_message(comm, msg)
-    if msg:
-        raise InputError(msg)
-    return out
+    return mpi.agreed(comm, fn, (OSError,), lambda exc: f"cannot read the converted mesh ({exc})")
 
 
 def edge_ranks(a: np.ndarray, b: np.ndarray, size: int) -> np.ndarray:
@@ -153,7 +135,6 @@ def mesh_setup(job, comm=None) -> Setup:
     comm = mpi.normalise(comm)
     rank, size = mpi.rank(comm), mpi.size(comm)
     path = job.specimen_file
-    load, mat, con, spec = job.loading, job.material, job.contact, job.specimen
     if job.output.cmod_points:
         raise InputError(f"{job.source}: [output] cmod_points: not with a converted mesh ({job.specimen.file}); "
                          "give the mesh file itself (read whole) for a CMOD gauge")
@@ -166,81 +147,11 @@ def mesh_setup(job, comm=None) -> Setup:
     lo_xy = mpi.allreduce_min(comm, v.min(axis=0) if len(v) else np.full(2, np.inf))
     hi_xy = mpi.allreduce_max(comm, v.max(axis=0) if len(v) else np.full(2, -np.inf))
     bounds = (float(lo_xy[0]), float(lo_xy[1]), float(hi_xy[0]), float(hi_xy[1]))
-    x0, y0, x1, y1 = bounds
     gid, asm = _agreed(comm, lambda: _local_assembly(comm, bb, cells, lo, hi, bounds, path))
-    s0, s1 = int(np.searchsorted(gid, lo)), int(np.searchsorted(gid, hi))
-    own = slice(s0, s1)
-
-    # global constants: the mean block size, by an exact sum of the areas
-    area_sum = exact_sums(comm, [asm.area[own]])[0]
-    mean_size = math.sqrt(area_sum / n)
-    tol = 1e-7 * mean_size
-    bonded = load.test != "none" and load.platens in ("fixed", "glued")
-    platen_edges = []
-    if bonded:
-        for k, level, outward in ((BOTTOM, y0, (0.0, -1.0)), (TOP, y1, (0.0, 1.0))):
-            found, p, q = asm.boundary_edges(level, tol)
-            keep = (found >= s0) & (found < s1)
-            if mpi.total(comm, int(np.count_nonzero(keep))) == 0:
-                raise InputError(f"{job.source}: [loading] platens = {load.platens!r}: no block edge lies on the "
-                                 f"{'bottom' if k == BOTTOM else 'top'} face y = {level:g}")
-            platen_edges.append((k, found[keep], p[keep], q[keep], outward))
-    b = build_blocks(asm, job)
-    b.block_id[:] = gid
-    b.gauge[:] = lateral_gauge(asm, load.lateral_band, tol)
-    groups = _groups(job, comm, b, own, cells.fields)
-    f = _agreed(comm, lambda: build_interfaces(asm, job, platen_edges))
-
-    # the stable time step: each own block's bound from all its interfaces (as build_model)
-    omega2 = stable_time_step_bound(f.ia, f.ib, f.rho_a, f.rho_b, f.tangent, f.width, f.kn, f.ks,
-                                    mat.springs_per_interface, b.mass, b.inertia)[own]
-    l0 = con.reference_length
-    k_contact = spec.thickness * (con.a1 / l0 + 2.0 * con.a2 * 0.01 * b.area[own] / l0 ** 3) * 2.0 * b.radius[own]
-    if con.friction_model == "spring":
-        k_contact = k_contact * (1.0 + con.tangential_stiffness_ratio)
-    omega2 = omega2 + 2.0 * 2.0 * k_contact * (1.0 / b.mass[own] + b.radius[own] ** 2 / b.inertia[own])
-    top = mpi.allreduce_max(comm, np.array([omega2.max() if len(omega2) else 0.0,
-                                            float(f.length[f.breakable.astype(bool)].max())
-                                            if f.breakable.any() else 0.0]))
-    dt_crit = 2.0 / math.sqrt(top[0]) if top[0] > 0 else math.inf
-
-    # interface ids: this rank's block-block interfaces (the lower block is its), then platen bonds
-    ia, ib = f.ia.astype(np.int64), f.ib.astype(np.int64)
-    pair = ib >= 0
-    emit_bb = pair & (ia >= s0) & (ia < s1)
-    k_bb = int(np.count_nonzero(emit_bb))
-    ids = np.full(f.n, -1, dtype=np.int64)
-    ids[emit_bb] = mpi.exscan(comm, k_bb) + np.arange(k_bb)
-    base = mpi.total(comm, k_bb)
-    for k in (BOTTOM, TOP):
-        on = ib == -1 - k
-        c = int(np.count_nonzero(on))
-        ids[on] = base + mpi.exscan(comm, c) + np.arange(c)
-        base += mpi.total(comm, c)
-    emit = ids >= 0
-    f.interface_id[:] = ids
-    f.block_a[:] = gid[ia]
-    f.block_b[:] = np.where(pair, gid[np.maximum(ib, 0)], ib)
-    if mat.strength_spread > 0:
-        f.strength_factor[emit, 0] = strength_factors(spec.seed, ids[emit], mat.strength_spread)
-
-    counts = mpi.allreduce_sum(comm, np.array([np.count_nonzero(b.gauge[own] == GAUGE_LEFT),
-                                               np.count_nonzero(b.gauge[own] == GAUGE_RIGHT)], dtype=np.int64))
-    gauge_counts = (int(counts[0]), int(counts[1]))
-    from ..validate import fracture_energy_bound_errors, lateral_gauge_errors, time_step_limit_errors
-    errors = (time_step_limit_errors(job, dt_crit) + fracture_energy_bound_errors(job, float(top[1]))
-              + lateral_gauge_errors(job, gauge_counts, bounds))
-    if errors:
-        raise InputError(errors)
-
-    # the rows of this rank's blocks and interfaces, to the owners of their strips
-    blocks = {name: np.ascontiguousarray(getattr(b, name)[own]) for name in BLOCK_ARRAYS}
-    blocks["shape_count"] = np.diff(b.shape_ptr)[own]
-    rows = {"blocks": blocks, "xy": np.ascontiguousarray(b.shape_xy[b.shape_ptr[s0]:b.shape_ptr[s1]]),
-            "ifaces": {name: np.ascontiguousarray(getattr(f, name)[emit]) for name in IFACE_ARRAYS},
-            "contacts": dict(zip(("key", "amax", "fnmax", "ut"), empty_history(con.friction_model == "spring")))}
-    del b, f
+    own = slice(int(np.searchsorted(gid, lo)), int(np.searchsorted(gid, hi)))
+    rows, mean_size, dt_crit, groups, n_ifaces, gauge_counts = own_rows(comm, job, asm, gid, own, n, bounds,
+                                                                        cells.fields)
     asm = cells = None  # freed before the rows move
     nb, nf, history, axis, cuts, halo = place_rows(comm, job, bb, rows, bounds, mean_size)
     model = restored_model(job, nb, nf, bounds, mean_size, dt_crit, groups, None)
-    return Setup(model, history, n, base, axis, cuts, halo, gauge_counts)
+    return Setup(model, history, n, n_ifaces, axis, cuts, halo, gauge_counts)

@@ -183,9 +183,10 @@ def tiled_setup(job, comm=None) -> Setup:
     specimen (as `validate.check_model` does for the whole generator), on every rank."""
     comm = mpi.normalise(comm)
     rank, size = mpi.rank(comm), mpi.size(comm)
-    spec, load, mat, con = job.specimen, job.loading, job.material, job.contact
+    spec = job.specimen
     n = block_count(spec)
     w, h = float(spec.width), float(spec.height)
+    bounds = (0.0, 0.0, w, h)
     axis = choose_axis(w, h, job.parallel.axis)
     grid = TileGrid(w, h, n, axis, spec.seed, spec.seeding)
     tb = grid.rank_tiles(size)
@@ -201,18 +202,33 @@ def tiled_setup(job, comm=None) -> Setup:
     wgid = gid[want]
     s0, s1 = int(np.searchsorted(wgid, lo)), int(np.searchsorted(wgid, hi))  # this rank's blocks in `want`
     own = slice(s0, s1)
-    asm = _assembly(ptr, verts, pairs, edges, (0.0, 0.0, w, h))
+    asm = _assembly(ptr, verts, pairs, edges, bounds)
     del gid, want, ptr, verts, pairs, edges
+    rows, mean_size, dt_crit, groups, n_ifaces, gauge_counts = own_rows(comm, job, asm, wgid, own, n, bounds)
+    del asm
+    nb, nf, history, axis, cuts, halo = place_rows(comm, job, bb, rows, bounds, mean_size)
+    model = restored_model(job, nb, nf, bounds, mean_size, dt_crit, groups, None)
+    return Setup(model, history, n, n_ifaces, axis, cuts, halo, gauge_counts)
 
+
+def own_rows(comm, job, asm, gid, own: slice, n: int, bounds: tuple, cell_data=None) -> tuple:
+    """What a distributed set-up does after the cells (tiled or converted mesh): from this
+    rank's cells ``asm`` (global ids ``gid``; ``own`` its own blocks, the rest their
+    neighbours) of an ``n``-block specimen inside ``bounds``, the global values, the checks
+    that need the specimen, the interface ids and the rows of this rank's blocks and
+    interfaces for `place_rows` (collective; `InputError` on every rank). ``cell_data``: the
+    converted mesh's cell-data fields of ``own``, else None. Returns (rows, mean size,
+    stable time step, groups, interface count, lateral gauge counts)."""
+    load, mat, con = job.loading, job.material, job.contact
+    s0, s1 = own.start, own.stop
     # global constants: the mean block size, by an exact sum of the areas
     area_sum = exact_sums(comm, [asm.area[own]])[0]
     mean_size = math.sqrt(area_sum / n)
     tol = 1e-7 * mean_size
-    active = load.test != "none"
-    bonded = active and load.platens in ("fixed", "glued")
+    bonded = load.test != "none" and load.platens in ("fixed", "glued")
     platen_edges = []
     if bonded:
-        for k, level, outward in ((BOTTOM, 0.0, (0.0, -1.0)), (TOP, h, (0.0, 1.0))):
+        for k, level, outward in ((BOTTOM, bounds[1], (0.0, -1.0)), (TOP, bounds[3], (0.0, 1.0))):
             cells, p, q = asm.boundary_edges(level, tol)
             keep = (cells >= s0) & (cells < s1)
             if mpi.total(comm, int(np.count_nonzero(keep))) == 0:
@@ -220,10 +236,10 @@ def tiled_setup(job, comm=None) -> Setup:
                                  f"{'bottom' if k == BOTTOM else 'top'} face y = {level:g}")
             platen_edges.append((k, cells[keep], p[keep], q[keep], outward))
     b = build_blocks(asm, job)
-    b.block_id[:] = wgid
+    b.block_id[:] = gid
     b.gauge[:] = lateral_gauge(asm, load.lateral_band, tol)
-    groups = _groups(job, comm, b, own)
-    f = build_interfaces(asm, job, platen_edges)
+    groups = _groups(job, comm, b, own, cell_data)
+    f = mpi.agreed(comm, lambda: build_interfaces(asm, job, platen_edges))
 
     # the stable time step: each own block's bound from all its interfaces (as build_model)
     omega2 = stable_bounds(job, b, f, own)
@@ -237,10 +253,9 @@ def tiled_setup(job, comm=None) -> Setup:
     pair = ib >= 0
     emit_bb = pair & (ia >= s0) & (ia < s1)
     k_bb = int(np.count_nonzero(emit_bb))
-    first_bb, total_bb = mpi.exscan(comm, k_bb), mpi.total(comm, k_bb)
     ids = np.full(f.n, -1, dtype=np.int64)
-    ids[emit_bb] = first_bb + np.arange(k_bb)
-    base = total_bb
+    ids[emit_bb] = mpi.exscan(comm, k_bb) + np.arange(k_bb)
+    base = mpi.total(comm, k_bb)
     for k in (BOTTOM, TOP):
         on = ib == -1 - k
         c = int(np.count_nonzero(on))
@@ -248,15 +263,15 @@ def tiled_setup(job, comm=None) -> Setup:
         base += mpi.total(comm, c)
     emit = ids >= 0
     f.interface_id[:] = ids
-    f.block_a[:] = wgid[ia]
-    f.block_b[:] = np.where(pair, wgid[np.maximum(ib, 0)], ib)
+    f.block_a[:] = gid[ia]
+    f.block_b[:] = np.where(pair, gid[np.maximum(ib, 0)], ib)
     if mat.strength_spread > 0:
-        f.strength_factor[emit, 0] = strength_factors(spec.seed, ids[emit], mat.strength_spread)
+        f.strength_factor[emit, 0] = strength_factors(job.specimen.seed, ids[emit], mat.strength_spread)
 
     counts = mpi.allreduce_sum(comm, np.array([np.count_nonzero(b.gauge[own] == GAUGE_LEFT),
                                                np.count_nonzero(b.gauge[own] == GAUGE_RIGHT)], dtype=np.int64))
     gauge_counts = (int(counts[0]), int(counts[1]))
-    errors = _errors(job, dt_crit, float(top[1]), gauge_counts)
+    errors = _errors(job, dt_crit, float(top[1]), gauge_counts, bounds)
     if errors:
         raise InputError(errors)
 
@@ -266,10 +281,7 @@ def tiled_setup(job, comm=None) -> Setup:
     rows = {"blocks": blocks, "xy": np.ascontiguousarray(b.shape_xy[b.shape_ptr[s0]:b.shape_ptr[s1]]),
             "ifaces": _emitted(f, emit),
             "contacts": dict(zip(("key", "amax", "fnmax", "ut"), empty_history(con.friction_model == "spring")))}
-    del b, f, asm
-    nb, nf, history, axis, cuts, halo = place_rows(comm, job, bb, rows, (0.0, 0.0, w, h), mean_size)
-    model = restored_model(job, nb, nf, (0.0, 0.0, w, h), mean_size, dt_crit, groups, None)
-    return Setup(model, history, n, base, axis, cuts, halo, gauge_counts)
+    return rows, mean_size, dt_crit, groups, base, gauge_counts
 
 
 def _emitted(f, emit: np.ndarray) -> dict:
@@ -308,8 +320,8 @@ def _assembly(ptr, verts, pairs, edges, bounds) -> Assembly:
     return Assembly.from_csr(ptr, verts, pairs, edges, bounds=bounds)
 
 
-def _errors(job, dt_crit: float, longest_paste: float, gauge_counts: tuple) -> list[str]:
+def _errors(job, dt_crit: float, longest_paste: float, gauge_counts: tuple, bounds: tuple) -> list[str]:
     """What `validate.check_model` refuses that needs the specimen, from the global values."""
     from ..validate import fracture_energy_bound_errors, lateral_gauge_errors, time_step_limit_errors
     return (time_step_limit_errors(job, dt_crit) + fracture_energy_bound_errors(job, longest_paste)
-            + lateral_gauge_errors(job, gauge_counts, (0.0, 0.0, job.specimen.width, job.specimen.height)))
+            + lateral_gauge_errors(job, gauge_counts, bounds))

@@ -239,7 +239,7 @@ def check_tiled(job, comm=None, ranks: int | None = None, batch: int | None = No
         raise InputError(message)
     top = mpi.allreduce_max(comm, s.top)
     dt_crit = 2.0 / math.sqrt(top[0]) if top[0] > 0 else math.inf
-    errors = _errors(job, dt_crit, float(top[1]), (int(counts[2]), int(counts[3])))
+    errors = _errors(job, dt_crit, float(top[1]), (int(counts[2]), int(counts[3])), (0.0, 0.0, w, h))
     if errors:
         raise InputError(errors)
     dt, alpha, local, _, _ = run_constants(job, dt_crit, h, w)

@@ -56,17 +56,7 @@ class Restored:
 
 def _agreed(comm, fn):
     """``fn()`` on every rank; an error on any is raised on all, as the first rank's line."""
-    msg, out = "", None
-    try:
-        out = fn()
-    except InputError as exc:
-        msg = str(exc)
-    except READ_ERRORS as exc:
-        msg = f"not a readable checkpoint ({type(exc).__name__}: {exc})"
-    msg = mpi.first_message(comm, msg)
-    if msg:
-        raise InputError(msg)
-    return out
+    return mpi.agreed(comm, fn, READ_ERRORS, lambda exc: f"not a readable checkpoint ({type(exc).__name__}: {exc})")
 
 
 def _groups(job, attrs: dict, path: str) -> tuple:

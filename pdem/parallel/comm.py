@@ -69,6 +69,24 @@ def first_message(comm, msg: str) -> str:
     return next((m for m in allgather(comm, msg) if m), "")
 
 
+def agreed(comm, fn, unreadable: tuple = (), reason=None):
+    """``fn()`` on every rank; an `InputError` on any rank, or one of the exception types
+    ``unreadable`` (as the line ``reason(exc)``), is raised on all as the first rank's line
+    (collective)."""
+    from ..errors import InputError
+    msg, out = "", None
+    try:
+        out = fn()
+    except InputError as exc:
+        msg = str(exc)
+    except unreadable as exc:
+        msg = reason(exc)
+    msg = first_message(comm, msg)
+    if msg:
+        raise InputError(msg)
+    return out
+
+
 def allreduce_max(comm, values: np.ndarray) -> np.ndarray:
     """Element-wise maximum over ranks of a small float array (one collective)."""
     if size(comm) == 1:
