@@ -7,7 +7,8 @@ Four kinds of `pdem run` of the compression prism (1 x 2, lubricated platens,
 ``specimen.generator = "tiled"``, a frame every 10 steps), into --dir (default a
 temporary folder, removed at the end):
 
-- ``first``: --ranks ranks, --steps steps; its final checkpoint.h5 is the restart point;
+- ``first``: --ranks ranks, --steps steps; its final checkpoint.h5 is the restart point (its
+  results.h5 is removed once measured);
 - ``whole``: --ranks ranks, 2 x --steps steps without a stop;
 - ``restart-P``: from ``first``'s checkpoint on each of --restart-ranks, to 2 x --steps.
 
@@ -30,6 +31,19 @@ import time
 
 from .memory import prism_job
 from .study import RESULTS, launcher, machine
+
+def commit() -> str:
+    """This checkout's commit (with "+changes" when the tree differs from it), or ""."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
+                              check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return ""
+    return head + ("+changes" if dirty else "")
+
 
 def pdem_run(ranks: int, job: str, out: str, restart: str | None = None, steps: int | None = None) -> dict:
     cmd = launcher() + (["--oversubscribe"] if ranks > (os.cpu_count() or 1) else []) + [
@@ -71,7 +85,7 @@ def main(argv=None):
     job = os.path.join(work, "job.toml")
     with open(job, "w") as fh:
         fh.write(prism_job(a.blocks, "tiled", a.steps))
-    out = {"blocks": a.blocks, "machine": machine(), "runs": {}}
+    out = {"blocks": a.blocks, "machine": machine(), "code": commit(), "runs": {}}
     try:
         first = os.path.join(work, "first")
         for name, kw in [("first", {}), ("whole", {"steps": 2 * a.steps})]:
@@ -80,6 +94,8 @@ def main(argv=None):
             print(name, json.dumps(r), flush=True)
             if name == "whole":
                 shutil.rmtree(os.path.join(work, name), ignore_errors=True)
+            else:  # only the checkpoint is needed: the frames (7 GB each at 10^7 blocks) go
+                os.remove(os.path.join(first, "results.h5"))
         for p in a.restart_ranks:
             name = f"restart-{p}"
             r = pdem_run(p, job, os.path.join(work, name), restart=os.path.join(first, "checkpoint.h5"),

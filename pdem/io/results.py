@@ -36,7 +36,7 @@ import numpy as np
 from .. import __version__
 from ..errors import InputError
 from ..parallel import comm as mpi
-from ..parallel.rows import Router, even_bounds, exclusive_prefix, pieces_to_root, root_bounds, total
+from ..parallel.rows import Router, even_bounds, exclusive_prefix, pieces_to_root, root_bounds, slab_rank, total
 from ..parallel.sort import sort_rows
 from ..specimen.polygons import rotate
 from ..fields import BLOCK_FRAME, BLOCK_STATIC, EVENT_KEYS, EVENT_ORDER, EVENT_TYPES, IFACE_FRAME, IFACE_STATIC
@@ -241,6 +241,14 @@ class ResultsWriter:
             raise RuntimeError(f"results writer: interface ids of rank {self.rank} are not {ilo}..{ihi - 1}")
         return rf
 
+    def _piece_router(self, pb, ids, take=None):
+        """The `Router` of one of `frame_pieces` (checked: this rank gets its part of ``pb``)."""
+        rp = Router(self.comm, pb, ids, take=take)
+        lo = int(pb[self.rank])
+        if len(rp.ids) and not np.array_equal(rp.ids, np.arange(lo, lo + len(rp.ids))):
+            raise RuntimeError(f"results writer: a frame piece of rank {self.rank} is not contiguous from {lo}")
+        return rp
+
     def frame(self, sim, sample):
         """Write a frame of the current state (collective). Every column is routed, written
         and dropped before the next: the frame holds one column's copies at a time."""
@@ -278,14 +286,24 @@ class ResultsWriter:
         x = g.create_group("xdmf") if self.io else None
         ds = self._dataset(x, "points", (self.m + 2 * self.k, 2), np.float64)
         counts = np.diff(b.shape_ptr[:no + 1])
-        verts = rb.moved_runs(_world_vertices(b, rb.order), counts)  # made in the order they are sent
-        self._write(ds, self.voff, verts)
-        nbytes += verts.nbytes
-        del verts, counts
-        line = rf.moved(_interface_line_ends(b, f, rf.order))
-        self._write(ds, self.m + 2 * ilo, line.reshape(-1, 2))
-        nbytes += line.nbytes
-        del line
+        at = self.voff
+        for sel, pb in frame_pieces(b.block_id[:no], self.bb):  # the vertices, a piece of ids at a time
+            rp = self._piece_router(pb, b.block_id[sel])
+            order = sel if rp.order is None else sel[rp.order]
+            verts = rp.moved_runs(_world_vertices(b, order), counts[sel])  # made in the order they are sent
+            self._write(ds, at, verts)
+            at += len(verts)
+            nbytes += verts.nbytes
+            del verts, rp, order, sel
+        del counts
+        ids = f.interface_id if canon is None else f.interface_id[canon]
+        for sel, pb in frame_pieces(ids, self.fb):  # the spring lines, likewise
+            rp = self._piece_router(pb, f.interface_id, sel if canon is None else canon[sel])
+            line = rp.moved(_interface_line_ends(b, f, rp.order))
+            self._write(ds, self.m + 2 * int(pb[self.rank]), line.reshape(-1, 2))
+            nbytes += line.nbytes
+            del line, rp, sel
+        del ids
         kept["rank"] = rb(np.full(no, self.rank, dtype=np.int32))
         kept["damage"] = rb(_block_damage(b, f, sim.nsp))
         kept["block_id"], kept["interface_id"] = rb.ids, rf.ids
@@ -405,6 +423,7 @@ class ResultsWriter:
 
 
 ROWS_AT_ONCE = 65536  # blocks or interfaces per piece where a frame computes coordinates
+FRAME_PIECE_ROWS = 1 << 18  # the most rows per rank of a frame's vertices or spring lines routed at once
 
 
 def canonical_rows(sim):
@@ -416,6 +435,29 @@ def canonical_rows(sim):
 def no_rows(sel, n_all: int) -> int:
     """How many rows the selection ``sel`` (indices, or None for all ``n_all``) takes."""
     return n_all if sel is None else len(sel)
+
+
+def frame_pieces(ids: np.ndarray, bounds: np.ndarray):
+    """The rows ``ids`` in pieces of at most `FRAME_PIECE_ROWS` per rank: piece j holds the
+    rows whose id lies in the j-th of k near-equal parts of its rank's range of ``bounds``
+    (k the same on every rank). Yields, in order, the indices of the piece's rows and the
+    piece's bounds per rank (part j of every rank's range starts at ``pb[rank]``), to route
+    with a `Router` (ids outside the piece are never given to it)."""
+    ids = np.asarray(ids, dtype=np.int64)
+    bounds = np.asarray(bounds, dtype=np.int64)
+    span = bounds[1:] - bounds[:-1]
+    k = max(1, -(-int(span.max(initial=0)) // FRAME_PIECE_ROWS))
+    if k == 1:
+        yield np.arange(len(ids)), bounds
+        return
+    part = np.empty(len(ids), dtype=np.int32)  # the j with start_j <= id < start_j+1, by pieces of rows
+    for a in range(0, len(ids), ROWS_AT_ONCE):
+        i = ids[a:a + ROWS_AT_ONCE]
+        dest = slab_rank(bounds, i)
+        part[a:a + len(i)] = ((i - bounds[dest] + 1) * k - 1) // span[dest]
+    for j in range(k):
+        pb = np.append(bounds[:-1] + span * j // k, bounds[-2] + span[-1] * (j + 1) // k)
+        yield np.flatnonzero(part == j), pb
 
 
 def _world_vertices(b, order=None) -> np.ndarray:
