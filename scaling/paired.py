@@ -104,6 +104,13 @@ def in_turn(sims: dict, chunk: int, rounds: int, history_every: int = 0) -> dict
     return out
 
 
+def save(res: dict, path: str | None) -> None:
+    """Write the results as JSON to ``path`` (None: nowhere)."""
+    if path:
+        with open(path, "w") as fh:
+            json.dump(res, fh, indent=2)
+
+
 def bonded_overrides(blocks: int) -> list:
     """The bonded specimen of ``blocks`` blocks (that of `scaling.bench`): the paper's block size."""
     area = 0.15 * 0.30 * blocks / 626.0
@@ -170,9 +177,7 @@ def two_ranks(a) -> int:
               f"{res['efficiency_ratio_median']:.3f}); block-steps/s per core: base {q['base']:.3g}, this "
               f"{q['this']:.3g} (this / base {res['rate_ratio_median']:.3f}); median of {a.rounds} rounds; "
               f"2 ranks end as 1: {same}; base and this the same state: {res['same_state']}", flush=True)
-        if a.out:
-            with open(a.out, "w") as fh:
-                json.dump(res, fh, indent=2)
+        save(res, a.out)
     return 0
 
 
@@ -209,9 +214,7 @@ def main(argv=None) -> int:
         print(f"{key}: base {r['cpu_s_per_step']['base'] * 1e6:.1f}, this {r['cpu_s_per_step']['this'] * 1e6:.1f} "
               f"us CPU per step; this / base {r['wall_ratio_median']:.3f} (wall), {r['cpu_ratio_median']:.3f} (CPU), "
               f"median of {len(r['cpu_ratio_all'])} turns; the same state: {r['same_state']}", flush=True)
-    if a.out:
-        with open(a.out, "w") as fh:
-            json.dump(res, fh, indent=2)
+    save(res, a.out)
     return 0
 
 

@@ -19,6 +19,7 @@ from mpi4py import MPI  # noqa: E402
 from pdem.config import build_job  # noqa: E402
 from pdem.errors import InputError  # noqa: E402
 from pdem.simulation import Simulation  # noqa: E402
+from setup_helpers import job_of, run  # noqa: E402
 
 COMM = MPI.COMM_WORLD
 
@@ -51,21 +52,7 @@ def meshes():
 
 
 def job(path, **sections):
-    data = {"specimen": {"file": path},
-            "loading": {"test": "compression", "platens": "fixed", "strain_rate": 20.0},
-            "material": {"strength_spread": 0.2}}
-    for key, value in sections.items():
-        data.setdefault(key, {}).update(value) if isinstance(value, dict) else data.__setitem__(key, value)
-    return build_job(data, source="mesh-mpi")
-
-
-def run(j, comm, steps):
-    sim = Simulation(j, comm=comm)
-    for _ in range(steps):
-        sim.step()
-        if sim.step_count % 50 == 0:
-            sim.sampled(sim.history, sim.sample())
-    return sim
+    return job_of({"file": path}, "mesh-mpi", **sections)
 
 
 def test_converted_mesh_runs_as_the_mesh_read_whole_on_any_rank_count(meshes):

@@ -12,28 +12,14 @@ import pytest
 mpi4py = pytest.importorskip("mpi4py")
 from mpi4py import MPI  # noqa: E402
 
-from pdem.config import build_job  # noqa: E402
 from pdem.simulation import Simulation  # noqa: E402
+from setup_helpers import job_of, run  # noqa: E402
 
 COMM = MPI.COMM_WORLD
 
 
 def job(**sections):
-    data = {"specimen": {"generator": "tiled", "width": 0.2, "height": 0.1, "n_blocks": 2500},
-            "loading": {"test": "compression", "platens": "fixed", "strain_rate": 20.0},
-            "material": {"strength_spread": 0.2}}
-    for key, value in sections.items():
-        data.setdefault(key, {}).update(value) if isinstance(value, dict) else data.__setitem__(key, value)
-    return build_job(data, source="setup-mpi")
-
-
-def run(j, comm, steps):
-    sim = Simulation(j, comm=comm)
-    for _ in range(steps):
-        sim.step()
-        if sim.step_count % 50 == 0:
-            sim.sampled(sim.history, sim.sample())
-    return sim
+    return job_of({"generator": "tiled", "width": 0.2, "height": 0.1, "n_blocks": 2500}, "setup-mpi", **sections)
 
 
 def test_tiled_specimen_and_run_are_the_same_on_any_rank_count():
