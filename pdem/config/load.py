@@ -20,7 +20,7 @@ except ImportError:  # Python 3.10
     import tomli as tomllib
 
 from ..errors import InputError
-from .rules import cross_key_errors, gauge_errors
+from .rules import cross_key_errors, gauge_errors, resolved_generator
 from .schema import SCHEMA, SECTION_CLASSES, Job
 from .values import check_groups, check_value, describe_value
 
@@ -135,6 +135,7 @@ def build_job(data: dict, source: str = "<dict>", base_dir: str = ".", overrides
     errors += gauge_errors(sections, groups, where, bad, groups_ok)
     if errors:
         raise InputError(errors)
+    sections["specimen"]["generator"] = resolved_generator(sections)  # "auto" made concrete
     built = {name: SECTION_CLASSES[name](**vals) for name, vals in sections.items()}
     return Job(**built, source=source, base_dir=base_dir, groups=groups)
 

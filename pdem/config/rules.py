@@ -160,6 +160,24 @@ def gauge_errors(s: dict, groups, where, bad=frozenset(), groups_ok: bool = True
     return errors
 
 
+AUTO_TILED_BLOCKS = 1_000_000  # generator = "auto": tiled above this many blocks, where "whole" holds GBs per rank
+
+
+def resolved_generator(job: dict) -> str:
+    """The generator that ``specimen.generator = "auto"`` stands for: "tiled" for a generated
+    Voronoi rectangle of more than `AUTO_TILED_BLOCKS` blocks without a CMOD gauge (what
+    the tiled set-up builds), else "whole"; an explicit "whole" or "tiled" is kept."""
+    spec = job["specimen"]
+    if spec["generator"] != "auto":
+        return spec["generator"]
+    if spec["file"] or spec["outline"] != "rectangle" or spec["tessellation"] != "voronoi" \
+            or job["output"]["cmod_points"]:
+        return "whole"
+    size = spec["mean_block_size"]
+    n = round(spec["width"] * spec["height"] / size ** 2) if size > 0 else spec["n_blocks"]
+    return "tiled" if n > AUTO_TILED_BLOCKS else "whole"
+
+
 def generator_errors(job: dict, where, ok) -> list[str]:
     """The tiled set-up (pdem/driver/setup.py) builds generated Voronoi rectangles."""
     spec = job["specimen"]

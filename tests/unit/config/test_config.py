@@ -35,6 +35,8 @@ def test_defaults_are_the_schema_defaults():
         sec = getattr(job, section)
         for k in keys:
             want = tuple(k.default) if isinstance(k.default, list) else k.default
+            if (section, k.name) == ("specimen", "generator"):
+                want = "whole"  # "auto" made concrete: 626 blocks
             assert getattr(sec, k.name) == want, (section, k.name)
     assert job.material.young_modulus == 20.7e9 and job.material.springs_per_interface == 4
     assert job.specimen.aggregate_fraction == 0.75 and job.contact.unloading_factor == 2.5
@@ -226,3 +228,21 @@ def test_jobs_md_reference_is_what_the_schema_generates():
     assert out.stdout == schema_markdown() + "\n"
     assert text.split(marker, 1)[1] == out.stdout, (
         "docs/jobs.md is out of date: replace what follows its marker with `python -m pdem.config --markdown`")
+
+
+@pytest.mark.parametrize("specimen, output, expected", [
+    ({}, {}, "whole"),  # the paper's 626 blocks
+    ({"n_blocks": 1_000_000}, {}, "whole"),  # up to the threshold
+    ({"n_blocks": 1_000_001}, {}, "tiled"),
+    ({"width": 1.0, "height": 1.0, "mean_block_size": 0.0005}, {}, "tiled"),  # 4 x 10^6 blocks by size
+    ({"n_blocks": 2_000_000, "tessellation": "delaunay-dual"}, {}, "whole"),  # not what tiles build
+    ({"n_blocks": 2_000_000, "outline": "disc", "diameter": 1.0}, {}, "whole"),
+    ({"n_blocks": 2_000_000}, {"cmod_points": [[0.01, 0.0], [0.02, 0.0]]}, "whole"),
+    ({"n_blocks": 2_000_000, "generator": "whole"}, {}, "whole"),  # a choice is kept
+    ({"generator": "tiled"}, {}, "tiled"),
+])
+def test_auto_generator_tiles_large_rectangles_only(specimen, output, expected):
+    job = build_job({"specimen": specimen, "output": output}, source=SRC)
+    assert job.specimen.generator == expected
+    again = build_job(tomllib.loads(dump_toml(job.as_dict())), source=SRC)  # the effective job keeps the choice
+    assert again.specimen.generator == expected
