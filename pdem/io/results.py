@@ -241,81 +241,86 @@ class ResultsWriter:
             raise RuntimeError(f"results writer: interface ids of rank {self.rank} are not {ilo}..{ihi - 1}")
         return rf
 
-    def _piece_router(self, pb, ids, take=None):
-        """The `Router` of one of `frame_pieces` (checked: this rank gets its part of ``pb``)."""
+    def _piece_router(self, what, pb, ends, ids, take=None):
+        """The `Router` of one of `frame_pieces` (checked: this rank gets every id of its part)."""
         rp = Router(self.comm, pb, ids, take=take)
-        lo = int(pb[self.rank])
-        if len(rp.ids) and not np.array_equal(rp.ids, np.arange(lo, lo + len(rp.ids))):
-            raise RuntimeError(f"results writer: a frame piece of rank {self.rank} is not contiguous from {lo}")
+        lo, hi = int(pb[self.rank]), int(ends[self.rank])
+        if not np.array_equal(rp.ids, np.arange(lo, hi)):
+            raise RuntimeError(f"results writer: {what} ids of rank {self.rank} are not {lo}..{hi - 1}")
         return rp
 
     def frame(self, sim, sample):
-        """Write a frame of the current state (collective). Every column is routed, written
-        and dropped before the next: the frame holds one column's copies at a time."""
+        """Write a frame of the current state (collective). The rows go to their writers a
+        piece of ids at a time (`frame_pieces`), and within a piece a column at a time:
+        every column is routed, written and dropped before the next, so the frame holds one
+        piece's column of copies at a time."""
         if not self.opened:
             self._open(sim)
         b, f = sim.model.blocks, sim.model.ifaces
         no = b.n_owned
         canon = canonical_rows(sim)
-        lo, hi = self.bb[self.rank], self.bb[self.rank + 1]
-        ilo, ihi = self.fb[self.rank], self.fb[self.rank + 1]
-        nb, ki = hi - lo, ihi - ilo
-        rb = self._block_router(b)
         name = f"{self.n_frames:05d}"
         g = self.h5["frames"].create_group(name) if self.io else None
         for key in ("step", "time", "strain", "stress") + FRAME_MEASURES:
             if key in sample:
                 self._attr(g, key, sample[key])
-        nbytes = 0
-        kept = {}  # the routed block columns the XDMF cell fields are made of
-        for fl in BLOCK_FRAME:
-            rows = rb.ids if fl.name == "block_id" else rb(getattr(b, fl.name)[:no])
-            self._put(g, fl.h5_name, lo, rows, self.n, fl.dtype)
-            nbytes += rows.nbytes
-            if fl.name in ("angle", "angular_velocity", "velocity"):
-                kept[fl.name] = rows
-            del rows
-        rf = self._interface_router(f, canon, ilo, ihi)
-        for fl in IFACE_FRAME:
-            rows = rf.ids if fl.name == "interface_id" else rf(getattr(f, fl.name))
-            self._put(g, fl.h5_name, ilo, rows, self.k, fl.dtype)
-            nbytes += rows.nbytes
-            if fl.name == "interface_mode":
-                kept["interface_mode"] = rows
-            del rows
+        blocks = {fl.name: self._dataset(g, fl.h5_name, (self.n,) + getattr(b, fl.name).shape[1:],
+                                         fl.dtype or getattr(b, fl.name).dtype) for fl in BLOCK_FRAME}
+        ifaces = {fl.name: self._dataset(g, fl.h5_name, (self.k,) + getattr(f, fl.name).shape[1:],
+                                         fl.dtype or getattr(f, fl.name).dtype) for fl in IFACE_FRAME}
         x = g.create_group("xdmf") if self.io else None
-        ds = self._dataset(x, "points", (self.m + 2 * self.k, 2), np.float64)
+        points = self._dataset(x, "points", (self.m + 2 * self.k, 2), np.float64)
+        cells = {field: self._dataset(x, field, (self.n + self.k,) + ((3,) if field in VECTOR_FIELDS else ()),
+                                      np.float64) for field in CELL_FIELDS + VECTOR_FIELDS}
+        nbytes = 0
+        damage = _block_damage(b, f, sim.nsp)
         counts = np.diff(b.shape_ptr[:no + 1])
         at = self.voff
-        for sel, pb in frame_pieces(b.block_id[:no], self.bb):  # the vertices, a piece of ids at a time
-            rp = self._piece_router(pb, b.block_id[sel])
-            order = sel if rp.order is None else sel[rp.order]
+        for sel, pb, ends in frame_pieces(b.block_id[:no], self.bb):
+            rp = self._piece_router("block", pb, ends, b.block_id[sel])
+            order = sel if rp.order is None else sel[rp.order]  # the owned blocks in the order they are sent
+            start = int(pb[self.rank])
+            kept = {"block_id": rp.ids}  # the routed columns the XDMF cell fields are made of
+            for fl in BLOCK_FRAME:
+                rows = rp.ids if fl.name == "block_id" else rp.moved(getattr(b, fl.name)[order])
+                self._write(blocks[fl.name], start, rows)
+                nbytes += rows.nbytes
+                if fl.name in ("angle", "angular_velocity", "velocity"):
+                    kept[fl.name] = rows
+                del rows
             verts = rp.moved_runs(_world_vertices(b, order), counts[sel])  # made in the order they are sent
-            self._write(ds, at, verts)
+            self._write(points, at, verts)
             at += len(verts)
             nbytes += verts.nbytes
-            del verts, rp, order, sel
-        del counts
+            del verts
+            kept["rank"] = rp.moved(np.full(len(order), self.rank, dtype=np.int32))
+            kept["damage"] = rp.moved(damage[order])
+            for field in CELL_FIELDS + VECTOR_FIELDS:
+                self._write(cells[field], start, block_cell_field(field, kept))
+            del kept, rp, order, sel
+        del damage, counts
         ids = f.interface_id if canon is None else f.interface_id[canon]
-        for sel, pb in frame_pieces(ids, self.fb):  # the spring lines, likewise
-            rp = self._piece_router(pb, f.interface_id, sel if canon is None else canon[sel])
+        for sel, pb, ends in frame_pieces(ids, self.fb):
+            rp = self._piece_router("interface", pb, ends, f.interface_id, sel if canon is None else canon[sel])
+            start = int(pb[self.rank])
+            kept = {"interface_id": rp.ids}
+            for fl in IFACE_FRAME:
+                rows = rp.ids if fl.name == "interface_id" else rp(getattr(f, fl.name))
+                self._write(ifaces[fl.name], start, rows)
+                nbytes += rows.nbytes
+                if fl.name == "interface_mode":
+                    kept["interface_mode"] = rows
+                del rows
             line = rp.moved(_interface_line_ends(b, f, rp.order))
-            self._write(ds, self.m + 2 * int(pb[self.rank]), line.reshape(-1, 2))
+            self._write(points, self.m + 2 * start, line.reshape(-1, 2))
             nbytes += line.nbytes
-            del line, rp, sel
+            del line
+            for field in CELL_FIELDS + VECTOR_FIELDS:
+                self._write(cells[field], self.n + start, interface_cell_field(field, kept, len(rp.ids)))
+            del kept, rp, sel
         del ids
-        kept["rank"] = rb(np.full(no, self.rank, dtype=np.int32))
-        kept["damage"] = rb(_block_damage(b, f, sim.nsp))
-        kept["block_id"], kept["interface_id"] = rb.ids, rf.ids
-        del rb, rf
-        for field in CELL_FIELDS + VECTOR_FIELDS:
-            blk = block_cell_field(field, kept)
-            ds = self._dataset(x, field, (self.n + self.k,) + blk.shape[1:], np.float64)
-            self._write(ds, lo, blk)
-            del blk
-            self._write(ds, self.n + ilo, interface_cell_field(field, kept, ki))
+        nb, ki = self.bb[self.rank + 1] - self.bb[self.rank], self.fb[self.rank + 1] - self.fb[self.rank]
         nbytes += 8 * (len(CELL_FIELDS) + 3 * len(VECTOR_FIELDS)) * (nb + ki)
-        del kept
         self.frame_names.append((name, float(sample["time"])))
         self.bytes_frames += total(self.comm, nbytes)
         self.n_frames += 1
@@ -440,15 +445,15 @@ def no_rows(sel, n_all: int) -> int:
 def frame_pieces(ids: np.ndarray, bounds: np.ndarray):
     """The rows ``ids`` in pieces of at most `FRAME_PIECE_ROWS` per rank: piece j holds the
     rows whose id lies in the j-th of k near-equal parts of its rank's range of ``bounds``
-    (k the same on every rank). Yields, in order, the indices of the piece's rows and the
-    piece's bounds per rank (part j of every rank's range starts at ``pb[rank]``), to route
-    with a `Router` (ids outside the piece are never given to it)."""
+    (k the same on every rank). Yields, in order, the indices of the piece's rows, the
+    bounds to route them with (a `Router`'s: part j of rank r starts at ``pb[r]``; ids outside
+    the piece are never given to it) and where each rank's part ends."""
     ids = np.asarray(ids, dtype=np.int64)
     bounds = np.asarray(bounds, dtype=np.int64)
     span = bounds[1:] - bounds[:-1]
     k = max(1, -(-int(span.max(initial=0)) // FRAME_PIECE_ROWS))
     if k == 1:
-        yield np.arange(len(ids)), bounds
+        yield np.arange(len(ids)), bounds, bounds[1:]
         return
     part = np.empty(len(ids), dtype=np.int32)  # the j with start_j <= id < start_j+1, by pieces of rows
     for a in range(0, len(ids), ROWS_AT_ONCE):
@@ -456,8 +461,8 @@ def frame_pieces(ids: np.ndarray, bounds: np.ndarray):
         dest = slab_rank(bounds, i)
         part[a:a + len(i)] = ((i - bounds[dest] + 1) * k - 1) // span[dest]
     for j in range(k):
-        pb = np.append(bounds[:-1] + span * j // k, bounds[-2] + span[-1] * (j + 1) // k)
-        yield np.flatnonzero(part == j), pb
+        ends = bounds[:-1] + span * (j + 1) // k
+        yield np.flatnonzero(part == j), np.append(bounds[:-1] + span * j // k, ends[-1]), ends
 
 
 def _world_vertices(b, order=None) -> np.ndarray:

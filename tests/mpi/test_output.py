@@ -141,12 +141,12 @@ def test_frame_pieces_cover_each_range_in_order():
     finally:
         results.FRAME_PIECE_ROWS = old
     assert len(pieces) == 7  # ceil(25 / 4)
-    got = np.concatenate([ids[sel] for sel, _ in pieces])
+    got = np.concatenate([ids[sel] for sel, _, _ in pieces])
     assert sorted(got) == list(range(35))
     for r in (0, 2):
-        mine = [np.sort(ids[sel][(ids[sel] >= bounds[r]) & (ids[sel] < bounds[r + 1])]) for sel, _ in pieces]
+        mine = [np.sort(ids[sel][(ids[sel] >= bounds[r]) & (ids[sel] < bounds[r + 1])]) for sel, _, _ in pieces]
         flat = np.concatenate(mine)
         assert list(flat) == list(range(bounds[r], bounds[r + 1]))  # part j before part j + 1
-        for (sel, pb), m in zip(pieces, mine):
-            assert len(m) == 0 or m[0] == pb[r]  # each part starts where pb says
+        for (sel, pb, ends), m in zip(pieces, mine):
+            assert list(m) == list(range(pb[r], ends[r]))  # each part is where pb and ends say
             assert len(m) <= 4
