@@ -14,6 +14,12 @@ The table printed, and written as JSON (scaling/results/memory-<weak|strong>-<N>
 by default), has per P and phase the median and largest rank's peak, the largest over
 the median, and the peak above the start RSS per rank; for a weak study the ratio of each
 to P = 1, for a strong one the fall of (peak - start) from the first P.
+
+A strong study also runs, at each P, the same prism with ``--baseline`` blocks (default
+4,000; 0: none): what a pdem process holds beyond the interpreter whatever the specimen
+(numba's compiled kernels, MPI's and HDF5's buffers, about 70 MiB here). The table gives
+each phase's largest peak above that baseline's largest in the same phase and P, and the
+fall of that from the first P: the part of the peak that is the specimen's.
 """
 
 from __future__ import annotations
@@ -97,9 +103,9 @@ def median(v):
     return v[k // 2] if k % 2 else 0.5 * (v[k // 2 - 1] + v[k // 2])
 
 
-def table(points: list[dict], weak: bool) -> list[dict]:
+def table(points: list[dict], weak: bool, bases: list[dict] | None = None) -> list[dict]:
     rows = []
-    for pt in points:
+    for i, pt in enumerate(points):
         start = pt["start_rss_bytes_per_rank"]
         row = {"ranks": pt["ranks"], "blocks": pt["blocks"], "setup_s_max": max(pt["setup_s_per_rank"])}
         for ph in PHASES:
@@ -110,6 +116,9 @@ def table(points: list[dict], weak: bool) -> list[dict]:
             row[f"{ph}_max_MiB"] = max(peaks) / 2 ** 20
             row[f"{ph}_max_over_median"] = max(peaks) / median(peaks)
             row[f"{ph}_above_start_max_MiB"] = max(p - s for p, s in zip(peaks, start)) / 2 ** 20
+            if bases:
+                base = max(bases[i]["peak_rss_bytes_per_rank_by_phase"][ph])
+                row[f"{ph}_above_baseline_max_MiB"] = (max(peaks) - base) / 2 ** 20
         rows.append(row)
     first = rows[0]
     for row in rows:
@@ -120,6 +129,9 @@ def table(points: list[dict], weak: bool) -> list[dict]:
                 row[f"{ph}_max_over_first"] = row[f"{ph}_max_MiB"] / first[f"{ph}_max_MiB"]
             else:
                 row[f"{ph}_above_start_fall"] = first[f"{ph}_above_start_max_MiB"] / row[f"{ph}_above_start_max_MiB"]
+                if bases:
+                    row[f"{ph}_above_baseline_fall"] = (first[f"{ph}_above_baseline_max_MiB"]
+                                                        / row[f"{ph}_above_baseline_max_MiB"])
     return rows
 
 
@@ -130,6 +142,8 @@ def main(argv=None):
     ap.add_argument("--ranks", type=int, nargs="+", default=[1, 2, 4])
     ap.add_argument("--generator", choices=("whole", "tiled"), default="tiled")
     ap.add_argument("--steps", type=int, default=20)
+    ap.add_argument("--baseline", type=int, default=4000,
+                    help="strong: also run this many blocks at each P, the process's own memory (0: none)")
     ap.add_argument("--out", default="")
     a = ap.parse_args(argv)
     weak = a.per_rank > 0
@@ -142,12 +156,13 @@ def main(argv=None):
         points.append(pt)
         print(json.dumps({k: pt[k] for k in ("blocks", "ranks", "setup_s_per_rank", "peak_rss_bytes_per_rank_by_phase")}),
               flush=True)
-    rows = table(points, weak)
+    bases = [run_point(a.baseline, p, a.generator, a.steps) for p in a.ranks] if a.baseline and not weak else None
+    rows = table(points, weak, bases)
     kind = "weak" if weak else "strong"
     out = a.out or os.path.join(RESULTS, f"memory-{kind}-{a.per_rank if weak else a.blocks}-{a.generator}.json")
     with open(out, "w") as fh:
-        json.dump({"study": kind, "generator": a.generator, "machine": machine(), "rows": rows, "points": points},
-                  fh, indent=1)
+        json.dump({"study": kind, "generator": a.generator, "machine": machine(), "rows": rows, "points": points,
+                   "baseline_points": bases}, fh, indent=1)
     for row in rows:
         print(" ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()))
     print(f"-> {out}")
