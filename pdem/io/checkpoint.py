@@ -65,6 +65,7 @@ from ..parallel.rows import Router, chunk_bounds, exclusive_prefix, gather_rows,
     send_rows, slab_rank
 from . import events as event_log
 from .outdir import part_name, remove_quietly
+from ..kernels.runs import take_runs
 from .results import canonical_rows, choose_writer
 
 FORMAT = 8  # 2: with the sha256 digest of the content; 3: the scalars of `Simulation.scalars`, all of them;
@@ -80,6 +81,7 @@ FORMAT = 8  # 2: with the sha256 digest of the content; 3: the scalars of `Simul
 CHUNK_ROWS = 65536  # rows per digest chunk (and per unit of a rank's share of the rows), at most
 MIN_CHUNK_ROWS = 1024  # ... and at least
 MIN_CHUNKS = 64  # smaller chunks below MIN_CHUNKS x CHUNK_ROWS blocks (`chunk_rows_for`)
+PIECE_ROWS = 1 << 16  # the most rows per rank routed at once (whole chunks; `chunk_pieces`)
 CONTACT_KEYS = ("key", "amax", "fnmax", "ut")  # the history of the touching candidate pairs
 SAME_SECTIONS = ("specimen", "material", "contact")
 INFO_ATTRS = ("n_ranks", "writer", "header_sha256")  # not in the header digest
@@ -179,26 +181,68 @@ def _routed(comm, bounds, ids, columns: dict):
     return got.pop("_id")[order], {key: got.pop(key)[order] for key in columns}
 
 
-def _column_table(sink, router, group: str, columns: dict, spec: dict, start: int, n_total: int, chunk_cut,
+def chunk_pieces(ids: np.ndarray, bounds: np.ndarray, chunk: int):
+    """The rows ``ids`` (ranges ``bounds`` of whole chunks of ``chunk`` ids) in pieces of whole
+    chunks, at most `PIECE_ROWS` rows per rank (one chunk at least), the same number on every
+    rank. Yields the indices of each piece's rows, the bounds to route them with (a
+    `Router`'s: rank r's part starts at ``pb[r]``) and where each rank's part ends."""
+    ids = np.asarray(ids, dtype=np.int64)
+    span = bounds[1:] - bounds[:-1]
+    step = chunk * max(1, PIECE_ROWS // chunk)
+    k = max(1, -(-int(span.max(initial=0)) // step))
+    if k == 1:
+        yield np.arange(len(ids)), bounds, bounds[1:]
+        return
+    part = np.empty(len(ids), dtype=np.int32)
+    for a in range(0, len(ids), PIECE_ROWS):
+        i = ids[a:a + PIECE_ROWS]
+        part[a:a + len(i)] = (i - bounds[slab_rank(bounds, i)]) // step
+    for j in range(k):
+        starts, ends = bounds[:-1] + np.minimum(span, j * step), bounds[:-1] + np.minimum(span, (j + 1) * step)
+        yield np.flatnonzero(part == j), np.append(starts, ends[-1]), ends
+
+
+def _piece_router(comm, what: str, pb, ends, ids, take=None):
+    """The `Router` of a piece, checked: this rank gets every id of its part."""
+    router = Router(comm, pb, ids, take=take)
+    lo, hi = int(pb[mpi.rank(comm)]), int(ends[mpi.rank(comm)])
+    if not np.array_equal(router.ids, np.arange(lo, hi)):
+        raise RuntimeError(f"checkpoint: {what} ids of rank {mpi.rank(comm)} are not {lo}..{hi - 1}")
+    return router
+
+
+class _Taken:
+    """A `Router` of the rows ``sel`` of columns, called with the whole columns."""
+
+    def __init__(self, router, sel):
+        self.router, self.sel = router, sel
+
+    def __call__(self, column):
+        return self.router(column[self.sel])
+
+
+def _column_table(sink, dss: dict, router, columns: dict, spec: dict, start: int, hashers: list, cut,
                   extra=None):
-    """Write ``columns`` (this rank's rows, any order) as ``group``, routed by ``router`` a
-    column at a time, and return the SHA-256 of each chunk of rows as `chunk_sha256` gives
-    it (``chunk_cut``: the row limits of the chunks in the routed rows; ``extra``: a
-    callable giving the chunk's vertices, (the routed vertices, their limits per chunk))."""
-    hashers = [hashlib.sha256() for _ in range(len(chunk_cut) - 1)]
+    """Write ``columns`` (rows of this rank, any order) routed by ``router`` at row ``start``
+    of the datasets ``dss``, a column at a time, and add them to the digest of each chunk in
+    ``hashers`` as `chunk_sha256` takes it (``cut``: the chunks' row limits in the routed
+    rows; ``extra``: (the routed vertices, their limits per chunk), taken after the columns)."""
     for name in sorted(columns):
         a = np.ascontiguousarray(router(columns[name]))
-        sink.table(group, {name: a}, {name: spec[name]}, start, n_total)
+        sink.put({name: dss[name]} if name in dss else {}, {name: a}, {name: spec[name]}, start)
         head = f"{name}:{a.dtype.str}{a.shape[1:]};".encode()
         for j, h in enumerate(hashers):
             h.update(head)
-            h.update(a[chunk_cut[j]:chunk_cut[j + 1]].tobytes())
+            h.update(a[cut[j]:cut[j + 1]].tobytes())
         del a
     if extra is not None:
-        xy, cut = extra
+        xy, xcut = extra
         for j, h in enumerate(hashers):
             h.update(b"shape_xy;")
-            h.update(np.ascontiguousarray(xy[cut[j]:cut[j + 1]], dtype=np.float64).tobytes())
+            h.update(np.ascontiguousarray(xy[xcut[j]:xcut[j + 1]], dtype=np.float64).tobytes())
+
+
+def _digests(hashers: list) -> np.ndarray:
     return np.array([np.frombuffer(h.digest(), dtype=np.uint8) for h in hashers], dtype=np.uint8).reshape(-1, 32)
 
 
@@ -286,10 +330,18 @@ class _Sink:
 
     def table(self, group: str, columns: dict, spec: dict, start: int, n_total: int):
         """Datasets ``group/<name>`` of ``n_total`` rows; this rank's rows go at ``start``."""
+        self.put(self.create(group, spec, n_total), columns, spec, start)
+
+    def create(self, group: str, spec: dict, n_total: int) -> dict:
+        """The datasets ``group/<name>`` of ``n_total`` rows (on the ranks with the file open)."""
         dss = {}
         if self.io:
             for name, (dt, tr) in spec.items():
                 dss[name] = self.h5.create_dataset(f"{group}/{name}", shape=(n_total,) + tuple(tr), dtype=dt)
+        return dss
+
+    def put(self, dss: dict, columns: dict, spec: dict, start: int):
+        """This rank's rows ``columns`` at row ``start`` of the datasets ``dss`` (`create`)."""
         if self.collective or mpi.size(self.comm) == 1:
             for name, ds in dss.items():
                 self._write(ds, start, np.asarray(columns[name], dtype=spec[name][0]))
@@ -417,21 +469,35 @@ def write_checkpoint(sim, path: str, writer: str | None = None, chunk_rows: int 
     _check_space(comm, part, need + need // 64 + SPACE_MARGIN)
     sink = _Sink(comm, part, collective)
     starts = np.arange(lo, hi, chunk_rows)
-    # one table at a time, each routed so that every rank holds whole chunks of rows in id order
+    # one table at a time, each routed so that every rank holds whole chunks of rows in id order,
+    # a piece of whole chunks at a time (`chunk_pieces`)
     blocks, verts = _owned_blocks(sim, features)
     router = Router(comm, bb, blocks["block_id"])
     if not np.array_equal(router.ids, np.arange(lo, hi)):
         raise RuntimeError(f"checkpoint: block ids of rank {rank} are not {lo}..{hi - 1}")
-    counts = router(blocks["shape_count"])
-    vptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    verts = router.runs(verts, blocks["shape_count"])
-    sink.table("blocks", {"shape_xy": verts}, {"shape_xy": (np.dtype(np.float64), (2,))},
-               exclusive_prefix(comm, len(verts)), n_verts)
+    vptr = np.concatenate([[0], np.cumsum(router(blocks["shape_count"]))]).astype(np.int64)  # routed rows'
+    del router
+    vstart = exclusive_prefix(comm, int(vptr[-1]))
     cut = np.append(starts, hi) - lo if hi > lo else np.zeros(1, np.int64)
-    dig_b = _column_table(sink, router, "blocks", blocks, block_columns(features), lo, n, cut,
-                          extra=(verts, vptr[cut]))
+    hashers = [hashlib.sha256() for _ in range(len(cut) - 1)]
+    spec = block_columns(features)
+    dss = sink.create("blocks", spec, n)
+    xy_spec = {"shape_xy": (np.dtype(np.float64), (2,))}
+    xy_ds = sink.create("blocks", xy_spec, n_verts)
+    lptr = np.concatenate([[0], np.cumsum(blocks["shape_count"])]).astype(np.int64)  # the owned blocks'
+    for sel, pb, ends in chunk_pieces(blocks["block_id"], bb, chunk_rows):
+        piece = _piece_router(comm, "block", pb, ends, blocks["block_id"][sel])
+        p0, p1 = int(pb[rank]) - lo, int(ends[rank]) - lo  # this rank's rows of the piece
+        j0 = p0 // chunk_rows  # ... and its chunks
+        j1 = j0 if p1 == p0 else -(-p1 // chunk_rows)
+        xy = piece.runs(take_runs(verts, lptr, sel), blocks["shape_count"][sel])
+        sink.put(xy_ds, {"shape_xy": xy}, xy_spec, vstart + int(vptr[p0]))
+        _column_table(sink, dss, _Taken(piece, sel), blocks, spec, lo + p0, hashers[j0:j1], cut[j0:j1 + 1] - p0,
+                      extra=(xy, vptr[cut[j0:j1 + 1]] - vptr[p0]))
+        del piece, xy, sel
+    dig_b = _digests(hashers)
     vcount = np.diff(vptr[cut]) if hi > lo else np.zeros(0, np.int64)
-    del blocks, verts, router, counts
+    del blocks, verts, vptr, lptr
     contacts = _touching_contacts(sim)
     contacts = _routed(comm, bb, contacts["key"] // n, contacts)[1]
     order = np.argsort(contacts["key"], kind="stable")
@@ -442,10 +508,20 @@ def write_checkpoint(sim, path: str, writer: str | None = None, chunk_rows: int 
     dig_c = _chunk_digests(lo, hi, chunk_rows, contacts, cut=ccut)
     del contacts
     ifaces, canon = _interface_columns(sim, features)
-    router = Router(comm, fb, ifaces["interface_id"], take=canon)
     icut = np.append(np.arange(ilo, ihi, chunk_rows), ihi) - ilo if ihi > ilo else np.zeros(1, np.int64)
-    dig_f = _column_table(sink, router, "interfaces", ifaces, iface_columns(features), ilo, k, icut)
-    del ifaces, canon, router
+    hashers = [hashlib.sha256() for _ in range(len(icut) - 1)]
+    spec = iface_columns(features)
+    dss = sink.create("interfaces", spec, k)
+    ids = ifaces["interface_id"] if canon is None else ifaces["interface_id"][canon]
+    for sel, pb, ends in chunk_pieces(ids, fb, chunk_rows):
+        piece = _piece_router(comm, "interface", pb, ends, ifaces["interface_id"], sel if canon is None else canon[sel])
+        p0, p1 = int(pb[rank]) - ilo, int(ends[rank]) - ilo
+        j0 = p0 // chunk_rows
+        j1 = j0 if p1 == p0 else -(-p1 // chunk_rows)
+        _column_table(sink, dss, piece, ifaces, spec, ilo + p0, hashers[j0:j1], icut[j0:j1 + 1] - p0)
+        del piece, sel
+    dig_f = _digests(hashers)
+    del ifaces, canon, ids
     sink.table("digests", {"blocks": dig_b, "contacts": dig_c}, {"blocks": DIGEST, "contacts": DIGEST},
                lo // chunk_rows, n_chunks)
     sink.table("digests", {"interfaces": dig_f}, {"interfaces": DIGEST}, ilo // chunk_rows, k_chunks)

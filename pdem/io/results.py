@@ -428,7 +428,7 @@ class ResultsWriter:
 
 
 ROWS_AT_ONCE = 65536  # blocks or interfaces per piece where a frame computes coordinates
-FRAME_PIECE_ROWS = 1 << 18  # the most rows per rank of a frame's vertices or spring lines routed at once
+FRAME_PIECE_ROWS = 1 << 16  # the most rows per rank of a frame routed at once (`frame_pieces`)
 
 
 def canonical_rows(sim):

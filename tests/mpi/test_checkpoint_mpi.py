@@ -21,6 +21,7 @@ from mpi4py import MPI  # noqa: E402
 
 from pdem.config import default_job  # noqa: E402
 from pdem.errors import InputError  # noqa: E402
+from pdem.io import checkpoint  # noqa: E402
 from pdem.io.checkpoint import read_checkpoint, write_checkpoint  # noqa: E402
 from pdem.io.events import RECORD  # noqa: E402
 from pdem.io.restart import load_checkpoint  # noqa: E402
@@ -88,7 +89,7 @@ def written(folder):
     par = Simulation(job(HALF), comm=COMM)
     par.run()
     paths = {name: where(folder, name) for name in ("one", "par", "one-inj", "par-inj", "serial-inj", "one-tiny",
-                                                    "par-tiny")}
+                                                    "par-tiny", "one-pieces", "par-pieces", "serial-pieces")}
     if COMM.rank == 0:
         write_checkpoint(ser, paths["one"])
     write_checkpoint(par, paths["par"])
@@ -100,6 +101,14 @@ def written(folder):
     write_checkpoint(par, paths["par-inj"])
     write_checkpoint(par, paths["serial-inj"], writer="serial")
     write_checkpoint(par, paths["par-tiny"], chunk_rows=TINY)
+    old, checkpoint.PIECE_ROWS = checkpoint.PIECE_ROWS, 2 * TINY  # routed two chunks at a time
+    try:
+        if COMM.rank == 0:
+            write_checkpoint(ser, paths["one-pieces"], chunk_rows=TINY)
+        write_checkpoint(par, paths["par-pieces"], chunk_rows=TINY)
+        write_checkpoint(par, paths["serial-pieces"], chunk_rows=TINY, writer="serial")
+    finally:
+        checkpoint.PIECE_ROWS = old
     COMM.Barrier()
     return paths, contact_history(ser), len(ser.events["step"])
 
@@ -115,7 +124,8 @@ def datasets(path):
 def test_the_file_does_not_depend_on_the_rank_count_or_the_writer(written):
     paths, _, n_events = written
     if COMM.rank == 0:
-        for a, b in (("one", "par"), ("one-inj", "par-inj"), ("one-inj", "serial-inj"), ("one-tiny", "par-tiny")):
+        for a, b in (("one", "par"), ("one-inj", "par-inj"), ("one-inj", "serial-inj"), ("one-tiny", "par-tiny"),
+                     ("one-tiny", "one-pieces"), ("one-tiny", "par-pieces"), ("one-tiny", "serial-pieces")):
             da, db = datasets(paths[a]), datasets(paths[b])
             assert sorted(da) == sorted(db), (a, b)
             for key in da:
