@@ -181,21 +181,22 @@ def _routed(comm, bounds, ids, columns: dict):
     return got.pop("_id")[order], {key: got.pop(key)[order] for key in columns}
 
 
-def chunk_pieces(ids: np.ndarray, bounds: np.ndarray, chunk: int):
-    """The rows ``ids`` (ranges ``bounds`` of whole chunks of ``chunk`` ids) in pieces of whole
-    chunks, at most `PIECE_ROWS` rows per rank (one chunk at least), the same number on every
-    rank. Yields the indices of each piece's rows, the bounds to route them with (a
-    `Router`'s: rank r's part starts at ``pb[r]``) and where each rank's part ends."""
-    ids = np.asarray(ids, dtype=np.int64)
+def chunk_pieces(ids: np.ndarray, bounds: np.ndarray, chunk: int, take=None):
+    """The rows ``ids`` (or ``ids[take]``; ranges ``bounds`` of whole chunks of ``chunk`` ids)
+    in pieces of whole chunks, at most `PIECE_ROWS` rows per rank (one chunk at least), the
+    same number on every rank. Yields the indices of each piece's rows (into ``take`` when
+    given), the bounds to route them with (a `Router`'s: rank r's part starts at ``pb[r]``)
+    and where each rank's part ends."""
+    m = len(ids) if take is None else len(take)
     span = bounds[1:] - bounds[:-1]
     step = chunk * max(1, PIECE_ROWS // chunk)
     k = max(1, -(-int(span.max(initial=0)) // step))
     if k == 1:
-        yield np.arange(len(ids)), bounds, bounds[1:]
+        yield np.arange(m), bounds, bounds[1:]
         return
-    part = np.empty(len(ids), dtype=np.int32)
-    for a in range(0, len(ids), PIECE_ROWS):
-        i = ids[a:a + PIECE_ROWS]
+    part = np.empty(m, dtype=np.int32)
+    for a in range(0, m, PIECE_ROWS):
+        i = np.asarray(ids[a:a + PIECE_ROWS] if take is None else ids[take[a:a + PIECE_ROWS]], dtype=np.int64)
         part[a:a + len(i)] = (i - bounds[slab_rank(bounds, i)]) // step
     for j in range(k):
         starts, ends = bounds[:-1] + np.minimum(span, j * step), bounds[:-1] + np.minimum(span, (j + 1) * step)
@@ -472,32 +473,37 @@ def write_checkpoint(sim, path: str, writer: str | None = None, chunk_rows: int 
     # one table at a time, each routed so that every rank holds whole chunks of rows in id order,
     # a piece of whole chunks at a time (`chunk_pieces`)
     blocks, verts = _owned_blocks(sim, features)
-    router = Router(comm, bb, blocks["block_id"])
-    if not np.array_equal(router.ids, np.arange(lo, hi)):
-        raise RuntimeError(f"checkpoint: block ids of rank {rank} are not {lo}..{hi - 1}")
-    vptr = np.concatenate([[0], np.cumsum(router(blocks["shape_count"]))]).astype(np.int64)  # routed rows'
-    del router
-    vstart = exclusive_prefix(comm, int(vptr[-1]))
+    counts = blocks["shape_count"]
+    per_rank = np.zeros(size, dtype=np.int64)  # the vertices this rank sends to each rank
+    for a in range(0, len(counts), PIECE_ROWS):
+        per_rank += np.bincount(slab_rank(bb, blocks["block_id"][a:a + PIECE_ROWS]),
+                                weights=counts[a:a + PIECE_ROWS], minlength=size).astype(np.int64)
+    at = exclusive_prefix(comm, int(mpi.received_counts(comm, per_rank).sum()))  # this rank's first vertex
     cut = np.append(starts, hi) - lo if hi > lo else np.zeros(1, np.int64)
     hashers = [hashlib.sha256() for _ in range(len(cut) - 1)]
+    vcount = []  # the vertices of each of this rank's chunks
     spec = block_columns(features)
     dss = sink.create("blocks", spec, n)
     xy_spec = {"shape_xy": (np.dtype(np.float64), (2,))}
     xy_ds = sink.create("blocks", xy_spec, n_verts)
-    lptr = np.concatenate([[0], np.cumsum(blocks["shape_count"])]).astype(np.int64)  # the owned blocks'
+    lptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)  # the owned blocks' vertices
     for sel, pb, ends in chunk_pieces(blocks["block_id"], bb, chunk_rows):
         piece = _piece_router(comm, "block", pb, ends, blocks["block_id"][sel])
         p0, p1 = int(pb[rank]) - lo, int(ends[rank]) - lo  # this rank's rows of the piece
         j0 = p0 // chunk_rows  # ... and its chunks
         j1 = j0 if p1 == p0 else -(-p1 // chunk_rows)
-        xy = piece.runs(take_runs(verts, lptr, sel), blocks["shape_count"][sel])
-        sink.put(xy_ds, {"shape_xy": xy}, xy_spec, vstart + int(vptr[p0]))
+        pptr = np.concatenate([[0], np.cumsum(piece(counts[sel]))]).astype(np.int64)  # the piece's vertices
+        xy = piece.runs(take_runs(verts, lptr, sel), counts[sel])
+        sink.put(xy_ds, {"shape_xy": xy}, xy_spec, at)
+        at += len(xy)
+        xcut = pptr[cut[j0:j1 + 1] - p0]
+        vcount.append(np.diff(xcut))
         _column_table(sink, dss, _Taken(piece, sel), blocks, spec, lo + p0, hashers[j0:j1], cut[j0:j1 + 1] - p0,
-                      extra=(xy, vptr[cut[j0:j1 + 1]] - vptr[p0]))
-        del piece, xy, sel
+                      extra=(xy, xcut))
+        del piece, xy, sel, pptr
     dig_b = _digests(hashers)
-    vcount = np.diff(vptr[cut]) if hi > lo else np.zeros(0, np.int64)
-    del blocks, verts, vptr, lptr
+    vcount = np.concatenate(vcount).astype(np.int64) if hi > lo else np.zeros(0, np.int64)
+    del blocks, verts, lptr, counts
     contacts = _touching_contacts(sim)
     contacts = _routed(comm, bb, contacts["key"] // n, contacts)[1]
     order = np.argsort(contacts["key"], kind="stable")
@@ -512,8 +518,7 @@ def write_checkpoint(sim, path: str, writer: str | None = None, chunk_rows: int 
     hashers = [hashlib.sha256() for _ in range(len(icut) - 1)]
     spec = iface_columns(features)
     dss = sink.create("interfaces", spec, k)
-    ids = ifaces["interface_id"] if canon is None else ifaces["interface_id"][canon]
-    for sel, pb, ends in chunk_pieces(ids, fb, chunk_rows):
+    for sel, pb, ends in chunk_pieces(ifaces["interface_id"], fb, chunk_rows, take=canon):
         piece = _piece_router(comm, "interface", pb, ends, ifaces["interface_id"], sel if canon is None else canon[sel])
         p0, p1 = int(pb[rank]) - ilo, int(ends[rank]) - ilo
         j0 = p0 // chunk_rows
@@ -521,7 +526,7 @@ def write_checkpoint(sim, path: str, writer: str | None = None, chunk_rows: int 
         _column_table(sink, dss, piece, ifaces, spec, ilo + p0, hashers[j0:j1], icut[j0:j1 + 1] - p0)
         del piece, sel
     dig_f = _digests(hashers)
-    del ifaces, canon, ids
+    del ifaces, canon
     sink.table("digests", {"blocks": dig_b, "contacts": dig_c}, {"blocks": DIGEST, "contacts": DIGEST},
                lo // chunk_rows, n_chunks)
     sink.table("digests", {"interfaces": dig_f}, {"interfaces": DIGEST}, ilo // chunk_rows, k_chunks)
