@@ -261,6 +261,7 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
     writer = ResultsWriter(out_dir, comm, job.output.writer) if out_dir is not None else None
     if writer is not None:
         writer.previous = previous
+    memory.release()  # what the set-up freed, before the Simulation's arrays
     sim = Simulation(job, comm=comm, writer=writer, progress=progress, checkpoint=ck, model=model, setup=setup)
     sim.timers["setup"] += t_built - t_setup  # building (or reading) the model, before the Simulation
     if book is not None:

@@ -48,7 +48,7 @@ def interface_adjacency(ia, ib, block_a, block_b, n_owned, n_global):
 
     Platen bonds come after the block partners (partner key n_global + platen).
     """
-    k = np.arange(len(ia))
+    k = np.arange(len(ia), dtype=np.int32)  # a rank's interfaces fit in int32
     blocks = np.concatenate([ia, ib])
     pairs = np.concatenate([k, k])
     sides = np.concatenate([np.zeros(len(k), np.int8), np.ones(len(k), np.int8)])

@@ -62,9 +62,7 @@ def localize(sim):
     no = b.n_owned
     inner = (f.ia < no) & (f.ib < no)
     if not np.all(inner[:np.count_nonzero(inner)]):
-        perm = np.concatenate([np.nonzero(inner)[0], np.nonzero(~inner)[0]])
-        for name in IFACE_ARRAYS + ("ia", "ib"):
-            setattr(f, name, np.ascontiguousarray(getattr(f, name)[perm]))
+        permute_rows(f, IFACE_ARRAYS + ("ia", "ib"), np.concatenate([np.nonzero(inner)[0], np.nonzero(~inner)[0]]))
     sim.n_if_inner = int(np.count_nonzero(inner))
     n, k = b.n, f.n
     sim.pair_force = np.zeros((k, 2))
@@ -81,6 +79,23 @@ def localize(sim):
     canon = f.ia < b.n_owned
     sim.platen_iface = [np.nonzero((f.ib == -1 - p) & canon)[0] for p in (BOTTOM, TOP)]
     sim.set_tallies(sim.step_count == 0, zero=True)  # before the first step no force acts yet
+
+
+def permute_rows(obj, names, perm: np.ndarray) -> None:
+    """Put the rows of the columns ``names`` of ``obj`` in the order ``perm``, in place, a
+    column at a time through one scratch buffer (the largest column's size): no new arrays,
+    so the heap does not grow by a copy of each. A column that is a view, read-only or not
+    contiguous is replaced by a copy instead."""
+    cols = [getattr(obj, name) for name in names]
+    row = max((a.nbytes // max(len(a), 1) for a in cols), default=0)
+    scratch = np.empty((len(perm), row), dtype=np.uint8)  # a row per row of the columns
+    for name, a in zip(names, cols):
+        if a.base is None and a.flags.c_contiguous and a.flags.writeable and a.nbytes and len(a) == len(perm):
+            tmp = scratch.reshape(-1)[:a.nbytes].view(a.dtype).reshape(a.shape)
+            np.take(a, perm, axis=0, out=tmp, mode="clip")  # (mode "raise" would copy through a buffer)
+            a[...] = tmp
+        else:
+            setattr(obj, name, np.ascontiguousarray(a[perm]))
 
 
 def migrate(sim) -> tuple:

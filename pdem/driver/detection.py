@@ -1,10 +1,12 @@
 """Level 1 of contact detection: the candidate pairs (Verlet list) of blocks without an
 interface, rebuilt from a cell grid with a skin, their contact history carried over by key.
 
-The kernels (pdem/kernels/contacts.py) find the pairs and their gaps; this module turns
-them into a `Contacts` struct-of-arrays: pairs of two ghosts dropped (other ranks own them),
-pairs joined by an interface dropped (handled through it), interior pairs first, and the
-contact adjacency of the owned blocks sorted by partner gid (the canonical force order).
+The kernels (pdem/kernels/contacts.py) find the pairs and their gaps, leaving out pairs of
+two ghosts (other ranks own them) and pairs joined by an interface (handled through it; a
+binary search of the sorted interface keys, so no array of every neighbour pair is made);
+this module turns them into a `Contacts` struct-of-arrays: in key order, interior pairs
+first, and the contact adjacency of the owned blocks sorted by partner gid (the canonical
+force order).
 """
 
 from __future__ import annotations
@@ -29,26 +31,25 @@ def rebuild_contacts(blocks, ifaces, history: tuple, skin: float, n_global: int,
     scratch (4, MAXV, 2); ``stick``: friction_model = 'spring', whose pairs keep a tangential
     displacement ut (m, 1) (without it ut is (m, 0))."""
     b, f = blocks, ifaces
-    cap = max(64, 12 * b.n)
+    # pairs joined by an interface are handled through it (springs, then its crack contact),
+    # and pairs of two ghosts belong to other ranks: the kernel leaves both out
+    bonded_pair = f.block_b >= 0
+    bonded = np.sort(f.block_a[bonded_pair].astype(np.int64) * n_global + f.block_b[bonded_pair])
+    del bonded_pair
+    cap = max(64, 2 * b.n)
     while True:
-        out_a = np.empty(cap, dtype=np.int64)
-        out_b = np.empty(cap, dtype=np.int64)
-        m = build_candidates(b.n, b.position, b.radius, b.block_id, skin, out_a, out_b)
+        out_a = np.empty(cap, dtype=np.int32)
+        out_b = np.empty(cap, dtype=np.int32)
+        m = build_candidates(b.n, b.n_owned, b.position, b.radius, b.block_id, skin, n_global, bonded, out_a, out_b)
         if m >= 0:
             break
         cap = -m
-    ca, cb = out_a[:m], out_b[:m]
-    keep = (ca < b.n_owned) | (cb < b.n_owned)  # pairs of two ghosts belong to other ranks
-    ca, cb = ca[keep].astype(np.int32), cb[keep].astype(np.int32)
-    ngl = n_global
-    key = b.block_id[ca] * ngl + b.block_id[cb]
+    del bonded
+    ca, cb = out_a[:m].copy(), out_b[:m].copy()
+    del out_a, out_b
+    key = b.block_id[ca] * n_global + b.block_id[cb]
     order = np.argsort(key, kind="stable")
     ca, cb, key = ca[order], cb[order], key[order]
-    bonded_pair = f.block_b >= 0
-    hit = np.isin(key, f.block_a[bonded_pair] * ngl + f.block_b[bonded_pair])
-    # pairs joined by an interface are handled through it (springs, then its crack contact)
-    ca, cb, key = ca[~hit], cb[~hit], key[~hit]
-    m = len(key)
     # carry contact history over from the previous list
     old_key, old_amax, old_fnmax, old_ut = history
     amax = np.zeros(m)
@@ -79,7 +80,7 @@ def contact_adjacency(b, ca, cb) -> tuple:
     """(ptr, code) of the owned blocks' contacts, sorted by partner gid; code = 2 pair + side."""
     m = len(ca)
     blocks = np.concatenate([ca, cb])
-    pairs = np.concatenate([np.arange(m), np.arange(m)])
+    pairs = np.concatenate([np.arange(m, dtype=np.int32), np.arange(m, dtype=np.int32)])
     sides = np.concatenate([np.zeros(m, np.int8), np.ones(m, np.int8)])
     partner = np.concatenate([b.block_id[cb], b.block_id[ca]])
     keep = blocks < b.n_owned

@@ -61,8 +61,8 @@ from .. import __version__
 from ..errors import InputError
 from ..fields import BLOCK_FIELDS, INTERFACE_FIELDS, SPRINGS, STICK, features_of, trailing
 from ..parallel import comm as mpi
-from ..parallel.rows import Router, chunk_bounds, exclusive_prefix, gather_rows, pack, recv_rows, route_each, \
-    send_rows, slab_rank
+from ..parallel.rows import chunk_bounds, exclusive_prefix, gather_rows, pack, piece_router, pieces, range_total, \
+    recv_rows, route_each, send_rows, slab_rank
 from . import events as event_log
 from .outdir import part_name, remove_quietly
 from ..kernels.runs import take_runs
@@ -81,7 +81,6 @@ FORMAT = 8  # 2: with the sha256 digest of the content; 3: the scalars of `Simul
 CHUNK_ROWS = 65536  # rows per digest chunk (and per unit of a rank's share of the rows), at most
 MIN_CHUNK_ROWS = 1024  # ... and at least
 MIN_CHUNKS = 64  # smaller chunks below MIN_CHUNKS x CHUNK_ROWS blocks (`chunk_rows_for`)
-PIECE_ROWS = 1 << 16  # the most rows per rank routed at once (whole chunks; `chunk_pieces`)
 CONTACT_KEYS = ("key", "amax", "fnmax", "ut")  # the history of the touching candidate pairs
 SAME_SECTIONS = ("specimen", "material", "contact")
 INFO_ATTRS = ("n_ranks", "writer", "header_sha256")  # not in the header digest
@@ -179,37 +178,6 @@ def _routed(comm, bounds, ids, columns: dict):
     got = route_each(comm, slab_rank(bounds, ids), {"_id": ids, **columns})
     order = np.argsort(got["_id"], kind="stable")
     return got.pop("_id")[order], {key: got.pop(key)[order] for key in columns}
-
-
-def chunk_pieces(ids: np.ndarray, bounds: np.ndarray, chunk: int, take=None):
-    """The rows ``ids`` (or ``ids[take]``; ranges ``bounds`` of whole chunks of ``chunk`` ids)
-    in pieces of whole chunks, at most `PIECE_ROWS` rows per rank (one chunk at least), the
-    same number on every rank. Yields the indices of each piece's rows (into ``take`` when
-    given), the bounds to route them with (a `Router`'s: rank r's part starts at ``pb[r]``)
-    and where each rank's part ends."""
-    m = len(ids) if take is None else len(take)
-    span = bounds[1:] - bounds[:-1]
-    step = chunk * max(1, PIECE_ROWS // chunk)
-    k = max(1, -(-int(span.max(initial=0)) // step))
-    if k == 1:
-        yield np.arange(m), bounds, bounds[1:]
-        return
-    part = np.empty(m, dtype=np.int32)
-    for a in range(0, m, PIECE_ROWS):
-        i = np.asarray(ids[a:a + PIECE_ROWS] if take is None else ids[take[a:a + PIECE_ROWS]], dtype=np.int64)
-        part[a:a + len(i)] = (i - bounds[slab_rank(bounds, i)]) // step
-    for j in range(k):
-        starts, ends = bounds[:-1] + np.minimum(span, j * step), bounds[:-1] + np.minimum(span, (j + 1) * step)
-        yield np.flatnonzero(part == j), np.append(starts, ends[-1]), ends
-
-
-def _piece_router(comm, what: str, pb, ends, ids, take=None):
-    """The `Router` of a piece, checked: this rank gets every id of its part."""
-    router = Router(comm, pb, ids, take=take)
-    lo, hi = int(pb[mpi.rank(comm)]), int(ends[mpi.rank(comm)])
-    if not np.array_equal(router.ids, np.arange(lo, hi)):
-        raise RuntimeError(f"checkpoint: {what} ids of rank {mpi.rank(comm)} are not {lo}..{hi - 1}")
-    return router
 
 
 class _Taken:
@@ -471,14 +439,10 @@ def write_checkpoint(sim, path: str, writer: str | None = None, chunk_rows: int 
     sink = _Sink(comm, part, collective)
     starts = np.arange(lo, hi, chunk_rows)
     # one table at a time, each routed so that every rank holds whole chunks of rows in id order,
-    # a piece of whole chunks at a time (`chunk_pieces`)
+    # a piece of whole chunks at a time (`pdem.parallel.rows.pieces`)
     blocks, verts = _owned_blocks(sim, features)
     counts = blocks["shape_count"]
-    per_rank = np.zeros(size, dtype=np.int64)  # the vertices this rank sends to each rank
-    for a in range(0, len(counts), PIECE_ROWS):
-        per_rank += np.bincount(slab_rank(bb, blocks["block_id"][a:a + PIECE_ROWS]),
-                                weights=counts[a:a + PIECE_ROWS], minlength=size).astype(np.int64)
-    at = exclusive_prefix(comm, int(mpi.received_counts(comm, per_rank).sum()))  # this rank's first vertex
+    at = exclusive_prefix(comm, range_total(comm, bb, blocks["block_id"], counts))  # this rank's first vertex
     cut = np.append(starts, hi) - lo if hi > lo else np.zeros(1, np.int64)
     hashers = [hashlib.sha256() for _ in range(len(cut) - 1)]
     vcount = []  # the vertices of each of this rank's chunks
@@ -487,8 +451,8 @@ def write_checkpoint(sim, path: str, writer: str | None = None, chunk_rows: int 
     xy_spec = {"shape_xy": (np.dtype(np.float64), (2,))}
     xy_ds = sink.create("blocks", xy_spec, n_verts)
     lptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)  # the owned blocks' vertices
-    for sel, pb, ends in chunk_pieces(blocks["block_id"], bb, chunk_rows):
-        piece = _piece_router(comm, "block", pb, ends, blocks["block_id"][sel])
+    for sel, pb, ends in pieces(blocks["block_id"], bb, chunk_rows):
+        piece = piece_router(comm, "checkpoint: block", pb, ends, blocks["block_id"][sel])
         p0, p1 = int(pb[rank]) - lo, int(ends[rank]) - lo  # this rank's rows of the piece
         j0 = p0 // chunk_rows  # ... and its chunks
         j1 = j0 if p1 == p0 else -(-p1 // chunk_rows)
@@ -518,8 +482,9 @@ def write_checkpoint(sim, path: str, writer: str | None = None, chunk_rows: int 
     hashers = [hashlib.sha256() for _ in range(len(icut) - 1)]
     spec = iface_columns(features)
     dss = sink.create("interfaces", spec, k)
-    for sel, pb, ends in chunk_pieces(ifaces["interface_id"], fb, chunk_rows, take=canon):
-        piece = _piece_router(comm, "interface", pb, ends, ifaces["interface_id"], sel if canon is None else canon[sel])
+    for sel, pb, ends in pieces(ifaces["interface_id"], fb, chunk_rows, take=canon):
+        piece = piece_router(comm, "checkpoint: interface", pb, ends, ifaces["interface_id"],
+                             sel if canon is None else canon[sel])
         p0, p1 = int(pb[rank]) - ilo, int(ends[rank]) - ilo
         j0 = p0 // chunk_rows
         j1 = j0 if p1 == p0 else -(-p1 // chunk_rows)

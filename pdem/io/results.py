@@ -36,7 +36,9 @@ import numpy as np
 from .. import __version__
 from ..errors import InputError
 from ..parallel import comm as mpi
-from ..parallel.rows import Router, even_bounds, exclusive_prefix, pieces_to_root, root_bounds, slab_rank, total
+from ..kernels.runs import take_runs
+from ..parallel.rows import even_bounds, exclusive_prefix, piece_router, pieces, pieces_to_root, range_total, \
+    root_bounds, total
 from ..parallel.sort import sort_rows
 from ..specimen.polygons import rotate
 from ..fields import BLOCK_FRAME, BLOCK_STATIC, EVENT_KEYS, EVENT_ORDER, EVENT_TYPES, IFACE_FRAME, IFACE_STATIC
@@ -167,18 +169,15 @@ class ResultsWriter:
         message = serial_gather_warning(self.kind, self.size, self.n, self.requested)
         if message and self.rank == 0:
             warnings.warn(message)
-        lo = self.bb[self.rank]
-        ilo, ihi = self.fb[self.rank], self.fb[self.rank + 1]
-        # static block rows and their vertices (owned blocks' shapes are contiguous), routed
-        # and written a column at a time; the rows at t = 0 are those of now (a restart
-        # copies them from the earlier file)
-        rb = self._block_router(b)
+        lo = int(self.bb[self.rank])
+        # static block rows and their vertices, and the interfaces' rows, routed and written a
+        # piece of ids and a column at a time, as a frame's (the rows at t = 0 are those of
+        # now: a restart copies them from the earlier file)
         counts = np.diff(b.shape_ptr[:no + 1])
-        my_counts = rb(counts)
-        self.voff = exclusive_prefix(self.comm, int(my_counts.sum()))
-        self.m = total(self.comm, int(my_counts.sum()))
-        my_ptr = np.concatenate([[0], np.cumsum(my_counts)]).astype(np.int64)
-        del my_counts
+        mine = range_total(self.comm, self.bb, b.block_id[:no], counts)  # the vertices of this rank's blocks
+        self.voff = exclusive_prefix(self.comm, mine)
+        self.m = total(self.comm, mine)
+        self.topo_len = 2 * self.n + self.m + 4 * self.k
         if self.io:
             import h5py
             kw = dict(driver="mpio", comm=self.comm) if self.collective else {}
@@ -189,27 +188,15 @@ class ResultsWriter:
                          ("damping_alpha", m.alpha), ("springs_per_interface", sim.nsp)):
             self._attr(h5, key, val)
         g = h5.create_group("blocks") if self.io else None
-        source = dict(initial_position=b.position)
-        for fl in BLOCK_STATIC:
-            rows = rb.ids if fl.name == "block_id" else rb(source.get(fl.name, getattr(b, fl.name))[:no])
-            self._put(g, fl.h5_name, lo, rows, self.n, fl.dtype)
-            del rows
-            if fl.name == "block_id":  # the CSR vertices of the blocks, after their ids
-                ptr = self.voff + my_ptr
-                self._put(g, "shape_ptr", lo if lo == 0 else lo + 1, ptr if lo == 0 else ptr[1:], self.n + 1,
-                          np.int64)
-                del ptr
-                shape = rb.runs(b.shape_xy[:b.shape_ptr[no]], counts)
-                self._put(g, "shape_xy", self.voff, shape.reshape(-1, 2), self.m, np.float64)
-                del shape
-        del rb
-        rf = self._interface_router(f, canon, ilo, ihi)
+        source = dict(initial_position=b.position, block_id=b.block_id.astype(np.int64, copy=False))
+        column = {fl.name: source.get(fl.name, getattr(b, fl.name)) for fl in BLOCK_STATIC}
+        blocks = {fl.name: self._dataset(g, fl.h5_name, (self.n,) + column[fl.name].shape[1:],
+                                         fl.dtype or column[fl.name].dtype) for fl in BLOCK_STATIC}
+        ptr_ds = self._dataset(g, "shape_ptr", (self.n + 1,), np.int64)
+        xy_ds = self._dataset(g, "shape_xy", (self.m, 2), np.float64)
         g = h5.create_group("interfaces") if self.io else None
-        for fl in IFACE_STATIC:
-            rows = rf.ids if fl.name == "interface_id" else rf(getattr(f, fl.name))
-            self._put(g, fl.h5_name, ilo, rows, self.k, fl.dtype)
-            del rows
-        del rf
+        ifaces = {fl.name: self._dataset(g, fl.h5_name, (self.k,) + getattr(f, fl.name).shape[1:],
+                                         fl.dtype or getattr(f, fl.name).dtype) for fl in IFACE_STATIC}
         hist = h5.create_group("history") if self.io else None
         for key in sim.history_fields:
             self._dataset(hist, key, (0,), np.float64, chunk=1024)
@@ -219,39 +206,52 @@ class ResultsWriter:
         if self.io:
             h5.create_group("frames")
         x = h5.create_group("xdmf") if self.io else None
-        (blk_start, blk), (if_start, lines) = topology_slabs(my_ptr, lo, self.voff, ilo, ihi - ilo, self.n,
-                                                             self.m)
-        self.topo_len = 2 * self.n + self.m + 4 * self.k
-        ds = self._dataset(x, "topology", (self.topo_len,), np.int64)
-        self._write(ds, blk_start, blk)
-        self._write(ds, if_start, lines)
+        topology = self._dataset(x, "topology", (self.topo_len,), np.int64)
+        self._write(ptr_ds, 0, np.zeros(1 if lo == 0 else 0, dtype=np.int64))  # the first block's start
+        at = self.voff
+        for rp, order, sel, start in self._block_pieces(b):
+            for fl in BLOCK_STATIC:
+                rows = rp.ids if fl.name == "block_id" else rp.moved(column[fl.name][order])
+                self._write(blocks[fl.name], start, rows)
+                del rows
+            pptr = np.concatenate([[0], np.cumsum(rp.moved(counts[order]))]).astype(np.int64)
+            self._write(ptr_ds, start + 1, at + pptr[1:])
+            shape = rp.moved_runs(take_runs(b.shape_xy, b.shape_ptr[:no + 1], order), counts[sel])
+            self._write(xy_ds, at, shape)
+            del shape
+            topo_start, blk = topology_slabs(pptr, start, at, 0, 0, self.n, self.m)[0]
+            self._write(topology, topo_start, blk)
+            at += int(pptr[-1])
+            del rp, order, sel, pptr, blk
+        del column, source
+        for rp, start in self._interface_pieces(f, canon):
+            for fl in IFACE_STATIC:
+                rows = rp.ids if fl.name == "interface_id" else rp(getattr(f, fl.name))
+                self._write(ifaces[fl.name], start, rows)
+                del rows
+            topo_start, lines = topology_slabs(np.zeros(1, np.int64), 0, 0, start, len(rp.ids), self.n, self.m)[1]
+            self._write(topology, topo_start, lines)
+            del rp, lines
 
-    def _block_router(self, b):
-        """The `Router` of the owned blocks to this rank's range of block ids (checked)."""
-        lo, hi = self.bb[self.rank], self.bb[self.rank + 1]
-        rb = Router(self.comm, self.bb, b.block_id[:b.n_owned])
-        if not np.array_equal(rb.ids, np.arange(lo, hi)):
-            raise RuntimeError(f"results writer: block ids of rank {self.rank} are not {lo}..{hi - 1}")
-        return rb
+    def _block_pieces(self, b):
+        """This rank's owned blocks in `pieces` of the writers' ranges, one piece at a time:
+        (its `Router`, checked; the owned blocks in the order it sends them; the piece's
+        owned blocks; where this rank's rows of the piece start)."""
+        for sel, pb, ends in pieces(b.block_id[:b.n_owned], self.bb):
+            rp = piece_router(self.comm, "results writer: block", pb, ends, b.block_id[sel])
+            yield rp, (sel if rp.order is None else sel[rp.order]), sel, int(pb[self.rank])
 
-    def _interface_router(self, f, canon, ilo, ihi):
-        """The `Router` of the canonical interfaces to this rank's range of ids (checked)."""
-        rf = Router(self.comm, self.fb, f.interface_id, take=canon)
-        if not np.array_equal(rf.ids, np.arange(ilo, ihi)):
-            raise RuntimeError(f"results writer: interface ids of rank {self.rank} are not {ilo}..{ihi - 1}")
-        return rf
-
-    def _piece_router(self, what, pb, ends, ids, take=None):
-        """The `Router` of one of `frame_pieces` (checked: this rank gets every id of its part)."""
-        rp = Router(self.comm, pb, ids, take=take)
-        lo, hi = int(pb[self.rank]), int(ends[self.rank])
-        if not np.array_equal(rp.ids, np.arange(lo, hi)):
-            raise RuntimeError(f"results writer: {what} ids of rank {self.rank} are not {lo}..{hi - 1}")
-        return rp
+    def _interface_pieces(self, f, canon):
+        """This rank's canonical interfaces (``canon``, None: all) in `pieces`, one piece at a
+        time: (its `Router`, checked; where this rank's rows of the piece start)."""
+        ids = f.interface_id if canon is None else f.interface_id[canon]
+        for sel, pb, ends in pieces(ids, self.fb):
+            yield (piece_router(self.comm, "results writer: interface", pb, ends, f.interface_id,
+                                sel if canon is None else canon[sel]), int(pb[self.rank]))
 
     def frame(self, sim, sample):
         """Write a frame of the current state (collective). The rows go to their writers a
-        piece of ids at a time (`frame_pieces`), and within a piece a column at a time:
+        piece of ids at a time (`pdem.parallel.rows.pieces`), and within a piece a column at a time:
         every column is routed, written and dropped before the next, so the frame holds one
         piece's column of copies at a time."""
         if not self.opened:
@@ -276,10 +276,7 @@ class ResultsWriter:
         damage = _block_damage(b, f, sim.nsp)
         counts = np.diff(b.shape_ptr[:no + 1])
         at = self.voff
-        for sel, pb, ends in frame_pieces(b.block_id[:no], self.bb):
-            rp = self._piece_router("block", pb, ends, b.block_id[sel])
-            order = sel if rp.order is None else sel[rp.order]  # the owned blocks in the order they are sent
-            start = int(pb[self.rank])
+        for rp, order, sel, start in self._block_pieces(b):
             kept = {"block_id": rp.ids}  # the routed columns the XDMF cell fields are made of
             for fl in BLOCK_FRAME:
                 rows = rp.ids if fl.name == "block_id" else rp.moved(getattr(b, fl.name)[order])
@@ -299,10 +296,7 @@ class ResultsWriter:
                 self._write(cells[field], start, block_cell_field(field, kept))
             del kept, rp, order, sel
         del damage, counts
-        ids = f.interface_id if canon is None else f.interface_id[canon]
-        for sel, pb, ends in frame_pieces(ids, self.fb):
-            rp = self._piece_router("interface", pb, ends, f.interface_id, sel if canon is None else canon[sel])
-            start = int(pb[self.rank])
+        for rp, start in self._interface_pieces(f, canon):
             kept = {"interface_id": rp.ids}
             for fl in IFACE_FRAME:
                 rows = rp.ids if fl.name == "interface_id" else rp(getattr(f, fl.name))
@@ -317,8 +311,7 @@ class ResultsWriter:
             del line
             for field in CELL_FIELDS + VECTOR_FIELDS:
                 self._write(cells[field], self.n + start, interface_cell_field(field, kept, len(rp.ids)))
-            del kept, rp, sel
-        del ids
+            del kept, rp
         nb, ki = self.bb[self.rank + 1] - self.bb[self.rank], self.fb[self.rank + 1] - self.fb[self.rank]
         nbytes += 8 * (len(CELL_FIELDS) + 3 * len(VECTOR_FIELDS)) * (nb + ki)
         self.frame_names.append((name, float(sample["time"])))
@@ -428,7 +421,6 @@ class ResultsWriter:
 
 
 ROWS_AT_ONCE = 65536  # blocks or interfaces per piece where a frame computes coordinates
-FRAME_PIECE_ROWS = 1 << 16  # the most rows per rank of a frame routed at once (`frame_pieces`)
 
 
 def canonical_rows(sim):
@@ -442,34 +434,10 @@ def no_rows(sel, n_all: int) -> int:
     return n_all if sel is None else len(sel)
 
 
-def frame_pieces(ids: np.ndarray, bounds: np.ndarray):
-    """The rows ``ids`` in pieces of at most `FRAME_PIECE_ROWS` per rank: piece j holds the
-    rows whose id lies in the j-th of k near-equal parts of its rank's range of ``bounds``
-    (k the same on every rank). Yields, in order, the indices of the piece's rows, the
-    bounds to route them with (a `Router`'s: part j of rank r starts at ``pb[r]``; ids outside
-    the piece are never given to it) and where each rank's part ends."""
-    ids = np.asarray(ids, dtype=np.int64)
-    bounds = np.asarray(bounds, dtype=np.int64)
-    span = bounds[1:] - bounds[:-1]
-    k = max(1, -(-int(span.max(initial=0)) // FRAME_PIECE_ROWS))
-    if k == 1:
-        yield np.arange(len(ids)), bounds, bounds[1:]
-        return
-    part = np.empty(len(ids), dtype=np.int32)  # the j with start_j <= id < start_j+1, by pieces of rows
-    for a in range(0, len(ids), ROWS_AT_ONCE):
-        i = ids[a:a + ROWS_AT_ONCE]
-        dest = slab_rank(bounds, i)
-        part[a:a + len(i)] = ((i - bounds[dest] + 1) * k - 1) // span[dest]
-    for j in range(k):
-        ends = bounds[:-1] + span * (j + 1) // k
-        yield np.flatnonzero(part == j), np.append(bounds[:-1] + span * j // k, ends[-1]), ends
-
-
 def _world_vertices(b, order=None) -> np.ndarray:
     """(m, 2) world coordinates of the vertices of the owned blocks ``order`` (indices, or
     None for all in their order), each block's in its CSR order; computed a piece of blocks
     at a time (no per-vertex temporaries of the whole rank)."""
-    from ..kernels.runs import take_runs
     order = np.arange(b.n_owned) if order is None else order
     ptr = b.shape_ptr
     counts = (ptr[1:] - ptr[:-1])[order]

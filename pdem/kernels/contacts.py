@@ -339,8 +339,24 @@ def bind_crack_contacts(blocks, ifaces, thickness, law, friction, out_force, out
 
 
 @kernel
-def build_candidates(n_local, position, radius, block_id, skin, out_a, out_b):
-    """Level 1: pairs (lower gid first) whose bounding circles, grown by the skin, overlap.
+def _in_sorted_keys(keys, key):
+    """Whether ``key`` is one of the sorted ``keys`` (binary search)."""
+    lo, hi = 0, keys.shape[0]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if keys[mid] < key:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo < keys.shape[0] and keys[lo] == key
+
+
+@kernel
+def build_candidates(n_local, n_owned, position, radius, block_id, skin, n_global, bonded, out_a, out_b):
+    """Level 1: pairs (lower gid first) whose bounding circles, grown by the skin, overlap,
+    but for pairs of two blocks from ``n_owned`` on (ghosts: another rank's pairs) and pairs
+    whose key ``gid_a * n_global + gid_b`` is one of the sorted ``bonded`` (joined by an
+    interface, handled through it).
 
     Blocks are binned on a grid of cell size 2 max(radius) + skin. Returns the pair count,
     or -needed when out_a is too small.
@@ -384,11 +400,12 @@ def build_candidates(n_local, position, radius, block_id, skin, out_a, out_b):
             for jy in range(max(cy[i] - 1, 0), min(cy[i] + 2, ny)):
                 j = head[jx * ny + jy]
                 while j >= 0:
-                    if block_id[j] > block_id[i]:
+                    if block_id[j] > block_id[i] and (i < n_owned or j < n_owned):
                         dx = position[j, 0] - position[i, 0]
                         dy = position[j, 1] - position[i, 1]
                         rr = radius[i] + radius[j] + skin
-                        if dx * dx + dy * dy < rr * rr:
+                        if dx * dx + dy * dy < rr * rr and not _in_sorted_keys(
+                                bonded, block_id[i] * n_global + block_id[j]):
                             if m < cap:
                                 out_a[m] = i
                                 out_b[m] = j

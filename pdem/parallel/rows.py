@@ -19,7 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .comm import alltoallv_rows, exscan, received_counts, recv_rows, send_rows, total  # noqa: F401  (total re-exported)
+from ..memory import release
+from .comm import alltoallv_rows, alltoallv_taken, exscan, received_counts, recv_rows, send_rows, total  # noqa: F401
 
 
 def even_bounds(n: int, size: int) -> np.ndarray:
@@ -83,10 +84,12 @@ def route_columns(comm, dest: np.ndarray, columns: dict) -> np.ndarray:
 
 def route_each(comm, dest: np.ndarray, columns: dict, consume: bool = False) -> dict:
     """`route` of the rows of ``columns`` (name -> array, or anything indexed by an index
-    array), one ``Alltoallv`` per column: no interleaving into rows and out again, and one
-    column's buffers at a time. Returns the columns sent here (rank 0's rows first).
-    ``consume``: take each column out of ``columns`` as it is sent (so that, held nowhere
-    else, it is freed before the next one). Collective."""
+    array), a column at a time, each in rounds (`alltoallv_taken`: beside the columns
+    received, one round's rows are copied), no interleaving into rows and out again.
+    Returns the columns sent here (rank 0's rows first). ``consume``: take each column out
+    of ``columns`` as it is sent (so that, held nowhere else, it is freed, and its memory
+    given back to the system, `pdem.memory.release`, before the next one: a received
+    column holds the ghosts too, so it does not fit where the column sent was). Collective."""
     if comm is None or comm.size == 1:
         return {key: np.asarray(columns.pop(key) if consume else columns[key]) for key in list(columns)}
     dest = np.asarray(dest, dtype=np.int64)
@@ -96,8 +99,10 @@ def route_each(comm, dest: np.ndarray, columns: dict, consume: bool = False) -> 
     out = {}
     for key in list(columns):
         val = columns.pop(key) if consume else columns[key]
-        out[key] = alltoallv_rows(comm, val[order], counts, got)
+        out[key] = alltoallv_taken(comm, val, order, counts, got)
         del val
+        if consume:  # the column sent is free: its pages go back to the system before the next one
+            release()
     return out
 
 
@@ -207,6 +212,59 @@ class Router:
         aptr = np.concatenate([[0], np.cumsum(runs)]).astype(np.int64)
         del runs
         return take_runs(arrived, aptr, self.recv)
+
+
+PIECE_ROWS = 1 << 14  # the most rows per rank a file writer routes at once (`pieces`)
+
+
+def pieces(ids: np.ndarray, bounds: np.ndarray, chunk: int = 1, take=None):
+    """The rows ``ids`` (or ``ids[take]``) of a file's ranges ``bounds`` in pieces, at most
+    `PIECE_ROWS` rows per rank each and whole chunks of ``chunk`` ids (at least one; every
+    rank's range starts at a chunk, as `chunk_bounds` gives), the same number of pieces on
+    every rank: piece j of rank r holds the ids ``bounds[r] + j * step`` up to the next
+    piece's. Yields, in order, the indices of the piece's rows (into ``take`` when given),
+    the bounds to route them with (a `Router`'s: rank r's part starts at ``pb[r]``; no id
+    outside the piece is given to it) and where each rank's part ends. So a writer holds
+    one piece of copies at a time, never a whole range's."""
+    bounds = np.asarray(bounds, dtype=np.int64)
+    m = len(ids) if take is None else len(take)
+    span = bounds[1:] - bounds[:-1]
+    step = chunk * max(1, PIECE_ROWS // chunk)
+    k = max(1, -(-int(span.max(initial=0)) // step))
+    if k == 1:
+        yield np.arange(m), bounds, bounds[1:]
+        return
+    part = np.empty(m, dtype=np.int32)  # the piece of each row, found a piece of rows at a time
+    for a in range(0, m, PIECE_ROWS):
+        i = np.asarray(ids[a:a + PIECE_ROWS] if take is None else ids[take[a:a + PIECE_ROWS]], dtype=np.int64)
+        part[a:a + len(i)] = (i - bounds[slab_rank(bounds, i)]) // step
+    for j in range(k):
+        starts, ends = bounds[:-1] + np.minimum(span, j * step), bounds[:-1] + np.minimum(span, (j + 1) * step)
+        yield np.flatnonzero(part == j), np.append(starts, ends[-1]), ends
+
+
+def piece_router(comm, what: str, pb: np.ndarray, ends: np.ndarray, ids: np.ndarray, take=None) -> Router:
+    """The `Router` of one of `pieces`, checked: this rank gets every id of its part, once
+    (RuntimeError naming ``what`` otherwise). Collective."""
+    router = Router(comm, pb, ids, take=take)
+    rank = 0 if comm is None else comm.rank
+    lo, hi = int(pb[rank]), int(ends[rank])
+    if not np.array_equal(router.ids, np.arange(lo, hi)):
+        raise RuntimeError(f"{what} ids of rank {rank} are not {lo}..{hi - 1}")
+    return router
+
+
+def range_total(comm, bounds: np.ndarray, ids: np.ndarray, weights: np.ndarray) -> int:
+    """The sum of ``weights`` of the rows (keyed by ``ids``, on any rank) whose id lies in
+    this rank's range of ``bounds`` (e.g. the vertices of its blocks): each rank's sums
+    per destination, exchanged (collective; O(P) memory beside the rows)."""
+    per_rank = np.zeros(len(bounds) - 1, dtype=np.int64)
+    for a in range(0, len(ids), PIECE_ROWS):
+        per_rank += np.bincount(slab_rank(bounds, ids[a:a + PIECE_ROWS]), weights=weights[a:a + PIECE_ROWS],
+                                minlength=len(per_rank)).astype(np.int64)
+    if comm is None or comm.size == 1:
+        return int(per_rank[0])
+    return int(received_counts(comm, per_rank).sum())
 
 
 def owners_of(comm, bounds: np.ndarray, ids: np.ndarray, slab_owner: np.ndarray) -> np.ndarray:

@@ -22,6 +22,7 @@ from mpi4py import MPI  # noqa: E402
 from pdem.config import default_job  # noqa: E402
 from pdem.errors import InputError  # noqa: E402
 from pdem.io import checkpoint  # noqa: E402
+from pdem.parallel import rows  # noqa: E402
 from pdem.io.checkpoint import read_checkpoint, write_checkpoint  # noqa: E402
 from pdem.io.events import RECORD  # noqa: E402
 from pdem.io.restart import load_checkpoint  # noqa: E402
@@ -101,14 +102,14 @@ def written(folder):
     write_checkpoint(par, paths["par-inj"])
     write_checkpoint(par, paths["serial-inj"], writer="serial")
     write_checkpoint(par, paths["par-tiny"], chunk_rows=TINY)
-    old, checkpoint.PIECE_ROWS = checkpoint.PIECE_ROWS, 2 * TINY  # routed two chunks at a time
+    old, rows.PIECE_ROWS = rows.PIECE_ROWS, 2 * TINY  # routed two chunks at a time
     try:
         if COMM.rank == 0:
             write_checkpoint(ser, paths["one-pieces"], chunk_rows=TINY)
         write_checkpoint(par, paths["par-pieces"], chunk_rows=TINY)
         write_checkpoint(par, paths["serial-pieces"], chunk_rows=TINY, writer="serial")
     finally:
-        checkpoint.PIECE_ROWS = old
+        rows.PIECE_ROWS = old
     COMM.Barrier()
     return paths, contact_history(ser), len(ser.events["step"])
 

@@ -118,35 +118,13 @@ def test_writer_matches_one_rank_file(shared_dir, reference, kind, empty_ranks):
 
 @pytest.mark.parametrize("kind", ["mpio", "serial"])
 def test_frames_in_pieces_match_one_rank_file(shared_dir, reference, kind, monkeypatch):
-    """Vertices and spring lines routed a few ids at a time (`results.frame_pieces`) land where
-    a frame of one piece puts them."""
+    """Every column, the static ones and the topology included, routed a few ids at a time
+    (`pdem.parallel.rows.pieces`) lands where a frame of one piece puts it."""
     if kind == "mpio" and not h5py_has_mpi():
         pytest.skip("h5py built without MPI")
-    from pdem.io import results
-    monkeypatch.setattr(results, "FRAME_PIECE_ROWS", 40)
+    from pdem.parallel import rows
+    monkeypatch.setattr(rows, "PIECE_ROWS", 40)
     out_dir = os.path.join(shared_dir, f"{kind}-pieces")
     path, _ = write(out_dir, COMM, kind)
     bad = differences(contents(reference), contents(path)) if COMM.rank == 0 else None
     assert COMM.bcast(bad, root=0) == []
-
-
-def test_frame_pieces_cover_each_range_in_order():
-    from pdem.io.results import frame_pieces
-    import pdem.io.results as results
-    bounds = np.array([0, 10, 10, 35], dtype=np.int64)
-    ids = np.random.default_rng(3).permutation(35)
-    old, results.FRAME_PIECE_ROWS = results.FRAME_PIECE_ROWS, 4
-    try:
-        pieces = list(frame_pieces(ids, bounds))
-    finally:
-        results.FRAME_PIECE_ROWS = old
-    assert len(pieces) == 7  # ceil(25 / 4)
-    got = np.concatenate([ids[sel] for sel, _, _ in pieces])
-    assert sorted(got) == list(range(35))
-    for r in (0, 2):
-        mine = [np.sort(ids[sel][(ids[sel] >= bounds[r]) & (ids[sel] < bounds[r + 1])]) for sel, _, _ in pieces]
-        flat = np.concatenate(mine)
-        assert list(flat) == list(range(bounds[r], bounds[r + 1]))  # part j before part j + 1
-        for (sel, pb, ends), m in zip(pieces, mine):
-            assert list(m) == list(range(pb[r], ends[r]))  # each part is where pb and ends say
-            assert len(m) <= 4

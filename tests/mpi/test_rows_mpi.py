@@ -117,3 +117,25 @@ def test_route_each_moves_columns_of_any_shape():
     assert np.all(got["id"] % COMM.size == COMM.rank) and got["none"].shape == (len(got["id"]), 0)
     assert np.array_equal(got["xy"][:, 1], 2.0 * got["id"])
     assert np.array_equal(np.sort(got["id"]), np.arange(COMM.rank, 300, COMM.size))
+
+
+@pytest.mark.parametrize("step", [1, 7, 1 << 16])
+def test_routing_in_rounds_is_one_alltoallv(step, monkeypatch):
+    """`alltoallv_taken` (rounds of at most ``step`` rows per rank) gives what one
+    ``Alltoallv`` of all the rows gives, for a rank with nothing to send too."""
+    from pdem.parallel import comm as mpi
+    from pdem.parallel.moves import RowsView
+    from pdem.parallel.rows import alltoallv_rows, received_counts
+    monkeypatch.setattr(mpi, "ROUTE_PIECE_ROWS", step)
+    rng = np.random.default_rng(17 + COMM.rank)
+    n = 0 if COMM.rank == 1 else 40 + 13 * COMM.rank
+    dest = rng.integers(0, COMM.size, n)
+    order = np.argsort(dest, kind="stable")
+    counts = np.bincount(dest, minlength=COMM.size)
+    got = received_counts(COMM, counts)
+    base = rng.random((n + 5, 3, 2))
+    idx = rng.permutation(n + 5)[:n]
+    for column in (base[:n], RowsView(base, idx), np.arange(n, dtype=np.int32), np.zeros((n, 0))):
+        want = alltoallv_rows(COMM, np.asarray(column)[order], counts, got)
+        have = mpi.alltoallv_taken(COMM, column, order, counts, got)
+        assert have.dtype == want.dtype and have.shape == want.shape and np.array_equal(have, want)

@@ -168,8 +168,9 @@ def test_candidates_match_brute_force():
     rad = rng.uniform(0.01, 0.04, n)
     gid = rng.permutation(n).astype(np.int64)
     skin = 0.005
-    out_a, out_b = np.empty(20 * n, np.int64), np.empty(20 * n, np.int64)
-    m = build_candidates(n, pos, rad, gid, skin, out_a, out_b)
+    none = np.zeros(0, np.int64)
+    out_a, out_b = np.empty(20 * n, np.int32), np.empty(20 * n, np.int32)
+    m = build_candidates(n, n, pos, rad, gid, skin, n, none, out_a, out_b)
     assert m > 0
     got = {(int(a), int(b)) for a, b in zip(out_a[:m], out_b[:m])}
     assert len(got) == m
@@ -180,8 +181,15 @@ def test_candidates_match_brute_force():
                 want.add((i, j))
     assert got == want
     # too small an output buffer: the count needed comes back negative
-    small_a, small_b = np.empty(3, np.int64), np.empty(3, np.int64)
-    assert build_candidates(n, pos, rad, gid, skin, small_a, small_b) == -m
+    small_a, small_b = np.empty(3, np.int32), np.empty(3, np.int32)
+    assert build_candidates(n, n, pos, rad, gid, skin, n, none, small_a, small_b) == -m
+    # blocks from n_owned on are ghosts (no pair of two), and bonded pairs are left out
+    owned = 200
+    pairs = sorted(want)
+    bonded = np.sort(np.array([gid[i] * n + gid[j] for i, j in pairs[::3]], dtype=np.int64))
+    m = build_candidates(n, owned, pos, rad, gid, skin, n, bonded, out_a, out_b)
+    got = {(int(a), int(b)) for a, b in zip(out_a[:m], out_b[:m])}
+    assert got == {(i, j) for i, j in pairs[1::3] + pairs[2::3] if i < owned or j < owned}
 
 
 # ----------------------------------------------------------------------------- force law
