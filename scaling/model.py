@@ -234,12 +234,12 @@ def check(net: dict = LOCAL_NET, studies: dict | None = None) -> list[dict]:
 # blocks each; the restart: on 3 ranks).
 OUTSIDE = {
     "interpreter_bytes": 0.13 * 2 ** 30,
-    "setup_s_per_block": 47e-6,  # 11.7 s for 250,000 blocks on one rank, alone
+    "setup_s_per_block": 27.5e-6,  # 6.9 s for 250,000 blocks on one rank, alone (median of 3)
     "checkpoint_write_s_per_block": 5.6e-6,  # 1.12 s for 200,000 blocks on one rank
     "restart_s_per_block": 17e-6,  # 3.4 s for 200,000 on one rank; 28 s for 1.67 x 10^6 on each of 3
     "checkpoint_file_bytes_per_block": 732.0,  # 3.41 GiB for 5 x 10^6 blocks, 6.82 GiB for 10^7
     "file_system_bytes_per_s": 10e9,  # an assumed share of a cluster's parallel file system (not measured)
-    "bytes_per_block": {"setup": 1.33e3, "run": 1.26e3, "frame": 1.40e3, "checkpoint": 1.41e3, "restart": 1.27e3},
+    "bytes_per_block": {"setup": 1.16e3, "run": 1.23e3, "frame": 1.21e3, "checkpoint": 1.15e3, "restart": 1.12e3},
 }
 
 
