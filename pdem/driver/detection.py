@@ -45,11 +45,10 @@ def rebuild_contacts(blocks, ifaces, history: tuple, skin: float, n_global: int,
             break
         cap = -m
     del bonded
-    ca, cb = out_a[:m].copy(), out_b[:m].copy()
-    del out_a, out_b
-    key = b.block_id[ca] * n_global + b.block_id[cb]
+    key = b.block_id[out_a[:m]] * n_global + b.block_id[out_b[:m]]
     order = np.argsort(key, kind="stable")
-    ca, cb, key = ca[order], cb[order], key[order]
+    ca, cb, key = out_a[order], out_b[order], key[order]
+    del out_a, out_b, order
     # carry contact history over from the previous list
     old_key, old_amax, old_fnmax, old_ut = history
     amax = np.zeros(m)

@@ -168,14 +168,13 @@ def alltoallv_rows(comm, rows: np.ndarray, counts: np.ndarray, got: np.ndarray |
 ROUTE_PIECE_ROWS = 1 << 14  # the most rows a rank sends per round of `alltoallv_taken`
 
 
-def alltoallv_taken(comm, column, order: np.ndarray, counts: np.ndarray, got: np.ndarray) -> np.ndarray:
-    """`alltoallv_rows` of ``column[order]`` (``order``: the rows in the order of their
-    destinations, ``counts[q]`` of them for rank q; ``got``: `received_counts`), sent in
-    rounds of at most `ROUTE_PIECE_ROWS` rows per rank: only a round's rows are copied out
-    of ``column``, and each round lands straight in its place of the result, so routing a
-    column holds the result and one round's rows, not a second copy of every row sent. The
-    same rows in the same order as one ``Alltoallv`` (collective; every rank makes as many
-    rounds as the rank that sends the most)."""
+def rounds_plan(comm, counts: np.ndarray, got: np.ndarray) -> list:
+    """The rounds in which `alltoallv_taken` sends rows sorted by destination (``counts[q]``
+    for rank q; ``got``: `received_counts`), at most `ROUTE_PIECE_ROWS` rows per rank each,
+    as many on every rank as the rank that sends the most: per round, the rows ``a:b`` of
+    the sorted rows, their counts and offsets per destination, and the counts and offsets
+    per source where they land among the rows received. The same for every column with
+    these destinations, so made once (collective)."""
     from mpi4py import MPI
     counts = np.asarray(counts, dtype=np.int64)
     got = np.asarray(got, dtype=np.int64)
@@ -183,24 +182,40 @@ def alltoallv_taken(comm, column, order: np.ndarray, counts: np.ndarray, got: np
     if max(n_send, n_got) >= 1 << 31:
         raise OverflowError(f"alltoallv_taken: {max(n_send, n_got)} rows on rank {comm.rank} (at most 2^31 - 1)")
     step = ROUTE_PIECE_ROWS
-    rounds = int(comm.allreduce(-(-n_send // step), op=MPI.MAX))
-    shape = (n_got,) + tuple(column.shape[1:])
+    first = np.concatenate([[0], np.cumsum(counts)])  # where each destination's rows start
+    at = np.concatenate([[0], np.cumsum(got)[:-1]])  # where each source's rows go in the result
+    plan = []
+    for j in range(int(comm.allreduce(-(-n_send // step), op=MPI.MAX))):
+        a, b = min(j * step, n_send), min((j + 1) * step, n_send)
+        lo = np.clip(first[:-1], a, b)
+        sent = np.clip(first[1:], a, b) - lo
+        recv = received_counts(comm, sent)
+        plan.append((a, b, sent.astype(np.int32), (lo - a).astype(np.int32), recv.astype(np.int32),
+                     at.astype(np.int32)))
+        at = at + recv
+    return plan
+
+
+def alltoallv_taken(comm, column, order: np.ndarray, counts: np.ndarray, got: np.ndarray,
+                    plan: list | None = None) -> np.ndarray:
+    """`alltoallv_rows` of ``column[order]`` (``order``: the rows in the order of their
+    destinations, ``counts[q]`` of them for rank q; ``got``: `received_counts`), sent in
+    the rounds of ``plan`` (`rounds_plan`, made here if not given), at most
+    `ROUTE_PIECE_ROWS` rows per rank each: only a round's rows are copied out of
+    ``column``, and each round lands straight in its place of the result, so routing a
+    column holds the result and one round's rows, not a second copy of every row sent. The
+    same rows in the same order as one ``Alltoallv`` (collective)."""
+    plan = rounds_plan(comm, counts, got) if plan is None else plan
+    shape = (int(np.asarray(got).sum()),) + tuple(column.shape[1:])
     out = np.empty(shape, dtype=column.dtype)
     width = out.dtype.itemsize * int(np.prod(shape[1:], dtype=np.int64))
-    if width == 0 or rounds == 0:
+    if width == 0 or not plan:
         return out
-    first = np.concatenate([[0], np.cumsum(counts)])  # where each destination's rows start in `order`
-    at = np.concatenate([[0], np.cumsum(got)[:-1]])  # where each source's rows go in the result
     row = _row_type(width)
     try:
-        for j in range(rounds):
-            a, b = min(j * step, n_send), min((j + 1) * step, n_send)
+        for a, b, sent, sdispl, recv, rdispl in plan:
             piece = np.ascontiguousarray(column[order[a:b]])
-            sent = np.clip(first[1:], a, b) - np.clip(first[:-1], a, b)
-            recv = received_counts(comm, sent)
-            comm.Alltoallv([_bytes(piece), (sent.astype(np.int32), (np.clip(first[:-1], a, b) - a).astype(np.int32)),
-                            row], [_bytes(out), (recv.astype(np.int32), at.astype(np.int32)), row])
-            at += recv
+            comm.Alltoallv([_bytes(piece), (sent, sdispl), row], [_bytes(out), (recv, rdispl), row])
             del piece
     finally:
         row.Free()

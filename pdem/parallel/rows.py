@@ -20,7 +20,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..memory import release
-from .comm import alltoallv_rows, alltoallv_taken, exscan, received_counts, recv_rows, send_rows, total  # noqa: F401
+from .comm import (alltoallv_rows, alltoallv_taken, exscan, received_counts, recv_rows, rounds_plan,  # noqa: F401
+                   send_rows, total)  # (total re-exported)
 
 
 def even_bounds(n: int, size: int) -> np.ndarray:
@@ -96,10 +97,11 @@ def route_each(comm, dest: np.ndarray, columns: dict, consume: bool = False) -> 
     order = np.argsort(dest, kind="stable")
     counts = np.bincount(dest, minlength=comm.size)
     got = received_counts(comm, counts)
+    plan = rounds_plan(comm, counts, got)  # the same rounds for every column
     out = {}
     for key in list(columns):
         val = columns.pop(key) if consume else columns[key]
-        out[key] = alltoallv_taken(comm, val, order, counts, got)
+        out[key] = alltoallv_taken(comm, val, order, counts, got, plan)
         del val
         if consume:  # the column sent is free: its pages go back to the system before the next one
             release()
