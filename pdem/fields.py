@@ -163,6 +163,15 @@ EVENT_TYPES = {f.name: f.dtype for f in EVENT_FIELDS}
 EVENT_RECORD = np.dtype([(f.name, np.dtype(f.dtype).newbyteorder("<")) for f in EVENT_FIELDS])
 # the canonical order of the events (results.h5, checkpoint-events.bin), major key first
 EVENT_ORDER = ("step", "interface", "kind", "spring")
+# the fields that are zero in every fresh specimen (what a run accumulates: motion, work,
+# failures, crack contacts, plastic state). A distributed set-up moves no rows of them: they
+# are made where the rows land, as `pdem.memory.zeros` (pages the system gives only as a run
+# writes them), so that the set-up holds no copy of them and sends none.
+STARTS_ZERO = frozenset({"angle", "velocity", "angular_velocity", "damping_energy", "gravity_work", "contact_work",
+                         "platen_work", "platen_amax", "platen_fnmax", "platen_ut", "group_work",
+                         "failed", "interface_mode", "fres", "fres_pending", "contact_amax", "contact_fnmax",
+                         "contact_ut", "fracture_energy", "yielded", "inelastic", "plastic_normal", "plastic_shear",
+                         "plastic_slip"})
 BLOCK_DTYPES = {f.name: f.dtype for f in BLOCK_FIELDS}
 IFACE_DTYPES = {f.name: f.dtype for f in INTERFACE_FIELDS}
 BLOCK_SHAPES = {f.name: f.shape for f in BLOCK_FIELDS}

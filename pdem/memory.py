@@ -29,8 +29,11 @@ phase left in the allocator: at 250,000 blocks per rank a checkpoint then peaks 
 
 from __future__ import annotations
 
+import mmap
 import resource
 from contextlib import contextmanager, nullcontext
+
+import numpy as np
 
 PHASES = ("setup", "restart", "run", "frame", "checkpoint")  # the phases a run books, in order
 _STATUS = "/proc/self/status"
@@ -127,6 +130,27 @@ def release() -> None:
             _TRIM.append(None)
     if _TRIM[0] is not None:
         _TRIM[0](0)
+
+
+ZERO_PAGES_BYTES = 1 << 20  # `zeros` of this size and more get a mapping of their own
+HUGE_PAGES_BYTES = 1 << 22  # and from this size it may be backed by huge pages (NumPy's own bound)
+
+
+def zeros(shape, dtype=float) -> np.ndarray:
+    """An array of zeros that holds memory only where it is written: from
+    `ZERO_PAGES_BYTES` up, an anonymous mapping of its own (the system's zero page until a
+    page is written; unmapped whole when the array is freed), smaller ones ``np.zeros``.
+    ``np.zeros`` of a large array gives the same only when the allocator has no free chunk
+    to reuse; in a heap a set-up has fragmented, it writes every page."""
+    dtype = np.dtype(dtype)
+    shape = (shape,) if np.isscalar(shape) else tuple(int(v) for v in shape)
+    nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+    if nbytes == 0 or nbytes < ZERO_PAGES_BYTES or not hasattr(mmap, "MAP_PRIVATE"):
+        return np.zeros(shape, dtype)
+    buf = mmap.mmap(-1, nbytes, flags=mmap.MAP_PRIVATE)  # (a shared one would be shmem: pages even when read)
+    if nbytes >= HUGE_PAGES_BYTES and hasattr(mmap, "MADV_HUGEPAGE"):
+        buf.madvise(mmap.MADV_HUGEPAGE)  # as NumPy asks for its own large arrays (fewer TLB misses in the step)
+    return np.ndarray(shape, dtype=dtype, buffer=buf)
 
 
 def interpreter_bytes() -> int:

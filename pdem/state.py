@@ -25,8 +25,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import memory
 from .errors import InputError
-from .fields import BLOCK_ARRAYS, BLOCK_DTYPES, BLOCK_FIELDS, INTERFACE_FIELDS, empty, features_of, zeros
+from .fields import (BLOCK_ARRAYS, BLOCK_DTYPES, BLOCK_FIELDS, IFACE_DTYPES, INTERFACE_FIELDS, empty, features_of,
+                     zeros)
 # re-exported: the modules that import the codes and the schema from the state
 from .fields import (BOTTOM, CRACKED, CRACKED_SHEAR, CRACKED_TENSION, DAMAGED, EVENT_KEYS,  # noqa: F401
                      EVENT_ORDER, EVENT_RECORD, EVENT_TYPES, EXTERNAL_FORCE, IFACE_ARRAYS, INTACT, PRESCRIBED_X, PRESCRIBED_Y, TOP)
@@ -158,17 +160,18 @@ def build_blocks(asm, job) -> Blocks:
     owner = np.repeat(np.arange(n), np.diff(shape_ptr))
     radius = np.zeros(n)
     np.maximum.at(radius, owner, np.hypot(shape_xy[:, 0], shape_xy[:, 1]))
+    z = memory.zeros  # the state that starts at zero (`fields.STARTS_ZERO`): pages only as a run writes them
     return Blocks(
-        block_id=np.arange(n, dtype=np.int64), position=asm.centroid.copy(), angle=np.zeros(n),
+        block_id=np.arange(n, dtype=np.int64), position=asm.centroid.copy(), angle=z(n),
         rot=np.column_stack([np.ones(n), np.zeros(n)]),
-        velocity=np.zeros((n, 2)), angular_velocity=np.zeros(n),
+        velocity=z((n, 2)), angular_velocity=z(n),
         mass=rho * t * asm.area, inertia=rho * t * asm.polar_moment, radius=radius, area=asm.area.copy(),
         fixed=asm.fixed.astype(np.int8).copy(), shape_ptr=shape_ptr, shape_xy=shape_xy,
-        damping_energy=np.zeros(n), gravity_work=np.zeros(n), contact_work=np.zeros(n), platen_work=np.zeros(n),
-        platen_amax=np.zeros((n, 2)), platen_fnmax=np.zeros((n, 2)),
-        platen_ut=zeros("platen_ut", n, features_of(job)),
+        damping_energy=z(n), gravity_work=z(n), contact_work=z(n), platen_work=z(n),
+        platen_amax=z((n, 2)), platen_fnmax=z((n, 2)),
+        platen_ut=z((n,) + zeros("platen_ut", 0, features_of(job)).shape[1:]),
         group=-np.ones(n, dtype=np.int32),
-        prescribed=np.zeros(n, dtype=np.int8), initial_position=asm.centroid.copy(), group_work=np.zeros(n),
+        prescribed=np.zeros(n, dtype=np.int8), initial_position=asm.centroid.copy(), group_work=z(n),
         gauge=np.zeros(n, dtype=np.int8), n_owned=n)
 
 
@@ -226,17 +229,18 @@ def build_interfaces(asm, job, platen_edges=None) -> Interfaces:
     ks = g * width * t / (length * nsp)
     feats = features_of(job)
     # the job's optional fields: zero-width where it does not use them (pdem/fields.py)
-    opt = {name: zeros(name, k, feats) for name in ("contact_ut", "strength_factor", "yielded", "inelastic",
-                                                    "plastic_normal", "plastic_shear", "plastic_slip")}
+    opt = {name: memory.zeros((k,) + zeros(name, 0, feats).shape[1:], IFACE_DTYPES[name])
+           for name in ("contact_ut", "strength_factor", "yielded", "inelastic", "plastic_normal", "plastic_shear",
+                        "plastic_slip")}
     if mat.strength_spread > 0:  # one Weibull factor per interface id
         opt["strength_factor"][:, 0] = strength_factors(spec.seed, np.arange(k), mat.strength_spread)
     return Interfaces(
         interface_id=np.arange(k, dtype=np.int64), ia=ia_all.astype(np.int32), ib=ib_all.astype(np.int32),
         block_a=ia_all, block_b=ib_all,
         rho_a=rho_a, rho_b=rho_b, tangent=geo_cat["tangent"], length=length, width=width, kn=kn, ks=ks,
-        breakable=breakable, failed=np.zeros(k, dtype=np.int32), interface_mode=np.zeros(k, dtype=np.int8),
-        fres=np.zeros(k), fres_pending=np.zeros(k, dtype=np.int8), contact_amax=np.zeros(k),
-        contact_fnmax=np.zeros(k), fracture_energy=np.zeros(k), **opt)
+        breakable=breakable, failed=memory.zeros(k, np.int32), interface_mode=memory.zeros(k, np.int8),
+        fres=memory.zeros(k), fres_pending=memory.zeros(k, np.int8), contact_amax=memory.zeros(k),
+        contact_fnmax=memory.zeros(k), fracture_energy=memory.zeros(k), **opt)
 
 
 # ---------------------------------------------------------------------- records
@@ -360,14 +364,17 @@ def take_ifaces(f: Interfaces, idx) -> dict:
     return {name: getattr(f, name)[idx] for name in IFACE_ARRAYS}
 
 
-def ifaces_from_records(recs: list, local_gid: np.ndarray, consume: bool = False) -> Interfaces:
+def ifaces_from_records(recs: list, local_gid: np.ndarray, consume: bool = False,
+                        zero: dict | None = None) -> Interfaces:
     """Interfaces from record dicts, deduplicated and sorted by gid; ia/ib index ``local_gid``.
 
     ``local_gid`` are the gids of the local blocks in local order (owned sorted, then ghosts
     sorted). ``consume``: take the fields out of the records (so that, held nowhere else,
     a field's rows are freed as its sorted copy is made; rows already unique and sorted are
-    kept as they are).
+    kept as they are). ``zero``: {name: trailing shape} of the fields the records leave out
+    because they start at zero (a set-up's, `fields.STARTS_ZERO`), made as `memory.zeros`.
     """
+    zero = zero or {}
     given = recs
     recs = [r for r in recs if len(r["interface_id"])]
     if recs:
@@ -378,11 +385,15 @@ def ifaces_from_records(recs: list, local_gid: np.ndarray, consume: bool = False
         del ids
         cat = {}
         for k in IFACE_ARRAYS:  # one field at a time, so that one more copy of a field is alive
+            if k in zero:
+                cat[k] = memory.zeros((len(first),) + tuple(zero[k]), IFACE_DTYPES[k])
+                continue
             col = take(recs[0], k) if len(recs) == 1 else np.concatenate([take(r, k) for r in recs])
             cat[k] = np.ascontiguousarray(col) if done else np.ascontiguousarray(col[first])
             del col
     elif given:  # no rows, but the per-spring width of the records
-        cat = {k: np.ascontiguousarray(given[0][k][:0]) for k in IFACE_ARRAYS}
+        cat = {k: np.zeros((0,) + tuple(zero[k]), IFACE_DTYPES[k]) if k in zero
+               else np.ascontiguousarray(given[0][k][:0]) for k in IFACE_ARRAYS}
     else:
         cat = empty(INTERFACE_FIELDS)
     ib = cat["block_b"].copy()

@@ -9,6 +9,8 @@ protocol itself (ownership, ghosts, exchange, redistribution) is pdem/parallel/s
 
 from __future__ import annotations
 
+import mmap
+
 import numpy as np
 
 from ..errors import InputError, SimulationError
@@ -84,13 +86,17 @@ def localize(sim):
 def permute_rows(obj, names, perm: np.ndarray) -> None:
     """Put the rows of the columns ``names`` of ``obj`` in the order ``perm``, in place, a
     column at a time through one scratch buffer (the largest column's size): no new arrays,
-    so the heap does not grow by a copy of each. A column that is a view, read-only or not
-    contiguous is replaced by a copy instead."""
+    so the heap does not grow by a copy of each. A column of zeros is left as it is (in any
+    order the same; a fresh specimen's state, whose untouched pages stay untouched,
+    `memory.zeros`). A column that is a view, read-only or not contiguous is replaced by a
+    copy instead."""
     cols = [getattr(obj, name) for name in names]
     row = max((a.nbytes // max(len(a), 1) for a in cols), default=0)
     scratch = np.empty((len(perm), row), dtype=np.uint8)  # a row per row of the columns
     for name, a in zip(names, cols):
-        if a.base is None and a.flags.c_contiguous and a.flags.writeable and a.nbytes and len(a) == len(perm):
+        if a.flags.c_contiguous and not a.reshape(-1).view(np.uint8).any():  # (every bit zero: -0.0 is not)
+            continue
+        if (a.base is None or isinstance(a.base, mmap.mmap)) and a.flags.c_contiguous and a.flags.writeable and a.nbytes and len(a) == len(perm):
             tmp = scratch.reshape(-1)[:a.nbytes].view(a.dtype).reshape(a.shape)
             np.take(a, perm, axis=0, out=tmp, mode="clip")  # (mode "raise" would copy through a buffer)
             a[...] = tmp

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
-from ..fields import BLOCK_ARRAYS, GAUGE_LEFT, GAUGE_RIGHT, IFACE_ARRAYS
+from ..fields import BLOCK_ARRAYS, GAUGE_LEFT, GAUGE_RIGHT, IFACE_ARRAYS, STARTS_ZERO
 from ..groups import group_info, mark
 from ..kernels.springs import stable_time_step_bound
 from ..model import Model, lateral_gauge, restored_model
@@ -276,25 +276,36 @@ def own_rows(comm, job, asm, gid, own: slice, n: int, bounds: tuple, cell_data=N
         raise InputError(errors)
 
     # the rows of this rank's blocks and interfaces, to their owners
-    blocks = {name: np.ascontiguousarray(getattr(b, name)[own]) for name in BLOCK_ARRAYS}
+    # (not the fields that start at zero: they are made where the rows land, `place_rows`)
+    zero = {"blocks": _trailing(b, BLOCK_ARRAYS), "ifaces": _trailing(f, IFACE_ARRAYS)}
+    blocks = {name: np.ascontiguousarray(getattr(b, name)[own]) for name in BLOCK_ARRAYS if name not in STARTS_ZERO}
     blocks["shape_count"] = np.diff(b.shape_ptr)[own]
     rows = {"blocks": blocks, "xy": np.ascontiguousarray(b.shape_xy[b.shape_ptr[s0]:b.shape_ptr[s1]]),
             "ifaces": _emitted(f, emit),
-            "contacts": dict(zip(("key", "amax", "fnmax", "ut"), empty_history(con.friction_model == "spring")))}
+            "contacts": dict(zip(("key", "amax", "fnmax", "ut"), empty_history(con.friction_model == "spring"))),
+            "zero": zero}
     return rows, mean_size, dt_crit, groups, base, gauge_counts
 
 
 def _emitted(f, emit: np.ndarray) -> dict:
-    """The rows ``emit`` of every interface column, each column taken out of ``f`` as it is
-    copied (one column's two copies alive at a time; none when every row is emitted)."""
+    """The rows ``emit`` of every interface column but those that start at zero
+    (`fields.STARTS_ZERO`), each column taken out of ``f`` as it is copied (one column's two
+    copies alive at a time; none when every row is emitted)."""
     every = bool(np.all(emit))
     out = {}
     for name in IFACE_ARRAYS:
         col = getattr(f, name)
         setattr(f, name, None)
-        out[name] = col if every else np.ascontiguousarray(col[emit])
+        if name not in STARTS_ZERO:
+            out[name] = col if every else np.ascontiguousarray(col[emit])
         del col
     return out
+
+
+def _trailing(obj, names) -> dict:
+    """{name: trailing shape} of the columns ``names`` of ``obj`` that start at zero (what
+    `place_rows` makes where the rows land)."""
+    return {name: tuple(getattr(obj, name).shape[1:]) for name in names if name in STARTS_ZERO}
 
 
 def stable_bounds(job, b, f, own: slice) -> np.ndarray:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import memory
 from ..fields import BLOCK_ARRAYS, BLOCK_DTYPES
 from ..state import Blocks
 from .rows import alltoallv_rows, received_counts, route_each
@@ -61,13 +62,14 @@ def segments(ptr: np.ndarray, sel: np.ndarray) -> np.ndarray:
 
 
 def route_blocks(comm, dest: np.ndarray, sel: np.ndarray, ghost: np.ndarray, columns: dict, xy: np.ndarray,
-                 consume: bool = False) -> Blocks:
+                 consume: bool = False, zero: dict | None = None) -> Blocks:
     """Blocks (owned first, then ghosts, each sorted by gid) after every rank has sent the rows
     ``sel`` of its block ``columns`` (`fields.BLOCK_ARRAYS` and ``shape_count``) to the ranks
     ``dest`` (``ghost``: 1 where a row goes as a ghost), each with its run of vertices of
     ``xy`` (collective). The vertices travel as runs behind their blocks, in the order the
     blocks are sent: no per-vertex destinations or ids. ``consume``: take the columns out of
-    ``columns`` as they are sent."""
+    ``columns`` as they are sent. ``zero``: {name: trailing shape} of the block columns
+    ``columns`` leaves out, made here as zeros (`blocks_from_rows`)."""
     from ..kernels.runs import take_runs
     counts = np.asarray(columns["shape_count"], dtype=np.int64)
     vptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
@@ -83,13 +85,14 @@ def route_blocks(comm, dest: np.ndarray, sel: np.ndarray, ghost: np.ndarray, col
                                                      for key in list(columns)}}, consume=True)
     if order is not None:
         runs = alltoallv_rows(comm, runs, per_rank, received_counts(comm, per_rank))
-    return blocks_from_rows(got, runs)
+    return blocks_from_rows(got, runs, zero)
 
 
-def blocks_from_rows(rows: dict, runs: np.ndarray) -> Blocks:
+def blocks_from_rows(rows: dict, runs: np.ndarray, zero: dict | None = None) -> Blocks:
     """Blocks from routed rows (columns; ``ghost``: 0 owned, 1 ghost; the block columns are
     taken out of ``rows``) and their vertices ``runs``, each block's run in the rows' order:
-    owned first, then ghosts, each sorted by gid."""
+    owned first, then ghosts, each sorted by gid. ``zero``: {name: trailing shape} of the
+    block columns ``rows`` leaves out, made as `memory.zeros`."""
     from ..kernels.runs import take_runs
     order = np.lexsort((rows["block_id"], rows["ghost"]))
     arrived = rows["shape_count"]
@@ -97,8 +100,10 @@ def blocks_from_rows(rows: dict, runs: np.ndarray) -> Blocks:
     counts = arrived[order]
     n_owned = int(np.count_nonzero(rows["ghost"] == 0))
     arrs = {}
+    zero = zero or {}
     for k in BLOCK_ARRAYS:  # each routed column freed once it is in order (``rows`` is emptied)
-        arrs[k] = np.ascontiguousarray(rows.pop(k)[order], dtype=BLOCK_DTYPES[k])
+        arrs[k] = (memory.zeros((len(order),) + tuple(zero[k]), BLOCK_DTYPES[k]) if k in zero
+                   else np.ascontiguousarray(rows.pop(k)[order], dtype=BLOCK_DTYPES[k]))
     ptr = np.zeros(len(order) + 1, dtype=np.int64)
     np.cumsum(counts, out=ptr[1:])
     shape_xy = np.ascontiguousarray(take_runs(np.asarray(runs, dtype=np.float64), aptr, order))

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import memory
 from ..fields import BLOCK_ARRAYS, BLOCK_DTYPES
 from ..state import Blocks, ifaces_from_records
 from . import comm as mpi
@@ -34,13 +35,18 @@ def place_rows(comm, job, bb: np.ndarray, rows: dict, bounds, mean_size: float) 
     that the rows are freed as they are sent): "blocks", the columns of this rank's range
     (`fields.BLOCK_ARRAYS` and ``shape_count``); "xy", their contact-shape vertices in
     order; "ifaces", interface rows (`fields.IFACE_ARRAYS`), any of them on any rank;
-    "contacts", the touching pairs' history rows (key, amax, fnmax, ut). ``bounds``:
+    "contacts", the touching pairs' history rows (key, amax, fnmax, ut); "zero" (a set-up's
+    rows; a restart's have none), {"blocks": {name: trailing shape}, "ifaces": ...} of the
+    columns left out because they start at zero (`fields.STARTS_ZERO`): they are made here as
+    `memory.zeros`, not sent. ``bounds``:
     (x0, y0, x1, y1) of the specimen [m]; ``mean_size`` [m]. Returns (blocks, interfaces,
     history, axis, cuts, halo) of this rank."""
     rank, size = mpi.rank(comm), mpi.size(comm)
     lo, hi = int(bb[rank]), int(bb[rank + 1])
     n = int(bb[-1])
     blocks, xy, ifaces, contacts = (rows.pop(key) for key in ("blocks", "xy", "ifaces", "contacts"))
+    zero = rows.pop("zero", {})
+    zb, zf = zero.get("blocks", {}), zero.get("ifaces", {})
     # the strips of this rank count, from the slabs
     x0, y0, x1, y1 = (float(v) for v in bounds)
     axis = choose_axis(x1 - x0, y1 - y0, job.parallel.axis)
@@ -57,9 +63,10 @@ def place_rows(comm, job, bb: np.ndarray, rows: dict, bounds, mean_size: float) 
 
     if size == 1:  # every row is this rank's, in id order already
         vptr = np.concatenate([[0], np.cumsum(blocks["shape_count"])]).astype(np.int64)
-        b = Blocks(**{key: np.ascontiguousarray(blocks[key], dtype=BLOCK_DTYPES[key]) for key in BLOCK_ARRAYS},
+        b = Blocks(**{key: memory.zeros((n,) + zb[key], BLOCK_DTYPES[key]) if key in zb
+                      else np.ascontiguousarray(blocks[key], dtype=BLOCK_DTYPES[key]) for key in BLOCK_ARRAYS},
                    shape_ptr=vptr, shape_xy=np.ascontiguousarray(xy, dtype=np.float64), n_owned=n)
-        f = ifaces_from_records([ifaces], b.block_id, consume=True)
+        f = ifaces_from_records([ifaces], b.block_id, consume=True, zero=zf)
         order = np.argsort(contacts["key"], kind="stable")
         history = tuple(np.ascontiguousarray(contacts[key][order]) for key in ("key", "amax", "fnmax", "ut"))
         return b, f, history, axis, cuts, halo
@@ -71,7 +78,7 @@ def place_rows(comm, job, bb: np.ndarray, rows: dict, bounds, mean_size: float) 
     sel = np.concatenate([np.arange(hi - lo), gi])
     dest = np.concatenate([owner, gq])
     ghost = np.concatenate([np.zeros(hi - lo, np.int8), np.ones(len(gi), np.int8)])
-    b = route_blocks(comm, dest, sel, ghost, blocks, xy, consume=True)  # each column freed once sent
+    b = route_blocks(comm, dest, sel, ghost, blocks, xy, consume=True, zero=zb)  # each column freed once sent
     del blocks, xy
 
     def to_owners(columns, ga, gb):
@@ -87,7 +94,7 @@ def place_rows(comm, job, bb: np.ndarray, rows: dict, bounds, mean_size: float) 
 
     frows = to_owners(ifaces, ifaces["block_a"], ifaces["block_b"])
     del ifaces
-    f = ifaces_from_records([frows], b.block_id, consume=True)
+    f = ifaces_from_records([frows], b.block_id, consume=True, zero=zf)
     del frows
     crows = to_owners(contacts, contacts["key"] // n, contacts["key"] % n)  # (the keys are copies)
     order = np.argsort(crows["key"], kind="stable")

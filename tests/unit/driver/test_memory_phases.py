@@ -64,3 +64,36 @@ def test_a_run_reports_its_peak_rss_per_phase(tmp_path):
     assert all(start <= v[0] <= peak for v in by.values())
     assert peak == max(v[0] for v in by.values()) or not mem["rss_by_phase_exact"]
     assert mem["rss_bytes_per_block_by_phase"]["run"] == by["run"][0] / 60
+
+
+def _rss():
+    return memory.interpreter_bytes()
+
+
+def test_zeros_are_zeros_of_the_shape_and_type_asked():
+    for shape, dtype in (((5,), np.int8), ((3, 2), float), ((300_000, 2), np.float64), ((2_000_000,), np.int32),
+                         ((0, 4), float), ((10_000, 0), float)):
+        a = memory.zeros(shape, dtype)
+        assert a.shape == shape and a.dtype == np.dtype(dtype) and a.flags.c_contiguous and a.flags.writeable
+        assert not a.any()
+        if a.size:
+            a.reshape(-1)[-1] = 1  # writable through to the end
+            assert a.sum() == 1
+    assert memory.zeros(7).shape == (7,)
+
+
+def test_large_zeros_take_memory_only_where_written():
+    if not memory.Phases().exact:
+        pytest.skip("no /proc/self/status here")
+    n = 64 * MB
+    before = _rss()
+    a = memory.zeros(n, np.uint8)
+    assert not a[::4096].any()  # read: the system's zero pages, none of this process's
+    read = _rss()
+    a[: n // 2] = 1  # half written: half resident
+    half = _rss()
+    assert read - before < 8 * MB
+    assert half - before > 24 * MB
+    del a
+    assert _rss() - before < 8 * MB  # unmapped whole when freed
+    assert memory.zeros(1000).base is None  # an ordinary np.zeros below the bound

@@ -26,3 +26,18 @@ def test_permute_rows_is_fancy_indexing_in_place():
     assert obj.a is held
     assert np.array_equal(obj.e, view[perm]) and obj.e.flags.c_contiguous
     assert np.array_equal(obj.f, frozen[perm]) and np.array_equal(frozen, before)  # the original is untouched
+
+
+def test_a_column_of_zeros_is_left_as_it_is():
+    rng = np.random.default_rng(3)
+    k = 50
+    zero = np.zeros((k, 2))
+    negative = np.zeros(k)
+    negative[4] = -0.0  # every bit counts: -0.0 is moved
+    obj = types.SimpleNamespace(z=zero, n=negative.copy(), r=rng.random(k))
+    perm = rng.permutation(k)
+    r = obj.r.copy()
+    permute_rows(obj, ("z", "n", "r"), perm)
+    assert obj.z is zero and not zero.any()
+    assert np.array_equal(obj.r, r[perm])
+    assert np.signbit(obj.n).nonzero()[0].tolist() == [int(np.nonzero(perm == 4)[0][0])]

@@ -89,3 +89,40 @@ def test_each_field_has_one_name():
     assert len(names) == len(set(names))
     for written in (fields.BLOCK_STATIC + fields.IFACE_STATIC, fields.BLOCK_FRAME + fields.IFACE_FRAME):
         assert len({f.h5_name for f in written}) == len(written)
+
+
+@pytest.mark.parametrize("generator", ["whole", "tiled"])
+def test_the_fields_that_start_at_zero_are_zero_in_a_fresh_specimen(generator, monkeypatch):
+    """`fields.STARTS_ZERO`: a set-up moves no rows of them, and makes them as zeros where the
+    rows land; every other field holds something the set-up computed. With every feature on,
+    so that no field is zero-width, and zeros as mappings of their own from one byte up."""
+    from pdem import memory
+    from pdem.driver import setup as tiled
+    from pdem.simulation import Simulation
+    assert fields.STARTS_ZERO <= set(fields.FIELDS)
+    monkeypatch.setattr(memory, "ZERO_PAGES_BYTES", 1)
+    job = default_job([f"specimen.generator='{generator}'", "specimen.n_blocks=400", "specimen.width=0.1",
+                       "specimen.height=0.2", "material.interface_law='softening'", "material.fracture_energy=100",
+                       "material.shear_fracture_energy=1000", "material.strength_spread=0.2",
+                       "contact.friction_model='spring'"])
+    left_out = {}
+    own_rows = tiled.own_rows
+
+    def spy(*args, **kwargs):
+        out = own_rows(*args, **kwargs)
+        rows = out[0]
+        left_out.update(blocks=set(rows["blocks"]), ifaces=set(rows["ifaces"]))
+        return out
+
+    monkeypatch.setattr(tiled, "own_rows", spy)
+    m = Simulation(job).model
+    for obj, table in ((m.blocks, fields.BLOCK_FIELDS), (m.ifaces, fields.INTERFACE_FIELDS)):
+        for f in table:
+            a = getattr(obj, f.name)
+            if f.name in fields.STARTS_ZERO:
+                assert a.size and not a.any(), f.name
+    if generator == "tiled":  # the rows moved hold none of them
+        assert left_out["blocks"] & fields.STARTS_ZERO == set()
+        assert left_out["ifaces"] & fields.STARTS_ZERO == set()
+        assert set(fields.BLOCK_ARRAYS) - fields.STARTS_ZERO <= left_out["blocks"]
+        assert set(fields.IFACE_ARRAYS) - fields.STARTS_ZERO <= left_out["ifaces"]
