@@ -239,7 +239,7 @@ OUTSIDE = {
     "restart_s_per_block": 17e-6,  # 3.4 s for 200,000 on one rank; 28 s for 1.67 x 10^6 on each of 3
     "checkpoint_file_bytes_per_block": 732.0,  # 3.41 GiB for 5 x 10^6 blocks, 6.82 GiB for 10^7
     "file_system_bytes_per_s": 10e9,  # an assumed share of a cluster's parallel file system (not measured)
-    "bytes_per_block": {"setup": 1.16e3, "run": 1.23e3, "frame": 1.21e3, "checkpoint": 1.15e3, "restart": 1.12e3},
+    "bytes_per_block": {"setup": 1.03e3, "run": 1.12e3, "frame": 1.10e3, "checkpoint": 1.03e3, "restart": 1.12e3},
 }
 
 

@@ -4,9 +4,9 @@ state digest that compares runs on different rank counts (collective).
 `state_sha256` is O(N/P) per rank: the SHA-256 of the rows (x, y, angle, vx, vy, omega as
 little-endian doubles) of every block in global-id order when there are at most
 `DIGEST_CHUNK` blocks; above, the SHA-256 of the concatenated SHA-256 digests of the rows
-of each chunk of `DIGEST_CHUNK` consecutive ids. Each rank gets whole chunks of rows
-(`rows.route_rows`, one ``Alltoallv``) and hashes them; only the 32-byte chunk digests
-travel further. The value depends on the state alone, never on the rank count."""
+of each chunk of `DIGEST_CHUNK` consecutive ids. Each rank gets whole chunks of rows, a
+chunk at a time (`rows.pieces`: one piece, one ``Alltoallv``, a chunk's rows per rank in
+memory), and hashes them; only the 32-byte chunk digests travel further. The value depends on the state alone, never on the rank count."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ import hashlib
 import numpy as np
 
 from ..parallel import comm as mpi
-from ..parallel.rows import chunk_bounds, gather_rows, route_rows
+from ..parallel.rows import chunk_bounds, gather_rows, piece_router, pieces
 from ..parallel.sort import sort_rows
 from ..state import EVENT_KEYS, EVENT_ORDER, EVENT_TYPES
 
@@ -66,15 +66,23 @@ def state_sha256(comm, blocks) -> str:
     the module's docstring)."""
     b = blocks
     no = b.n_owned
-    rows = np.ascontiguousarray(np.column_stack([b.position[:no, 0], b.position[:no, 1], b.angle[:no],
-                                                 b.velocity[:no, 0], b.velocity[:no, 1],
-                                                 b.angular_velocity[:no]]).astype("<f8"))
+    ids = b.block_id[:no]
     n = mpi.total(comm, no)
     bounds = chunk_bounds(n, DIGEST_CHUNK, mpi.size(comm))
-    _, rows = route_rows(comm, bounds, b.block_id[:no], rows)
+    digests, rows = [], np.zeros((0, 6))
+    for sel, pb, ends in pieces(ids, bounds, DIGEST_CHUNK):  # a chunk per rank at a time
+        rows = piece_router(comm, "state digest: block", pb, ends, ids[sel])(_digest_rows(b, sel))
+        digests += [hashlib.sha256(rows[k:k + DIGEST_CHUNK].tobytes()).digest()
+                    for k in range(0, len(rows), DIGEST_CHUNK)]
     if n <= DIGEST_CHUNK:  # one chunk, on one rank: the digest of the rows themselves
         mine = hashlib.sha256(rows.tobytes()).hexdigest() if len(rows) else ""
         return max(mpi.allgather(comm, mine)) or hashlib.sha256(b"").hexdigest()
-    digests = b"".join(hashlib.sha256(rows[k:k + DIGEST_CHUNK].tobytes()).digest()
-                       for k in range(0, len(rows), DIGEST_CHUNK))
-    return hashlib.sha256(b"".join(mpi.allgather(comm, digests))).hexdigest()
+    return hashlib.sha256(b"".join(mpi.allgather(comm, b"".join(digests)))).hexdigest()
+
+
+def _digest_rows(b, sel: np.ndarray) -> np.ndarray:
+    """The rows ``sel`` of the owned blocks as the digest hashes them: (x, y, angle, vx, vy,
+    omega), little-endian doubles."""
+    return np.ascontiguousarray(np.column_stack([b.position[sel, 0], b.position[sel, 1], b.angle[sel],
+                                                 b.velocity[sel, 0], b.velocity[sel, 1],
+                                                 b.angular_velocity[sel]]).astype("<f8"))

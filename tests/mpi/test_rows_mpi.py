@@ -139,3 +139,30 @@ def test_routing_in_rounds_is_one_alltoallv(step, monkeypatch):
         want = alltoallv_rows(COMM, np.asarray(column)[order], counts, got)
         have = mpi.alltoallv_taken(COMM, column, order, counts, got)
         assert have.dtype == want.dtype and have.shape == want.shape and np.array_equal(have, want)
+
+
+@pytest.mark.parametrize("chunk", [64, 1 << 16])
+def test_state_digest_of_blocks_spread_over_the_ranks_is_the_one_rank_digest(chunk, monkeypatch):
+    """`gather.state_sha256` a chunk per rank at a time (`rows.pieces`): the same value as one
+    rank's of all the blocks, with several chunks per rank (64) and with one chunk in all."""
+    from types import SimpleNamespace
+
+    from pdem.driver import gather
+    monkeypatch.setattr(gather, "DIGEST_CHUNK", chunk)
+    monkeypatch.setattr("pdem.parallel.rows.PIECE_ROWS", 100)  # pieces of one chunk, or of one 64-id chunk
+    n = 1000
+    rng = np.random.default_rng(11)
+    cols = {"position": rng.random((n, 2)), "angle": rng.random(n), "velocity": rng.random((n, 2)),
+            "angular_velocity": rng.random(n)}
+    # the rows out of order, and none on rank 0 when there are other ranks
+    part = np.random.default_rng(13).integers(1 if COMM.size > 1 else 0, COMM.size, size=n)
+    mine = np.nonzero(part == COMM.rank)[0][::-1]
+
+    def blocks(ids):
+        return SimpleNamespace(n_owned=len(ids), block_id=ids.astype(np.int64),
+                               **{k: np.ascontiguousarray(v[ids]) for k, v in cols.items()})
+
+    one = gather.state_sha256(None, blocks(np.arange(n)))
+    assert gather.state_sha256(COMM, blocks(mine)) == one
+    cols["velocity"][n - 1, 0] = np.nextafter(cols["velocity"][n - 1, 0], 2.0)  # the last block of the last chunk counts
+    assert gather.state_sha256(COMM, blocks(mine)) != one

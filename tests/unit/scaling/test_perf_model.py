@@ -60,6 +60,6 @@ def test_outside_the_step_every_cost_is_per_block_of_the_rank():
     for phase, peak in a["peak_bytes_per_rank"].items():
         assert peak - base == pytest.approx(2 * (b["peak_bytes_per_rank"][phase] - base))
     assert a["checkpoint_bytes"] == b["checkpoint_bytes"] > 2 ** 36  # 10^8 blocks: about 68 GiB
-    # the measured 10^7-block run on 4 ranks: a 2.60-2.83 GiB set-up, a 2.94-2.95 GiB frame per rank
+    # the measured 10^7-block run on 4 ranks: a 2.41-2.53 GiB set-up, a 2.68-2.69 GiB frame per rank
     m = outside_step(1e7, 4)["peak_bytes_per_rank"]
-    assert 2.75 * 2 ** 30 < m["setup"] < 2.9 * 2 ** 30 and 2.9 * 2 ** 30 < m["frame"] < 3.0 * 2 ** 30
+    assert 2.45 * 2 ** 30 < m["setup"] < 2.6 * 2 ** 30 and 2.62 * 2 ** 30 < m["frame"] < 2.75 * 2 ** 30
