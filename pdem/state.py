@@ -27,8 +27,8 @@ import numpy as np
 
 from . import memory
 from .errors import InputError
-from .fields import (BLOCK_ARRAYS, BLOCK_DTYPES, BLOCK_FIELDS, IFACE_DTYPES, INTERFACE_FIELDS, empty, features_of,
-                     zeros)
+from .fields import (BLOCK_ARRAYS, BLOCK_DTYPES, BLOCK_FIELDS, FIELDS, IFACE_DTYPES, INTERFACE_FIELDS, empty,
+                     features_of, trailing)
 # re-exported: the modules that import the codes and the schema from the state
 from .fields import (BOTTOM, CRACKED, CRACKED_SHEAR, CRACKED_TENSION, DAMAGED, EVENT_KEYS,  # noqa: F401
                      EVENT_ORDER, EVENT_RECORD, EVENT_TYPES, EXTERNAL_FORCE, IFACE_ARRAYS, INTACT, PRESCRIBED_X, PRESCRIBED_Y, TOP)
@@ -169,7 +169,7 @@ def build_blocks(asm, job) -> Blocks:
         fixed=asm.fixed.astype(np.int8).copy(), shape_ptr=shape_ptr, shape_xy=shape_xy,
         damping_energy=z(n), gravity_work=z(n), contact_work=z(n), platen_work=z(n),
         platen_amax=z((n, 2)), platen_fnmax=z((n, 2)),
-        platen_ut=z((n,) + zeros("platen_ut", 0, features_of(job)).shape[1:]),
+        platen_ut=z((n,) + trailing(FIELDS["platen_ut"], features_of(job))),
         group=-np.ones(n, dtype=np.int32),
         prescribed=np.zeros(n, dtype=np.int8), initial_position=asm.centroid.copy(), group_work=z(n),
         gauge=np.zeros(n, dtype=np.int8), n_owned=n)
@@ -229,7 +229,7 @@ def build_interfaces(asm, job, platen_edges=None) -> Interfaces:
     ks = g * width * t / (length * nsp)
     feats = features_of(job)
     # the job's optional fields: zero-width where it does not use them (pdem/fields.py)
-    opt = {name: memory.zeros((k,) + zeros(name, 0, feats).shape[1:], IFACE_DTYPES[name])
+    opt = {name: memory.zeros((k,) + trailing(FIELDS[name], feats), IFACE_DTYPES[name])
            for name in ("contact_ut", "strength_factor", "yielded", "inelastic", "plastic_normal", "plastic_shear",
                         "plastic_slip")}
     if mat.strength_spread > 0:  # one Weibull factor per interface id

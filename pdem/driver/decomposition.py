@@ -96,7 +96,8 @@ def permute_rows(obj, names, perm: np.ndarray) -> None:
     for name, a in zip(names, cols):
         if a.flags.c_contiguous and not a.reshape(-1).view(np.uint8).any():  # (every bit zero: -0.0 is not)
             continue
-        if (a.base is None or isinstance(a.base, mmap.mmap)) and a.flags.c_contiguous and a.flags.writeable and a.nbytes and len(a) == len(perm):
+        owns = a.base is None or isinstance(a.base, mmap.mmap)  # (`memory.zeros` is an array on its own mapping)
+        if owns and a.flags.c_contiguous and a.flags.writeable and a.nbytes and len(a) == len(perm):
             tmp = scratch.reshape(-1)[:a.nbytes].view(a.dtype).reshape(a.shape)
             np.take(a, perm, axis=0, out=tmp, mode="clip")  # (mode "raise" would copy through a buffer)
             a[...] = tmp

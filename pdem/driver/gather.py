@@ -6,7 +6,8 @@ little-endian doubles) of every block in global-id order when there are at most
 `DIGEST_CHUNK` blocks; above, the SHA-256 of the concatenated SHA-256 digests of the rows
 of each chunk of `DIGEST_CHUNK` consecutive ids. Each rank gets whole chunks of rows, a
 chunk at a time (`rows.pieces`: one piece, one ``Alltoallv``, a chunk's rows per rank in
-memory), and hashes them; only the 32-byte chunk digests travel further. The value depends on the state alone, never on the rank count."""
+memory), and hashes them; only the 32-byte chunk digests travel further. The value
+depends on the state alone, never on the rank count."""
 
 from __future__ import annotations
 
