@@ -57,3 +57,23 @@ def test_a_margin_too_narrow_for_a_cell_falls_back_to_the_whole_ring(monkeypatch
     same = wide.state_sha256() == narrow.state_sha256()
     assert same
     assert narrow.model.dt_critical == wide.model.dt_critical
+
+
+def test_the_zero_state_made_where_the_rows_land_runs_as_one_rank(monkeypatch):
+    """The fields that start at zero (`fields.STARTS_ZERO`) are not sent: each rank makes them
+    where its rows land, here every one a mapping of its own (`memory.zeros` from one byte
+    up), and the run is bit for bit one rank's (whose zeros are ordinary arrays)."""
+    import mmap
+
+    from pdem import fields, memory
+    j = job(contact={"friction_model": "spring"})
+    ser = run(j, None, 300)
+    monkeypatch.setattr(memory, "ZERO_PAGES_BYTES", 1)
+    par = Simulation(j, comm=COMM)
+    mapped = [name for obj in (par.model.blocks, par.model.ifaces) for name in fields.STARTS_ZERO
+              if hasattr(obj, name) and getattr(obj, name).size and isinstance(getattr(obj, name).base, mmap.mmap)]
+    for _ in range(300):
+        par.step()
+    same = ser.state_sha256() == par.state_sha256()  # collective
+    assert same
+    assert {"velocity", "failed", "fracture_energy", "contact_ut"} <= set(mapped)
