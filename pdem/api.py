@@ -223,6 +223,7 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
         phases = audit.AuditPhases(book)
     else:
         phases = memory.Phases()
+    memory.release()  # the start is what the process holds, not what its allocator kept of earlier work
     start_rss = memory.interpreter_bytes()
     phases.begin("restart" if restart is not None else "setup")
     ck = setup = None

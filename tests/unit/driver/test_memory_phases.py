@@ -57,7 +57,11 @@ def test_a_run_reports_its_peak_rss_per_phase(tmp_path):
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
     job = api.load_job(os.path.join(root, "jobs", "paper-tension.toml"),
                        overrides=["specimen.n_blocks=60", "solver.max_steps=400", "output.checkpoint_every=200"])
+    # a process whose heap has free holes between live arrays (as after earlier work): the
+    # start counts what the process holds, not the holes a phase's trim gives back
+    held = [np.ones(1000) for _ in range(30000)][1::2]
     mem = api.run(job, out_dir=str(tmp_path / "o")).summary["memory"]
+    del held
     by = mem["peak_rss_bytes_per_rank_by_phase"]
     assert list(by) == ["setup", "run", "frame", "checkpoint"]
     start, peak = mem["start_rss_bytes_per_rank"][0], mem["peak_rss_bytes_per_rank"][0]
