@@ -217,13 +217,13 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
     rank = 0 if comm is None else comm.rank
     t_setup = time.perf_counter()
     book = None
+    memory.release()  # the start is what the process holds, not what its allocator kept of earlier work
     if audit.enabled():  # PDEM_AUDIT=1: book every message and the largest arrays (pdem/parallel/audit.py)
         book = audit.Book()
         comm = audit.wrap(mpi.normalise(comm), book)
         phases = audit.AuditPhases(book)
     else:
         phases = memory.Phases()
-    memory.release()  # the start is what the process holds, not what its allocator kept of earlier work
     start_rss = memory.interpreter_bytes()
     phases.begin("restart" if restart is not None else "setup")
     ck = setup = None
