@@ -103,7 +103,7 @@ def _parser() -> argparse.ArgumentParser:
     i = sub.add_parser("info", help="summarise an output folder")
     i.add_argument("dir")
     i.add_argument("--json", action="store_true", help="print summary.json as it is")
-    from .plot import add_parser as add_plot_parser
+    from .plot.command import add_parser as add_plot_parser
     add_plot_parser(sub)
     return p
 
@@ -248,8 +248,8 @@ def _peak_text(s: dict, job) -> str:
 
 
 def cmd_sweep(args) -> int:
-    from . import sweep as sw
-    from .sweep_run import Runner, dry_run
+    from .study import sweep as sw
+    from .study.sweep_run import Runner, dry_run
     if args.parallel < 1 or args.ranks < 1:
         raise InputError(f"--parallel {args.parallel} --ranks {args.ranks}: expected positive integers")
     sweep = sw.load_sweep(args.sweep)
@@ -267,7 +267,7 @@ def cmd_sweep(args) -> int:
         print(f"[sweep] {len(st)} points, {st.count('done')} done, {st.count('failed')} failed: table in "
               f"{os.path.join(out, sw.TABLE_CSV)} and {sw.TABLE_JSON}")
     elif args.slurm:
-        from .sweep_slurm import write_array_script
+        from .study.sweep_slurm import write_array_script
         path, submit, collect = write_array_script(sweep, out, args.ranks, args.sweep)
         print(f"[sweep] {len(sweep.points)} points: wrote {path}\n  submit:  {submit}\n  then:    {collect}")
         return 0
@@ -303,7 +303,7 @@ def cmd_validate(args, comm) -> int:
 
 
 def cmd_convert(args) -> int:
-    from .io.meshfile import convert
+    from .specimen.meshfile import convert
     cells = convert(args.mesh, args.out)
     print(f"pdem: {args.out}: {len(cells.vert_ptr) - 1} cells, {len(cells.verts)} vertices"
           f"{f', {len(cells.notes)} kinds of repair' if cells.notes else ''} (from {args.mesh})")
@@ -366,7 +366,7 @@ def main(argv=None) -> int:
         if args.command == "convert":
             return cmd_convert(args)
         if args.command == "plot":
-            from .plot import main as cmd_plot
+            from .plot.command import main as cmd_plot
             return cmd_plot(args)
         return cmd_info(args)
     except PdemError as exc:

@@ -50,7 +50,7 @@ def bonded_job(n_blocks: int, sets=()):
 
 
 def bench_bonded(n_blocks: int, steps: int, repeats: int) -> dict:
-    from pdem.simulation import Simulation
+    from pdem.run.simulation import Simulation
     t0 = time.perf_counter()
     sim = Simulation(bonded_job(n_blocks))
     setup = time.perf_counter() - t0
@@ -100,7 +100,7 @@ def bench_in_turn(n_blocks: int, steps: int, repeats: int, cases: dict, regime: 
     """Time per step of the bonded (or contact) specimen under each case's overrides, the
     cases' runs of ``steps`` steps taken in turn (in reverse order every other round),
     ``repeats`` rounds."""
-    from pdem.simulation import Simulation
+    from pdem.run.simulation import Simulation
     from scaling.steps import crack_everything
     sims = {}
     for name, sets in cases.items():

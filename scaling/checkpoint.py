@@ -63,7 +63,7 @@ def phase_write(a):
     from mpi4py import MPI
     from scaling.steps import make_job
     from pdem.io.checkpoint import write_checkpoint
-    from pdem.simulation import Simulation
+    from pdem.run.simulation import Simulation
     comm = MPI.COMM_WORLD
     sim = Simulation(make_job(a.blocks, ["parallel.rebalance_threshold=0"]), comm=comm)
     for _ in range(a.steps):
@@ -87,7 +87,7 @@ def phase_restart(a):
     from mpi4py import MPI
     from scaling.steps import make_job
     from pdem.io import checkpoint as ck_mod
-    from pdem.simulation import Simulation
+    from pdem.run.simulation import Simulation
     comm = MPI.COMM_WORLD
     job = make_job(a.blocks, ["parallel.rebalance_threshold=0"])
     path = os.path.join(a.dir, "checkpoint.h5")
@@ -96,7 +96,7 @@ def phase_restart(a):
     t0 = time.perf_counter()
     try:  # this checkout: every rank reads its slab, no specimen is built
         from pdem.io.restart import load_checkpoint
-        from pdem.validate import time_step_errors
+        from pdem.checks.model import time_step_errors
         ck = load_checkpoint(path, comm, job)
         assert not time_step_errors(job, ck.model)
         comm.Barrier()
@@ -104,7 +104,7 @@ def phase_restart(a):
         sim = Simulation(job, comm=comm, checkpoint=ck, model=ck.model)
         how = "slabs"
     except ImportError:  # an older one: as its api.run restarts
-        from pdem.validate import check_model
+        from pdem.run.validate import check_model
         ck = ck_mod.read_checkpoint(path)
         ck_mod.check_compatible(ck, job, path)
         checked = check_model(job, ranks=comm.size, strips=False)

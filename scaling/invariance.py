@@ -18,7 +18,7 @@ whatever P is). From the file and the run it takes:
 - ``time_step``: the critical and the run's time step and the mean block size, as hex floats;
 - ``header_sha256``: the checkpoint's digest of its attributes and small datasets (the
   effective job, the run's scalars, the specimen's constants, the platens);
-- ``state_sha256``: the run's state digest at step 0 (`pdem.driver.gather`);
+- ``state_sha256``: the run's state digest at step 0 (`pdem.run.gather`);
 
 and each rank's peak RSS and set-up seconds. Writes ``results/invariance.json``: every
 digest, and ``all_agree``, True when every digest of every N is the same at every P.
@@ -50,9 +50,9 @@ def point(n: int, out: str) -> None:
 
     from pdem import memory
     from pdem.config import build_job
-    from pdem.driver.setup import tiled_setup
+    from pdem.run.setup import tiled_setup
     from pdem.io.checkpoint import write_checkpoint
-    from pdem.simulation import Simulation
+    from pdem.run.simulation import Simulation
 
     import tomllib
     comm = MPI.COMM_WORLD

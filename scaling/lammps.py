@@ -252,7 +252,7 @@ def pdem_setup(n_blocks: int, warmup: int):
     """The bonded-regime Simulation of `scaling.bench`, stepped ``warmup`` times."""
     import numpy as np
 
-    from pdem.simulation import Simulation
+    from pdem.run.simulation import Simulation
     from scaling.bench import bonded_job
     t0 = time.perf_counter()
     sim = Simulation(bonded_job(n_blocks))

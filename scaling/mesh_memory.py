@@ -6,7 +6,7 @@ Makes a Voronoi specimen of that many blocks (0.2 x 0.1 m), writes it as a .vtu 
 converts it (``pdem convert``) in a temporary folder; then for each rank count P runs
 ``mpirun -n P`` of a worker that builds the `Simulation` of a compression job on the mesh
 (the whole read: `validate.check_model` on every rank, as `api.run` does; the converted
-file: the distributed set-up, `pdem.driver.mesh_setup`), runs 5 steps and prints the peak
+file: the distributed set-up, `pdem.run.mesh_setup`), runs 5 steps and prints the peak
 RSS of every rank, the set-up's wall time and the state digest (the same for all runs).
 """
 
@@ -27,8 +27,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def worker(mode: str, path: str):
     from mpi4py import MPI
     from pdem.config import build_job
-    from pdem.simulation import Simulation
-    from pdem.validate import check_model
+    from pdem.run.simulation import Simulation
+    from pdem.run.validate import check_model
     comm = MPI.COMM_WORLD
     job = build_job({"specimen": {"file": path}, "loading": {"test": "compression", "platens": "fixed"}},
                     source="mesh-memory")
@@ -57,8 +57,8 @@ def main(argv=None):
         return worker(*a.worker)
     import warnings
     from pdem.config import build_job
-    from pdem.io.meshfile import convert
-    from pdem.specimen import make_assembly
+    from pdem.specimen.meshfile import convert
+    from pdem.specimen.generate import make_assembly
     from pdem.specimen.mesh import write_assembly
     folder = tempfile.mkdtemp(prefix="pdem-mesh-memory-")
     try:

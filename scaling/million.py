@@ -36,7 +36,7 @@ def peak_rss_mb() -> float:
 
 def generate(job, phases: dict):
     """The job's assembly (rectangle, Voronoi), timing each phase into ``phases`` [s]."""
-    from pdem.specimen import block_count
+    from pdem.specimen.outlines import block_count
     from pdem.specimen.assembly import Assembly
     from pdem.specimen.seeds import SEEDINGS, spatial_order
     from pdem.specimen.tessellation import voronoi_cells
@@ -67,17 +67,17 @@ def timed(fn, phases: dict, key: str):
 
 def build(job, asm, phases: dict):
     """The simulation of ``asm``: interfaces, blocks and the rest of the set-up timed apart."""
-    import pdem.model
-    from pdem.simulation import Simulation
-    saved = pdem.model.build_interfaces, pdem.model.build_blocks
-    pdem.model.build_interfaces = timed(saved[0], phases, "interfaces")
-    pdem.model.build_blocks = timed(saved[1], phases, "blocks")
+    import pdem.state.model
+    from pdem.run.simulation import Simulation
+    saved = pdem.state.model.build_interfaces, pdem.state.model.build_blocks
+    pdem.state.model.build_interfaces = timed(saved[0], phases, "interfaces")
+    pdem.state.model.build_blocks = timed(saved[1], phases, "blocks")
     try:
         t = time.perf_counter()
         sim = Simulation(job, assembly=asm)
         total = time.perf_counter() - t
     finally:
-        pdem.model.build_interfaces, pdem.model.build_blocks = saved
+        pdem.state.model.build_interfaces, pdem.state.model.build_blocks = saved
     phases["model"] = total - phases["interfaces"] - phases["blocks"]
     return sim
 

@@ -340,7 +340,7 @@ def measure_network(reps: int = 2000):
 def measure_geometry(sizes):
     """GEOMETRY counts on generated specimens (one rank; builds each specimen)."""
     import numpy as np
-    from pdem.simulation import Simulation
+    from pdem.run.simulation import Simulation
     from .steps import make_job
     for n in sizes:
         sim = Simulation(make_job(n))

@@ -32,7 +32,7 @@ def main(argv=None):
     a = p.parse_args(argv)
     from mpi4py import MPI
     from pdem.io.results import ResultsWriter
-    from pdem.simulation import Simulation
+    from pdem.run.simulation import Simulation
     comm = MPI.COMM_WORLD
     base = a.dir or (tempfile.mkdtemp(prefix="pdem-output-") if comm.rank == 0 else None)
     base = comm.bcast(base, root=0)

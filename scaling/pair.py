@@ -37,7 +37,7 @@ def main(argv=None):
     p.add_argument("--out", default=None, help="also write the JSON to this file (rank 0)")
     a = p.parse_args(argv)
     from mpi4py import MPI
-    from pdem.simulation import Simulation
+    from pdem.run.simulation import Simulation
     from scaling.steps import make_job
     comm = MPI.COMM_WORLD
     if comm.size != 2:

@@ -61,7 +61,7 @@ def main(argv=None):
                    help="parallel.rebalance_threshold during the warm-up (0: keep the initial cuts)")
     a = p.parse_args(argv)
     from mpi4py import MPI
-    from pdem.simulation import Simulation
+    from pdem.run.simulation import Simulation
     comm = MPI.COMM_WORLD
     t0 = time.perf_counter()
     sim = Simulation(make_job(a.blocks, [f"parallel.rebalance_threshold={a.rebalance}",

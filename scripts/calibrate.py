@@ -8,7 +8,7 @@ normal-strength concrete::
 
 Each iteration runs direct tension and lubricated compression (one `pdem sweep` of two
 named points, two at a time) into results/calibrate/iter-K/, measures them
-(`pdem.measures`), and scales the four free parameters by target / measured:
+(`pdem.study.measures`), and scales the four free parameters by target / measured:
 
     young_modulus (and the contact's a1 = young_modulus, a2 = 1000 a1)   by E
     tensile_strength                                                      by ft
@@ -240,7 +240,7 @@ def committed_params() -> dict:
 
 def measure(folder_t: str, folder_c: str) -> dict:
     """E, nu, fc, ft, G_F and the other concrete numbers of a tension and a compression run."""
-    from pdem import measures as m
+    from pdem.study import measures as m
     from pdem.io.reader import Results
     rt, rc = Results(folder_t), Results(folder_c)
     ht, hc = rt.history, rc.history
@@ -266,8 +266,8 @@ def _cross_section(res) -> float:
 
 def iterate(params: dict, k: int, parallel: int, mpirun: str) -> dict:
     """Run and measure one iteration; returns the measures."""
-    from pdem.sweep import named_points
-    from pdem.sweep_run import Runner
+    from pdem.study.sweep import named_points
+    from pdem.study.sweep_run import Runner
     folder = os.path.join(OUT, f"iter-{k}")
     os.makedirs(folder, exist_ok=True)
     points = {}

@@ -1,7 +1,7 @@
 """Reproduce the paper's experiments (Lee, Rhie & Kim 2003, §4) and the figures of docs/validation.md.
 
 Runs every paper job of jobs/ and the checks around them, into results/paper/<name>/,
-a few at a time on the available cores, as one sweep of named points (`pdem.sweep`: the
+a few at a time on the available cores, as one sweep of named points (`pdem.study.sweep`: the
 table in results/paper/sweep.csv, interrupted runs resume), then draws the figures into docs/figures/ (PNG)
 and writes the numbers to results/paper/summary.json and summary.md::
 
@@ -91,7 +91,7 @@ def runs() -> dict[str, tuple[str, list[str]]]:
 def study(todo: dict):
     """The runs as a sweep of named points (pdem/sweep.py): each a `pdem run` into OUT/<name>/."""
     from pdem.config import parse_override
-    from pdem.sweep import named_points
+    from pdem.study.sweep import named_points
     points = {}
     for name, (job, sets) in todo.items():
         values = {}
@@ -352,8 +352,8 @@ def main(argv=None) -> int:
         todo = {n: v for n, v in todo.items() if n.startswith(pre)}
     if a.names:  # in the order given
         todo = {n: todo[n] for n in a.names.split(",") if n in todo}
-    from pdem.sweep import STAMP, read_json
-    from pdem.sweep_run import Runner
+    from pdem.study.sweep import STAMP, read_json
+    from pdem.study.sweep_run import Runner
     sweep = study(todo)
     if a.fresh:
         for n in todo:

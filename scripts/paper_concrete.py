@@ -2,7 +2,7 @@
 its numbers against the targets of a normal-strength concrete, and its figures.
 
 scripts/paper.py imports it: `runs` adds the concrete points to the paper's sweep,
-`numbers` measures them (`pdem.measures`), `markdown` writes the targets table and
+`numbers` measures them (`pdem.study.measures`), `markdown` writes the targets table and
 `figures` draws the figures into docs/figures/.
 """
 
@@ -69,7 +69,7 @@ def _median(xs):
 def numbers(out: str, have) -> dict:
     """The concrete numbers of the finished runs in ``have`` (folder names under ``out``)."""
     import numpy as np
-    from pdem import measures as m
+    from pdem.study import measures as m
     from pdem.io.reader import Results
     res = {n: Results(os.path.join(out, n)) for n in runs() if n in have}
     per = {}
@@ -194,7 +194,7 @@ def figures(out: str, figs: str, have, save, run) -> None:
     """The concrete figures: ends, tension, size series (pre-peak interior, post-peak), crack maps, events."""
     import numpy as np
     from matplotlib.figure import Figure
-    from pdem import measures as m
+    from pdem.study import measures as m
     from pdem import plot
     ends = {f"concrete-{e}": lab for e, lab in zip(ENDS, ("lubricated", "frictional (μ = 0.3)", "laterally fixed"))}
     names = [n for n in ends if n in have]

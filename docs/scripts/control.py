@@ -3,7 +3,7 @@ platen speed and under adaptive control, one run each, one line of numbers per r
 
     python docs/scripts/control.py [--seeds 1 2 3] [--targets 5e-4 1e-3 3e-3 1e-2] [--parallel 2]
 
-The runs are one sweep of named points (`pdem.sweep`) into results/control/<seed>-<control>/:
+The runs are one sweep of named points (`pdem.study.sweep`) into results/control/<seed>-<control>/:
 finished runs are kept, a second call only prints. Columns: steps to complete failure (20 %
 of the peak), wall time of the time loop, peak stress, step at the peak, and R = kinetic /
 elastic energy up to the peak (max and median over the samples with stress above 10 % of
@@ -18,8 +18,8 @@ sys.path.insert(0, ROOT)
 import numpy as np  # noqa: E402
 
 from pdem import api  # noqa: E402
-from pdem.sweep import named_points  # noqa: E402
-from pdem.sweep_run import Runner  # noqa: E402
+from pdem.study.sweep import named_points  # noqa: E402
+from pdem.study.sweep_run import Runner  # noqa: E402
 
 JOB = os.path.join(ROOT, "jobs", "paper-compression-lubricated.toml")
 

@@ -2,7 +2,7 @@ import os
 import sys; sys.path.insert(0, os.path.join(os.path.dirname(__file__), '..', '..'))
 import numpy as np
 from pdem.config import load_job
-from pdem.simulation import Simulation
+from pdem.run.simulation import Simulation
 job=load_job(os.path.join(os.path.dirname(__file__), '..', '..', 'jobs', 'paper-compression-lubricated.toml'), overrides=sys.argv[1:]+['loading.max_strain=0.00012','loading.stop_fraction=0'])
 sim=Simulation(job); m=sim.model
 x0=m.blocks.position.copy()

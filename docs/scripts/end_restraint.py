@@ -15,7 +15,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", ".."))
 from pdem.config import load_job  # noqa: E402
-from pdem.simulation import Simulation  # noqa: E402
+from pdem.run.simulation import Simulation  # noqa: E402
 
 JOB = os.path.join(os.path.dirname(__file__), "..", "..", "jobs", "paper-compression-frictional.toml")
 

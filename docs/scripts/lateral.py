@@ -4,7 +4,7 @@ J/m^2), one run each, one line of post-peak figures per run, and the stress-stra
 
     python docs/scripts/lateral.py [--rates auto 0.01] [--seeds 1] [--parallel 2] [--figure PATH]
 
-The runs are one sweep of named points (`pdem.sweep`) into results/lateral/<seed>-<law>-<control>/:
+The runs are one sweep of named points (`pdem.study.sweep`) into results/lateral/<seed>-<law>-<control>/:
 finished runs are kept, a second call only prints. Columns: steps, wall time of the time loop,
 peak stress, strain at the peak, the lowest stress after the peak, the largest kinetic_ratio R
 after the peak, and how far the strain went back after the peak (snap-back; 0: it did not).
@@ -18,8 +18,8 @@ sys.path.insert(0, ROOT)
 import numpy as np  # noqa: E402
 
 from pdem import api  # noqa: E402
-from pdem.sweep import named_points  # noqa: E402
-from pdem.sweep_run import Runner  # noqa: E402
+from pdem.study.sweep import named_points  # noqa: E402
+from pdem.study.sweep_run import Runner  # noqa: E402
 
 JOB = os.path.join(ROOT, "jobs", "paper-compression-lubricated.toml")
 LAWS = {"brittle": {}, "softening": {"material.interface_law": "softening", "material.fracture_energy": 100.0,

@@ -11,11 +11,11 @@ configuration (defaults filled in) is written back as TOML into every output.
 - `load`: `load_job` / `build_job`, which report every problem of a job at once, each on
   one line naming the file, the key, the value and what was expected.
 
-The checks that need the built specimen are in `pdem.validate`.
+The checks that need the built specimen are in `pdem.run.validate`.
 """
 
 from .load import build_job, default_job, load_job, parse_override, tomllib
-from .rules import cross_key_errors, mesh_file_errors, outline_errors
+from ..checks.job import cross_key_errors, mesh_file_errors, outline_errors
 from .schema import GROUP_KEYS, SCHEMA, SECTION_CLASSES, Job, Key, dump_toml, schema_markdown
 from .values import Group, check_groups, check_value
 

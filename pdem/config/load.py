@@ -2,7 +2,7 @@
 
 `load_job` reads a TOML file, `build_job` validates a dictionary (plus ``section.key=value``
 overrides): unknown sections and keys (with a suggestion), wrong types and ranges
-(`pdem.config.values`), then the rules between keys (`pdem.config.rules`). Errors are
+(`pdem.config.values`), then the rules between keys (`pdem.checks.job`). Errors are
 collected, not raised one by one, each on one line naming the file, the key, the value and
 what was expected.
 """
@@ -20,7 +20,7 @@ except ImportError:  # Python 3.10
     import tomli as tomllib
 
 from ..errors import InputError
-from .rules import cross_key_errors, gauge_errors, resolved_generator
+from ..checks.job import cross_key_errors, gauge_errors, resolved_generator
 from .schema import SCHEMA, SECTION_CLASSES, Job
 from .values import check_groups, check_value, describe_value
 
@@ -57,7 +57,7 @@ def build_job(data: dict, source: str = "<dict>", base_dir: str = ".", overrides
 
     Raises `InputError` listing every problem: unknown sections and keys (with a
     suggestion), wrong types, values out of range, and the cross-key rules of
-    `pdem.config.rules.cross_key_errors`. A key set by an override is reported as
+    `pdem.checks.job.cross_key_errors`. A key set by an override is reported as
     ``<source> (--set): [section] key ...``. ``check_files``: also check that a mesh file
     exists (`load_job` does; a dictionary may describe a job to be run elsewhere).
     ``given``: the (section, key) pairs the user set, for the rules that only apply to

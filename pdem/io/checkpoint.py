@@ -67,6 +67,7 @@ from . import events as event_log
 from .outdir import part_name, remove_quietly
 from ..kernels.runs import take_runs
 from .results import canonical_rows, choose_writer
+from ..config import tomllib
 
 FORMAT = 8  # 2: with the sha256 digest of the content; 3: the scalars of `Simulation.scalars`, all of them;
 # 4: the arrays under the names of pdem/fields.py (block_id, interface_id, block_a, ...); 5: the tangential
@@ -645,7 +646,6 @@ def _as_lists(v):
 
 def check_compatible(ck: dict, job, path: str):
     """The specimen, material and contact sections must be those the checkpoint was run with."""
-    from ..config import tomllib
     saved = tomllib.loads(ck["attrs"]["config"])
     now = job.as_dict()
     for section in SAME_SECTIONS:

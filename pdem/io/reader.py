@@ -1,7 +1,7 @@
 """Reading an output folder back: results.h5 (layout in docs/output.md) and summary.json.
 
 `Results` is the one reader: the Python API (`pdem.api.read_results`) and ``pdem plot``
-(`pdem.plot.Run`, which adds what the figures need) use it. The history, the crack events,
+(`pdem.plot.data.Run`, which adds what the figures need) use it. The history, the crack events,
 the attributes of the file and of every frame are read when it is opened; the static
 block and interface arrays and the frames are read on demand, one dataset at a time.
 """

@@ -28,9 +28,9 @@ import numpy as np
 
 from ..parallel.placement import place_rows
 from ..errors import InputError
-from ..gauges import CmodGauge
-from ..groups import GroupInfo
-from ..model import Model, restored_model
+from ..state.gauges import CmodGauge
+from ..state.groups import GroupInfo
+from ..state.model import Model, restored_model
 from ..parallel import comm as mpi
 from ..parallel.rows import chunk_bounds
 from . import events as event_log

@@ -42,8 +42,8 @@ from ..parallel.rows import even_bounds, exclusive_prefix, piece_router, pieces,
 from ..parallel.sort import sort_rows
 from ..specimen.polygons import rotate
 from ..fields import BLOCK_FRAME, BLOCK_STATIC, EVENT_KEYS, EVENT_ORDER, EVENT_TYPES, IFACE_FRAME, IFACE_STATIC
-from ..gauges import CMOD_FIELDS, LOAD_FIELDS
-from ..state import failed_count
+from ..state.gauges import CMOD_FIELDS, LOAD_FIELDS
+from ..state.arrays import failed_count
 from .outdir import RESULTS, XDMF, part_name
 from .xdmf import CELL_FIELDS, VECTOR_FIELDS, block_cell_field, interface_cell_field, topology_slabs, write_xdmf
 

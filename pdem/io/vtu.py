@@ -17,7 +17,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..specimen.polygons import rotate
-from ..state import failed_count
+from ..state.arrays import failed_count
 
 
 def frame_mesh(h5, name: str, piece=None):

@@ -15,6 +15,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from .outdir import write_atomically
+from ..kernels.runs import mixed_polygons
 
 CELL_FIELDS = ("block_id", "rank", "angle", "angular_velocity", "speed", "damage", "interface_id",
                "interface_mode")
@@ -27,7 +28,6 @@ def topology_slabs(ptr, lo, voff, ilo, nk, n, m):
     Blocks lo.. (local CSR ``ptr`` of their vertex counts, first vertex id ``voff``) as
     ``3, count, vertex ids...``; interfaces ilo..ilo+nk-1 as ``2, 2, id, id`` after all
     n blocks' m vertices. Returns ((start, slab), (start, slab)) in the global array."""
-    from ..kernels.runs import mixed_polygons
     ptr = np.asarray(ptr, dtype=np.int64)
     blk = np.empty(2 * (len(ptr) - 1) + int(ptr[-1]), dtype=np.int64)
     mixed_polygons(ptr, int(voff), blk)

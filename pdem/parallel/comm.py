@@ -17,6 +17,7 @@ and through the packages `reduce`, `rows` and `strips` built on them.
 from __future__ import annotations
 
 import numpy as np
+from ..errors import InputError
 
 TAG_ROWS = 21  # `send_rows` / `recv_rows`: a row count, then pieces of rows
 PIECE_BYTES = 64 << 20  # the largest message `send_rows` sends
@@ -73,7 +74,6 @@ def agreed(comm, fn, unreadable: tuple = (), reason=None):
     """``fn()`` on every rank; an `InputError` on any rank, or one of the exception types
     ``unreadable`` (as the line ``reason(exc)``), is raised on all as the first rank's line
     (collective)."""
-    from ..errors import InputError
     msg, out = "", None
     try:
         out = fn()

@@ -24,6 +24,8 @@ from __future__ import annotations
 import numpy as np
 
 from .comm import allreduce_max, allreduce_min, allreduce_sum, total
+from .comm import allgather
+from .strips import balanced_cuts
 
 _LOW = np.int64(0x7FFFFFFFFFFFFFFF)
 _BIG, _SMALL = np.iinfo(np.int64).max, np.iinfo(np.int64).min
@@ -54,8 +56,6 @@ def distributed_cuts(comm, coord: np.ndarray, gid: np.ndarray, weight2: np.ndarr
         return np.zeros(0)
     n_all = total(comm, len(coord))
     if n_all < 2:
-        from .comm import allgather
-        from .strips import balanced_cuts
         parts = allgather(comm, (np.asarray(coord, dtype=float), np.asarray(weight2, dtype=float)))
         return balanced_cuts(np.concatenate([p[0] for p in parts]), 0.5 * np.concatenate([p[1] for p in parts]), n)
     key = order_keys(coord)

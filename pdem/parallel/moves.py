@@ -16,8 +16,9 @@ import numpy as np
 
 from .. import memory
 from ..fields import BLOCK_ARRAYS, BLOCK_DTYPES
-from ..state import Blocks
+from ..state.arrays import Blocks
 from .rows import alltoallv_rows, received_counts, route_each
+from ..kernels.runs import take_runs
 
 
 def ghost_targets(strips, coord: np.ndarray, owner: np.ndarray):
@@ -70,7 +71,6 @@ def route_blocks(comm, dest: np.ndarray, sel: np.ndarray, ghost: np.ndarray, col
     blocks are sent: no per-vertex destinations or ids. ``consume``: take the columns out of
     ``columns`` as they are sent. ``zero``: {name: trailing shape} of the block columns
     ``columns`` leaves out, made here as zeros (`blocks_from_rows`)."""
-    from ..kernels.runs import take_runs
     counts = np.asarray(columns["shape_count"], dtype=np.int64)
     vptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     if comm is None or comm.size == 1:
@@ -93,7 +93,6 @@ def blocks_from_rows(rows: dict, runs: np.ndarray, zero: dict | None = None) -> 
     taken out of ``rows``) and their vertices ``runs``, each block's run in the rows' order:
     owned first, then ghosts, each sorted by gid. ``zero``: {name: trailing shape} of the
     block columns ``rows`` leaves out, made as `memory.zeros`."""
-    from ..kernels.runs import take_runs
     order = np.lexsort((rows["block_id"], rows["ghost"]))
     arrived = rows["shape_count"]
     aptr = np.concatenate([[0], np.cumsum(arrived)]).astype(np.int64)

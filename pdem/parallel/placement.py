@@ -1,5 +1,5 @@
 """Rows held by global-id ranges, placed on the ranks that own them now: the last step of a
-restart (`pdem.io.restart`) and of the tiled set-up (`pdem.driver.setup`).
+restart (`pdem.io.restart`) and of the tiled set-up (`pdem.run.setup`).
 
 Every rank holds the rows of a contiguous range of block ids (what it read of a checkpoint,
 or the blocks of the tiles it generated) and some interface and contact rows. `place_rows`
@@ -19,7 +19,7 @@ import numpy as np
 
 from .. import memory
 from ..fields import BLOCK_ARRAYS, BLOCK_DTYPES
-from ..state import Blocks, ifaces_from_records
+from ..state.arrays import Blocks, ifaces_from_records
 from . import comm as mpi
 from .cuts import distributed_cuts
 from .moves import RowsView, ghost_targets, route_blocks

@@ -22,6 +22,7 @@ import numpy as np
 from ..memory import release
 from .comm import (alltoallv_rows, alltoallv_taken, exscan, received_counts, recv_rows, rounds_plan,  # noqa: F401
                    send_rows, total)  # (total re-exported)
+from ..kernels.runs import take_runs
 
 
 def even_bounds(n: int, size: int) -> np.ndarray:
@@ -192,7 +193,6 @@ class Router:
     def runs(self, rows: np.ndarray, counts: np.ndarray) -> np.ndarray:
         """``rows`` in runs of ``counts`` per keyed row (a block's vertices; ``take`` not
         given), routed and ordered as the keyed rows are, each run kept in its order."""
-        from ..kernels.runs import take_runs
         counts = np.asarray(counts, dtype=np.int64)
         if self.order is None:
             return self.moved_runs(rows, counts)
@@ -202,7 +202,6 @@ class Router:
     def moved_runs(self, rows: np.ndarray, counts: np.ndarray) -> np.ndarray:
         """`runs` for ``rows`` already in the runs of the order `order` sends them
         (``counts`` per keyed row in the columns' order)."""
-        from ..kernels.runs import take_runs
         assert self.take is None, "Router.runs: rows of all keyed rows only"
         if not self.multi:
             return rows

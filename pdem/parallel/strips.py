@@ -1,7 +1,7 @@
 """Strip decomposition: ownership, redistribution at rebuilds, and the per-step halo exchange.
 
 The specimen is cut into P strips along one axis (default: its longest dimension). At a
-rebuild (the same step on every rank: the driver, `pdem.simulation`, asks for one when
+rebuild (the same step on every rank: the driver, `pdem.run.simulation`, asks for one when
 some block has moved more than 0.4 skin since the last, and makes it at the start of the
 next step), the owner of every block is the strip that holds its centroid, and
 `redistribute` moves each block, with its accumulators, to its owner; it also sends a
@@ -31,7 +31,9 @@ import numpy as np
 from ..errors import InputError
 from ..kernels.halo import pack_ghosts, unpack_ghosts
 from ..fields import BLOCK_ARRAYS, IFACE_ARRAYS
-from ..state import ifaces_from_records
+from ..state.arrays import ifaces_from_records
+from .moves import send_blocks, send_to_owners
+from ..state.arrays import local_index
 
 TAG_GHOSTS = 11
 GHOST_WIDTH = 9
@@ -159,7 +161,6 @@ class Strips:
         block A is owned here (history: amax, fnmax, ut); the history comes back in that
         layout. Collective: NumPy rows to the new owners (`pdem.parallel.moves`), no pickles.
         """
-        from .moves import send_blocks, send_to_owners
         b, f = blocks, ifaces
         no = b.n_owned
         owner = self.owner_of(b.position[:, self.axis])  # for owned and ghost blocks
@@ -178,7 +179,6 @@ class Strips:
         # 3. contact history -> owners of A and B (keys encode gids; owners from local positions)
         keys, ga, gb = contact_records[0], contact_records[-2], contact_records[-1]
         if len(keys):
-            from ..state import local_index
             ca, cb = owner[local_index(b.block_id, ga)], owner[local_index(b.block_id, gb)]
         else:
             ca = cb = np.zeros(0, dtype=np.int64)

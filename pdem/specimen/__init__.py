@@ -1,52 +1,5 @@
-"""Specimen construction: seeds, tessellation, mesh import, interface geometry.
-
-`make_assembly(job)` returns the `Assembly` a job describes, generated from its seed or read
-from its mesh file; it is deterministic and does the same on every rank. Generated seeds
-are numbered along a Z-curve, so block ids (and memory order) follow space.
+"""Specimen construction: seeds, tessellation, outlines, tiles, mesh import and repair,
+interface geometry, strength fields. `pdem.specimen.generate.make_assembly` is the entry:
+the `Assembly` a job describes, generated from its seed or read from its mesh file. Nothing
+is imported here, so a module of this package loads only what it needs.
 """
-
-from __future__ import annotations
-
-import math
-
-import numpy as np
-
-from ..errors import InputError
-from .assembly import Assembly
-from .seeds import SEEDINGS, spatial_order
-from .tessellation import _boundary_points, delaunay_dual, voronoi
-
-
-def block_count(spec) -> int:
-    if spec.mean_block_size > 0:
-        if getattr(spec, "outline", "rectangle") != "rectangle":
-            from .outlines import outline_area
-            return max(2, int(round(outline_area(spec) / spec.mean_block_size ** 2)))
-        return max(2, int(round(spec.width * spec.height / spec.mean_block_size ** 2)))
-    return spec.n_blocks
-
-
-def make_assembly(job) -> Assembly:
-    spec = job.specimen
-    if spec.file:
-        from .mesh import read_assembly
-        return read_assembly(job.specimen_file)
-    n = block_count(spec)
-    rng = np.random.default_rng(spec.seed)
-    sampler = SEEDINGS[spec.seeding]
-    if getattr(spec, "outline", "rectangle") != "rectangle":
-        from .outlines import outline_voronoi
-        return outline_voronoi(spec, rng, sampler, voronoi)
-    if spec.tessellation == "voronoi":
-        seeds = sampler(n, spec.width, spec.height, rng)
-        seeds = seeds[spatial_order(seeds, spec.width, spec.height)]
-        return voronoi(seeds, spec.width, spec.height)
-    spacing = math.sqrt(spec.width * spec.height / n)
-    nb = len(_boundary_points(spec.width, spec.height, spacing))
-    if n - nb < 1:
-        raise InputError(f"{job.source}: [specimen] n_blocks = {n}: too few blocks for a delaunay-dual specimen "
-                         f"(the outline alone takes {nb})")
-    margin = 0.35 * spacing
-    inner = sampler(n - nb, spec.width - 2 * margin, spec.height - 2 * margin, rng) + margin
-    inner = inner[spatial_order(inner, spec.width, spec.height)]
-    return delaunay_dual(inner, spec.width, spec.height, spacing)

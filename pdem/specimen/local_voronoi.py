@@ -1,5 +1,5 @@
 """The Voronoi cells of some seeds of a rectangle, computed from the seeds around them only,
-bit for bit the same on every rank that computes them (the tiled set-up, `pdem.driver.setup`).
+bit for bit the same on every rank that computes them (the tiled set-up, `pdem.run.setup`).
 
 `voronoi_cells` (pdem/specimen/tessellation.py) clips the Voronoi diagram of all seeds, as
 Qhull computes it. Here each rank holds the seeds of its tiles and a margin, and computes

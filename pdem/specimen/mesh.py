@@ -27,12 +27,8 @@ CELL_TYPES = ("triangle", "quad", "polygon")
 CORNERS = {"triangle": 3, "quad": 4}  # triangle6, quad9, ...: the corner nodes come first
 
 
-def read_assembly(path: str) -> Assembly:
-    """The assembly of a mesh file: any file meshio reads, or a converted mesh
-    (`pdem.io.meshfile`, ``pdem convert``) read whole."""
-    from ..io.meshfile import is_mesh_file, read_whole
-    if is_mesh_file(path):
-        return assembly_from_cells(read_whole(path), path)
+def read_mesh_assembly(path: str) -> Assembly:
+    """The assembly of a file that meshio reads, checked (repairs warned)."""
     return assembly_from_cells(*_read_checked(path))
 
 

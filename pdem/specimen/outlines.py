@@ -34,6 +34,16 @@ from .polygons import clean, clip_halfplane, convex_hull, is_convex, signed_area
 from .seeds import spatial_order
 
 
+def block_count(spec) -> int:
+    """The block count a job's [specimen] asks for: from mean_block_size over the outline's
+    area when it is given, else n_blocks."""
+    if spec.mean_block_size > 0:
+        if getattr(spec, "outline", "rectangle") != "rectangle":
+            return max(2, int(round(outline_area(spec) / spec.mean_block_size ** 2)))
+        return max(2, int(round(spec.width * spec.height / spec.mean_block_size ** 2)))
+    return spec.n_blocks
+
+
 def disc_points(diameter: float, segments: int) -> np.ndarray:
     """A regular polygon inscribed in the circle of ``diameter``, CCW, centred at (D/2, D/2)
     of its bounding box, with a flat edge at the bottom and one at the top (so that rigid
@@ -224,7 +234,6 @@ def outline_voronoi(spec, rng, sampler, box_voronoi) -> Assembly:
         poly = poly - origin
     else:
         width, height, origin = spec.width, spec.height, np.zeros(2)
-    from . import block_count
     n = block_count(spec)
     area = outline_area(spec)
     n_box = max(n, int(round(n * width * height / area)))

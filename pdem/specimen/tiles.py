@@ -1,5 +1,5 @@
 """Tiles of a rectangular specimen and their seeds: the unit of the distributed set-up
-(``specimen.generator = "tiled"``, `pdem.driver.setup`).
+(``specimen.generator = "tiled"``, `pdem.run.setup`).
 
 The rectangle is cut into nx x ny equal tiles of about `TILE_SPACINGS` mean seed spacings a
 side, set by the specimen alone, never by the rank count. Every tile gets a fixed share of

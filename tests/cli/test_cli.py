@@ -218,7 +218,7 @@ def test_error_on_one_rank_ends_all_ranks(tmp_path):
     script.write_text(
         "import sys\n"
         "from mpi4py import MPI\n"
-        "import pdem.simulation as s\n"
+        "import pdem.run.simulation as s\n"
         "orig = s.Simulation.step\n"
         "def step(self, tally=True):\n"
         "    if self.rank == 1 and self.step_count == 50:\n"

@@ -406,7 +406,7 @@ def test_foreign_or_corrupted_checkpoint_is_refused(short_checkpoint, tmp_path, 
 
 BOOM = (
     "import sys\n"
-    "import pdem.simulation as s\n"
+    "import pdem.run.simulation as s\n"
     "orig = s.Simulation.step\n"
     "def step(self, tally=True):\n"
     "    if self.rank == self.size - 1 and self.step_count == 3000:\n"
@@ -440,7 +440,7 @@ def test_files_are_closed_after_an_error_in_process(tmp_path, monkeypatch):
     """The same through the Python API: after the exception no file of the output folder is
     still open in this process."""
     from pdem import api
-    import pdem.simulation as sim_mod
+    import pdem.run.simulation as sim_mod
     orig = sim_mod.Simulation.step
 
     def step(self, tally=True):

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from pdem import plot
+from pdem.errors import InputError
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 JOB = os.path.join(ROOT, "jobs", "paper-compression-lubricated.toml")
@@ -119,7 +120,7 @@ def test_frame_selection():
     assert plot.select_frames(steps, strains, 400) == [4]
     assert plot.select_frames(steps, strains, 250, frames=[0, -1, 4]) == [0, 4]
     assert plot.select_frames(steps, strains, 250, at_strain=[1.4e-4, 1.6e-4]) == [1, 2]
-    with pytest.raises(plot.InputError, match="out of range"):
+    with pytest.raises(InputError, match="out of range"):
         plot.select_frames(steps, strains, 250, frames=[5])
 
 

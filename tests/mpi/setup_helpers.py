@@ -1,7 +1,7 @@
 """What the distributed set-up's MPI tests share: a job from a base table and a run of it."""
 
 from pdem.config import build_job
-from pdem.simulation import Simulation
+from pdem.run.simulation import Simulation
 
 LOADED = {"loading": {"test": "compression", "platens": "fixed", "strain_rate": 20.0},
           "material": {"strength_spread": 0.2}}

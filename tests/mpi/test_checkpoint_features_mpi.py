@@ -23,7 +23,7 @@ from mpi4py import MPI  # noqa: E402
 from pdem.config import build_job, default_job  # noqa: E402
 from pdem.fields import BLOCK_FIELDS, INTERFACE_FIELDS, features_of, trailing  # noqa: E402
 from pdem.io.checkpoint import write_checkpoint  # noqa: E402
-from pdem.simulation import Simulation  # noqa: E402
+from pdem.run.simulation import Simulation  # noqa: E402
 
 COMM = MPI.COMM_WORLD
 INFO = {"n_ranks", "writer"}

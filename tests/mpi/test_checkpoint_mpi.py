@@ -26,7 +26,7 @@ from pdem.parallel import rows  # noqa: E402
 from pdem.io.checkpoint import read_checkpoint, write_checkpoint  # noqa: E402
 from pdem.io.events import RECORD  # noqa: E402
 from pdem.io.restart import load_checkpoint  # noqa: E402
-from pdem.simulation import Simulation  # noqa: E402
+from pdem.run.simulation import Simulation  # noqa: E402
 
 COMM = MPI.COMM_WORLD
 # a fast frictional compression: springs fail from about step 1300, cracks follow

@@ -12,7 +12,7 @@ mpi4py = pytest.importorskip("mpi4py")
 from mpi4py import MPI  # noqa: E402
 
 from pdem.config import default_job  # noqa: E402
-from pdem.simulation import Simulation  # noqa: E402
+from pdem.run.simulation import Simulation  # noqa: E402
 
 COMM = MPI.COMM_WORLD
 SMALL = ["specimen.n_blocks=240", "specimen.width=0.09", "specimen.height=0.18", "loading.ramp_time=2e-5"]

@@ -22,7 +22,7 @@ from pdem.io import events as event_log  # noqa: E402
 from pdem.io.results import ResultsWriter, h5py_has_mpi  # noqa: E402
 from pdem.parallel.rows import pack, pieces_to_root  # noqa: E402
 from pdem.parallel.sort import sort_rows  # noqa: E402
-from pdem.state import EVENT_KEYS, EventBuffer  # noqa: E402
+from pdem.state.arrays import EVENT_KEYS, EventBuffer  # noqa: E402
 
 COMM = MPI.COMM_WORLD
 

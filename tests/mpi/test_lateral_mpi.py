@@ -14,7 +14,7 @@ from mpi4py import MPI  # noqa: E402
 
 from pdem.config import default_job  # noqa: E402
 from pdem.io.checkpoint import write_checkpoint  # noqa: E402
-from pdem.simulation import Simulation  # noqa: E402
+from pdem.run.simulation import Simulation  # noqa: E402
 
 COMM = MPI.COMM_WORLD
 JOB = ["specimen.n_blocks=120", "specimen.width=0.06", "specimen.height=0.12", "loading.ramp_time=1e-5",

@@ -15,7 +15,7 @@ from mpi4py import MPI  # noqa: E402
 
 from pdem.config import default_job  # noqa: E402
 from pdem.io.results import ResultsWriter, h5py_has_mpi  # noqa: E402
-from pdem.simulation import Simulation  # noqa: E402
+from pdem.run.simulation import Simulation  # noqa: E402
 
 COMM = MPI.COMM_WORLD
 JOB = ["specimen.n_blocks=240", "specimen.width=0.09", "specimen.height=0.18", "loading.platens='frictional'",

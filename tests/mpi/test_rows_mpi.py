@@ -147,7 +147,7 @@ def test_state_digest_of_blocks_spread_over_the_ranks_is_the_one_rank_digest(chu
     rank's of all the blocks, with several chunks per rank (64) and with one chunk in all."""
     from types import SimpleNamespace
 
-    from pdem.driver import gather
+    from pdem.run import gather
     monkeypatch.setattr(gather, "DIGEST_CHUNK", chunk)
     monkeypatch.setattr("pdem.parallel.rows.PIECE_ROWS", 100)  # pieces of one chunk, or of one 64-id chunk
     n = 1000

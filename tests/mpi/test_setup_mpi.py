@@ -12,7 +12,7 @@ import pytest
 mpi4py = pytest.importorskip("mpi4py")
 from mpi4py import MPI  # noqa: E402
 
-from pdem.simulation import Simulation  # noqa: E402
+from pdem.run.simulation import Simulation  # noqa: E402
 from setup_helpers import job_of, run  # noqa: E402
 
 COMM = MPI.COMM_WORLD
@@ -49,7 +49,7 @@ def test_tiled_groups_select_the_same_blocks_on_any_rank_count():
 
 
 def test_a_margin_too_narrow_for_a_cell_falls_back_to_the_whole_ring(monkeypatch):
-    import pdem.driver.setup as setup
+    import pdem.run.setup as setup
     j = job(loading={"test": "none", "ramp_time": 1e-5})
     wide = Simulation(j, comm=COMM)
     monkeypatch.setattr(setup, "MARGIN_SPACINGS", 0.3)  # too narrow for any cell at a strip's edge

@@ -13,10 +13,10 @@ from mpi4py import MPI  # noqa: E402
 
 from pdem import api  # noqa: E402
 from pdem.config import build_job  # noqa: E402
-from pdem.driver.tiled_check import check_tiled  # noqa: E402
+from pdem.run.tiled_check import check_tiled  # noqa: E402
 from pdem.errors import InputError  # noqa: E402
-from pdem.simulation import Simulation  # noqa: E402
-from pdem.validate import check_model, figures  # noqa: E402
+from pdem.run.simulation import Simulation  # noqa: E402
+from pdem.run.validate import check_model, figures  # noqa: E402
 
 COMM = MPI.COMM_WORLD
 

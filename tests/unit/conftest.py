@@ -15,7 +15,7 @@ import pytest
 
 from pdem.config import default_job
 from pdem.kernels.springs import LAWS, compute_interface_forces
-from pdem.simulation import Simulation
+from pdem.run.simulation import Simulation
 from pdem.specimen.assembly import Assembly
 
 # a free assembly: no platens, no damping

@@ -9,9 +9,9 @@ import pytest
 from pdem import api
 from pdem.config import build_job, load_job
 from pdem.errors import InputError
-from pdem.simulation import Simulation
-from pdem.specimen import make_assembly
-from pdem.validate import check_model
+from pdem.run.simulation import Simulation
+from pdem.specimen.generate import make_assembly
+from pdem.run.validate import check_model
 
 SMALL = ["specimen.n_blocks=150", "specimen.width=0.075", "specimen.height=0.15"]
 

@@ -1,9 +1,9 @@
-"""The laboratory measurements of pdem.measures on synthetic curves with known answers."""
+"""The laboratory measurements of pdem.study.measures on synthetic curves with known answers."""
 
 import numpy as np
 import pytest
 
-from pdem import measures as m
+from pdem.study import measures as m
 
 
 def bilinear(e_knee=1e-4, e_peak=2e-4, E=30e9, n=401):

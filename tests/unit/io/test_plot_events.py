@@ -1,4 +1,4 @@
-"""The crack-event figure of `pdem plot` (`pdem.plot.figure_events`) names the spring events by
+"""The crack-event figure of `pdem plot` (`pdem.plot.results.figure_events`) names the spring events by
 what they are under the run's `material.interface_law`, read from the job stored in results.h5:
 failures under `brittle`, yields under `yield`."""
 

@@ -11,7 +11,7 @@ from pdem.config import default_job
 from pdem.kernels.contacts import compute_contact_forces, compute_crack_contacts
 from pdem.kernels.motion import advance_blocks
 from pdem.kernels.springs import compute_interface_forces
-from pdem.simulation import Simulation
+from pdem.run.simulation import Simulation
 
 # kernel, the bound tuple's key in Simulation.bound, the arguments a step passes before it
 KERNELS = [

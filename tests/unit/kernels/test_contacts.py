@@ -423,7 +423,7 @@ def test_bounce_loses_what_the_unloading_law_says(pair_sim, shapes, k):
 @pytest.mark.parametrize("platens,mu", [("lubricated", 0.0), ("frictional", 0.4)])
 def test_platen_contact(platens, mu):
     from pdem.config import default_job
-    from pdem.simulation import Simulation
+    from pdem.run.simulation import Simulation
     from pdem.specimen.assembly import Assembly
     asm = Assembly.from_polygons([rect(0, 0, 1, 1)], np.zeros((0, 2), dtype=np.int64), np.zeros((0, 2, 2)))
     job = default_job(overrides=["solver.damping=0", f'loading.platens="{platens}"',

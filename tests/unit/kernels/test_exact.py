@@ -19,7 +19,7 @@ import pytest
 
 from pdem import api
 from pdem.config import default_job
-from pdem.simulation import Simulation
+from pdem.run.simulation import Simulation
 from pdem.specimen.assembly import Assembly
 
 # a free assembly: no platens, no damping (as conftest's pair_sim)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from pdem.config import default_job
-from pdem.simulation import Simulation
+from pdem.run.simulation import Simulation
 from pdem.specimen.assembly import Assembly
 
 G = 9.81

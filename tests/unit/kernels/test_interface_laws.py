@@ -251,7 +251,7 @@ def test_softening_needs_both_fracture_energies():
 def test_a_fracture_energy_below_the_elastic_energy_at_strength_is_refused():
     from pdem.config import default_job
     from pdem.errors import InputError
-    from pdem.validate import check_model
+    from pdem.run.validate import check_model
     job = default_job(SMALL + ('material.interface_law="softening"', "material.fracture_energy=1e-3",
                                "material.shear_fracture_energy=1000"))
     with pytest.raises(InputError) as err:

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from pdem.config import default_job, load_job
-from pdem.model import build_model
-from pdem.simulation import Simulation
+from pdem.state.model import build_model
+from pdem.run.simulation import Simulation
 from pdem.specimen.assembly import Assembly
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))

@@ -7,7 +7,7 @@ import pytest
 
 from pdem.config import default_job
 from pdem.errors import InputError
-from pdem.simulation import Simulation
+from pdem.run.simulation import Simulation
 from pdem.specimen.assembly import Assembly
 
 N_SPRINGS = 4
@@ -235,7 +235,7 @@ def test_run_at_the_critical_step_stays_bounded(pair_sim, shapes):
 
 @pytest.mark.parametrize("test,length", [("compression", 0.30), ("none", 0.30)])
 def test_auto_damping_from_the_lowest_axial_mode(test, length):
-    from pdem.model import build_model
+    from pdem.state.model import build_model
     job = default_job(overrides=[f'loading.test="{test}"', "specimen.n_blocks=40", "solver.damping_ratio=0.2"])
     m = build_model(job)
     mat = job.material

@@ -9,8 +9,9 @@ from scipy.spatial import cKDTree
 
 from pdem.config import default_job
 from pdem.errors import InputError
-from pdem.specimen import make_assembly
-from pdem.specimen.mesh import read_assembly, write_assembly
+from pdem.specimen.generate import make_assembly
+from pdem.specimen.mesh import write_assembly
+from pdem.specimen.meshfile import read_assembly
 from pdem.specimen.polygons import properties, signed_area
 from pdem.specimen.seeds import COVERAGE, poisson_disk
 
@@ -142,7 +143,7 @@ def test_same_seed_same_specimen_different_seed_different(tess):
 
 
 def test_block_shapes_are_convex_with_uniform_delaunay_dual():
-    from pdem.model import build_model
+    from pdem.state.model import build_model
     m = build_model(_job("delaunay-dual", 626, seeding='"uniform"'))
     b = m.blocks
     size = math.sqrt(b.area.mean())

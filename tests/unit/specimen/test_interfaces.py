@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pdem.config import default_job
-from pdem.specimen import make_assembly
+from pdem.specimen.generate import make_assembly
 from pdem.specimen.interfaces import block_pair_geometry, spring_offsets
 from pdem.specimen.polygons import properties
 
@@ -179,7 +179,7 @@ def test_spring_stiffness_eq1(pair_sim, nsp, t, nu):
 
 def test_every_specimen_interface_gets_eq1_stiffness():
     job = default_job(overrides=["specimen.n_blocks=120"])
-    from pdem.model import build_model
+    from pdem.state.model import build_model
     m = build_model(job)
     f, mat = m.ifaces, job.material
     n = mat.springs_per_interface

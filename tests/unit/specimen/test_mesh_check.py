@@ -15,7 +15,8 @@ from hypothesis import strategies as st
 from pdem.errors import InputError
 from pdem.kernels.geometry import MAXV
 from pdem.specimen.check import MAX_VERTICES, MeshWarning, check_and_repair
-from pdem.specimen.mesh import read_assembly, write_assembly
+from pdem.specimen.mesh import write_assembly
+from pdem.specimen.meshfile import read_assembly
 from pdem.specimen.polygons import signed_area
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
@@ -345,7 +346,7 @@ def test_unreadable_and_missing_files_give_one_line(tmp_path):
 @pytest.mark.parametrize("tess", ["voronoi", "delaunay-dual"])
 def test_pdem_assemblies_pass_unchanged(tess, tmp_path):
     from pdem.config import default_job
-    from pdem.specimen import make_assembly
+    from pdem.specimen.generate import make_assembly
     a = make_assembly(default_job(overrides=[f'specimen.tessellation="{tess}"', "specimen.n_blocks=400"]))
     polys = [a.polygon(i) for i in range(a.n_cells)]
     rings, notes = check_and_repair(polys, "specimen")

@@ -9,8 +9,8 @@ import pytest
 
 from pdem.config import default_job
 from pdem.errors import InputError
-from pdem.simulation import Simulation
-from pdem.specimen import make_assembly
+from pdem.run.simulation import Simulation
+from pdem.specimen.generate import make_assembly
 from pdem.specimen.polygons import is_convex, signed_area
 
 DISC = ["specimen.outline='disc'", "specimen.diameter=0.1", "specimen.n_blocks=200"]

@@ -12,7 +12,7 @@ import pytest
 from pdem import fields
 from pdem.api import run
 from pdem.config import default_job
-from pdem.state import Blocks, Interfaces
+from pdem.state.arrays import Blocks, Interfaces
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
 # state arrays that are not fields: the CSR shapes and the local indices, rebuilt locally
@@ -27,7 +27,7 @@ def test_the_dataclasses_hold_the_fields_of_the_table(cls, table):
 
 
 def test_the_state_has_the_table_dtypes_and_shapes():
-    from pdem.simulation import Simulation
+    from pdem.run.simulation import Simulation
     for extra in ([], ["material.interface_law='softening'", "material.fracture_energy=100",
                        "material.shear_fracture_energy=1000", "material.strength_spread=0.2",
                        "contact.friction_model='spring'"]):
@@ -97,8 +97,8 @@ def test_the_fields_that_start_at_zero_are_zero_in_a_fresh_specimen(generator, m
     rows land; every other field holds something the set-up computed. With every feature on,
     so that no field is zero-width, and zeros as mappings of their own from one byte up."""
     from pdem import memory
-    from pdem.driver import setup as tiled
-    from pdem.simulation import Simulation
+    from pdem.run import setup as tiled
+    from pdem.run.simulation import Simulation
     assert fields.STARTS_ZERO <= set(fields.FIELDS)
     monkeypatch.setattr(memory, "ZERO_PAGES_BYTES", 1)
     job = default_job([f"specimen.generator='{generator}'", "specimen.n_blocks=400", "specimen.width=0.1",

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from pdem.config import default_job
-from pdem.model import build_model
+from pdem.state.model import build_model
 from pdem.specimen.strength import strength_factors, uniform
 
 SMALL = ("specimen.n_blocks=80", "specimen.width=0.05", "specimen.height=0.1")
