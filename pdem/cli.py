@@ -303,7 +303,7 @@ def cmd_validate(args, comm) -> int:
 
 
 def cmd_convert(args) -> int:
-    from .specimen.meshfile import convert
+    from .io.meshfile import convert
     cells = convert(args.mesh, args.out)
     print(f"pdem: {args.out}: {len(cells.vert_ptr) - 1} cells, {len(cells.verts)} vertices"
           f"{f', {len(cells.notes)} kinds of repair' if cells.notes else ''} (from {args.mesh})")

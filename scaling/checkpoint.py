@@ -62,7 +62,7 @@ def mb(kb: int) -> float:
 def phase_write(a):
     from mpi4py import MPI
     from scaling.steps import make_job
-    from pdem.io.checkpoint import write_checkpoint
+    from pdem.io.checkpoint_write import write_checkpoint
     from pdem.run.simulation import Simulation
     comm = MPI.COMM_WORLD
     sim = Simulation(make_job(a.blocks, ["parallel.rebalance_threshold=0"]), comm=comm)
@@ -73,7 +73,7 @@ def phase_write(a):
     rss = status_kb("VmRSS")
     reset_peak()
     t0 = time.perf_counter()
-    write_checkpoint(sim, path)
+    write_checkpoint(sim.snapshot(), path)
     comm.Barrier()
     dt = time.perf_counter() - t0
     peak = status_kb("VmHWM")

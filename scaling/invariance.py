@@ -51,7 +51,7 @@ def point(n: int, out: str) -> None:
     from pdem import memory
     from pdem.config import build_job
     from pdem.run.setup import tiled_setup
-    from pdem.io.checkpoint import write_checkpoint
+    from pdem.io.checkpoint_write import write_checkpoint
     from pdem.run.simulation import Simulation
 
     import tomllib
@@ -69,7 +69,7 @@ def point(n: int, out: str) -> None:
     state = sim.state_sha256()
     folder = comm.bcast(tempfile.mkdtemp(prefix="pdem-invariance-") if comm.rank == 0 else None)
     path = os.path.join(folder, "checkpoint.h5")
-    write_checkpoint(sim, path)
+    write_checkpoint(sim.snapshot(), path)
     per_rank = comm.gather({"peak_rss_bytes": memory.peak_bytes(), "setup_s": t_setup,
                             "blocks": int(sim.model.blocks.n_owned)})
     if comm.rank == 0:

@@ -57,7 +57,7 @@ def main(argv=None):
         return worker(*a.worker)
     import warnings
     from pdem.config import build_job
-    from pdem.specimen.meshfile import convert
+    from pdem.io.meshfile import convert
     from pdem.specimen.generate import make_assembly
     from pdem.specimen.mesh import write_assembly
     folder = tempfile.mkdtemp(prefix="pdem-mesh-memory-")

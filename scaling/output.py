@@ -52,10 +52,10 @@ def main(argv=None):
     for _ in range(a.frames):
         comm.Barrier()
         t0 = time.perf_counter()
-        writer.frame(sim, sample)
+        writer.frame(sim.snapshot(), sample)
         comm.Barrier()
         times.append(time.perf_counter() - t0)
-    writer.close(sim, {"stop_reason": "benchmark"})
+    writer.close(sim.snapshot(), {"stop_reason": "benchmark"})
     size = os.path.getsize(os.path.join(base, "results.h5")) if comm.rank == 0 else 0
     if comm.rank == 0:
         t_frame = statistics.median(times[1:] if len(times) > 1 else times)  # the first one opens the file

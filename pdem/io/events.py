@@ -55,7 +55,7 @@ class EventLog:
     rows: int = 0
     batch_end: list = field(default_factory=list)  # row count after each appended batch
     batch_sha256: list = field(default_factory=list)  # bytes(32) per batch
-    logged: int = 0  # rows of this rank's buffer (sim.events) already in the file
+    logged: int = 0  # rows of this rank's buffer (snap.events) already in the file
 
 
 def log_path(checkpoint_path: str) -> str:

@@ -15,6 +15,7 @@ Nothing here is collective: the callers decide which rank does what.
 from __future__ import annotations
 
 import errno
+import glob
 import json
 import os
 import re
@@ -28,15 +29,17 @@ SUMMARY = "summary.json"
 CHECKPOINT = "checkpoint.h5"
 ERROR_CHECKPOINT = "checkpoint-error.h5"
 EVENTS = "checkpoint-events.bin"  # the crack events up to the last checkpoint (`pdem.io.events`)
+VTU_FOLDER, VTU_SERIES = "vtu", "frames.pvd"  # `pdem export`: DIR/vtu/frame_<k>.vtu and their time series
 FILES = (RESULTS, XDMF, SUMMARY, CHECKPOINT, ERROR_CHECKPOINT, EVENTS)
 PART = ".part"
 PARTS = tuple(name + PART for name in FILES)  # the half-written files a run can leave
 BEFORE_RESTART = RESULTS + ".before-restart"  # results.h5 of the run a restart continues
 
 
-def part_name(path: str) -> str:
-    """The name ``path`` is written under until it is complete."""
-    return path + PART
+def part_name(path: str, tag=None) -> str:
+    """The temporary name ``path`` is written under before its rename: ``path.part``, or
+    ``path.<tag>.part`` where several writers (ranks, processes) may write it at once."""
+    return path + PART if tag is None else f"{path}.{tag}{PART}"
 
 
 def present(out_dir: str, name: str) -> str | None:
@@ -88,9 +91,10 @@ def prepare_output(out_dir: str, overwrite: bool, need_bytes: int = 0):
         if free < need_bytes:
             raise InputError(f"{out_dir}: only {_size(free)} free on its disk; this run needs at least "
                              f"{_size(need_bytes)} (a few frames and checkpoints)")
-    for f in existing + list(PARTS):
-        if os.path.exists(os.path.join(out_dir, f)):
-            os.remove(os.path.join(out_dir, f))
+    for f in existing:
+        os.remove(os.path.join(out_dir, f))
+    for path in half_written(out_dir):
+        remove_quietly(path)
 
 
 def prepare_restart_output(out_dir: str, overwrite: bool, need_bytes: int = 0) -> str | None:
@@ -151,11 +155,18 @@ def write_summary(out_dir: str, summary: dict, part: str | None = None):
     write_atomically(path, json.dumps(summary, indent=2), part=part and os.path.join(out_dir, part))
 
 
+def half_written(out_dir: str) -> list[str]:
+    """The paths of the half-written files in ``out_dir``: the `PARTS` files and the tagged
+    ones of several writers (``X.<tag>.part``, `part_name`)."""
+    tagged = [path for name in FILES
+              for path in glob.glob(os.path.join(glob.escape(out_dir), glob.escape(name) + ".*" + PART))]
+    return [path for path in (os.path.join(out_dir, name) for name in PARTS) if os.path.exists(path)] + sorted(tagged)
+
+
 def discard_half_written(out_dir: str):
-    """Remove every `PARTS` file of ``out_dir``, truncated first: a file another handle of
+    """Remove every half-written file of ``out_dir`` (`half_written`), truncated first: a file another handle of
     this process still holds (HDF5 after a failed write) gives its space back at once."""
-    for name in PARTS:
-        path = os.path.join(out_dir, name)
+    for path in half_written(out_dir):
         if os.path.exists(path):
             try:
                 os.truncate(path, 0)

@@ -37,6 +37,8 @@ class Results:
         summary.json ({} if there is none).
     frame_names, frame_steps, frame_strains : (f,) lists / arrays
         Group name, step and strain of every frame, in order.
+    interface_names : list of str
+        The static interface datasets of the file (``/interfaces``).
     frame_deflections : (f,) array or None
         Deflection of every frame [m], for a group-loaded test (None otherwise).
     load, deflection, cmod : (s,) arrays or None
@@ -59,6 +61,7 @@ class Results:
                 self.history = {k: v[()] for k, v in h5["history"].items()}
                 self.events = {k: v[()] for k, v in h5["events"].items()}
                 self.frame_names = sorted(h5["frames"].keys())
+                self.interface_names = sorted(h5["interfaces"].keys())
                 attrs = [h5["frames"][k].attrs for k in self.frame_names]
                 self.frame_steps = np.array([a["step"] for a in attrs], dtype=float)
                 self.frame_strains = np.array([a["strain"] for a in attrs], dtype=float)
@@ -126,6 +129,18 @@ class Results:
                 out = {f: g[f][()] for f in fields}
             out.update(dict(g.attrs))
         return out
+
+
+    def frame_ranks(self, k: int):
+        """The rank that owned each block (by id) when frame ``k`` was written, or None for a
+        frame without that record (the XDMF cell field ``rank``)."""
+        import h5py
+        with h5py.File(self.path, "r") as h5:
+            g = h5["frames"][self.frame_names[k]]
+            if "xdmf" not in g:
+                return None
+            n = len(g["position"])
+            return g["xdmf"]["rank"][:n].astype(np.int64)
 
 
 def read_results(out_dir: str) -> Results:

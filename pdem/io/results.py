@@ -34,17 +34,16 @@ import warnings
 import numpy as np
 
 from .. import __version__
-from ..errors import InputError
 from ..parallel import comm as mpi
 from ..kernels.runs import take_runs
 from ..parallel.rows import even_bounds, exclusive_prefix, piece_router, pieces, pieces_to_root, range_total, \
     root_bounds, total
 from ..parallel.sort import sort_rows
-from ..specimen.polygons import rotate
 from ..fields import BLOCK_FRAME, BLOCK_STATIC, EVENT_KEYS, EVENT_ORDER, EVENT_TYPES, IFACE_FRAME, IFACE_STATIC
 from ..state.gauges import CMOD_FIELDS, LOAD_FIELDS
-from ..state.arrays import failed_count
+from .frame_columns import block_damage, canonical_rows, interface_line_ends, no_rows, world_vertices
 from .outdir import RESULTS, XDMF, part_name
+from .writer_choice import choose_writer, serial_gather_warning
 from .xdmf import CELL_FIELDS, VECTOR_FIELDS, block_cell_field, interface_cell_field, topology_slabs, write_xdmf
 
 # Raw data goes as independent MPI-IO transfers (each rank its own slab) inside the
@@ -53,37 +52,6 @@ from .xdmf import CELL_FIELDS, VECTOR_FIELDS, block_cell_field, interface_cell_f
 COLLECTIVE_TRANSFERS = False
 # attributes of a frame beside step, time, strain and stress, when the run has them (pdem/gauges.py)
 FRAME_MEASURES = LOAD_FIELDS + CMOD_FIELDS
-
-
-def h5py_has_mpi() -> bool:
-    import h5py
-    return bool(h5py.get_config().mpi)
-
-
-SERIAL_CHEAP_BLOCKS = 1_000_000  # up to here gathering a frame or a checkpoint to rank 0 is cheap
-
-
-def serial_gather_warning(kind: str, n_ranks: int, n_blocks: int, requested: str) -> str:
-    """What to tell the user of a run whose results.h5 and checkpoint.h5 are gathered to rank
-    0 (``kind`` 'serial' on several ranks) when that is not cheap; '' otherwise."""
-    if kind != "serial" or n_ranks == 1 or n_blocks <= SERIAL_CHEAP_BLOCKS:
-        return ""
-    why = "output.writer = 'serial'" if requested == "serial" else "this h5py is built without MPI"
-    return (f"{why}: rank 0 gathers and writes every frame and checkpoint of the {n_blocks:,} blocks alone "
-            f"(its memory and time grow with the whole specimen, not its share); for runs this large use h5py "
-            "with MPI (docs/install.md) and output.writer = 'auto'")
-
-
-def choose_writer(requested: str, n_ranks: int) -> str:
-    """'mpio' or 'serial' for a run on ``n_ranks`` (InputError if mpio is impossible)."""
-    if requested == "serial" or n_ranks == 1:
-        return "serial"
-    if h5py_has_mpi():
-        return "mpio"
-    if requested == "mpio":
-        raise InputError("output.writer = 'mpio': this h5py is built without MPI (see docs/install.md); "
-                         "use 'auto' or 'serial'")
-    return "serial"
 
 
 class ResultsWriter:
@@ -158,11 +126,11 @@ class ResultsWriter:
             obj.attrs[key] = value
 
     # ------------------------------------------------------------ the file
-    def _open(self, sim):
+    def _open(self, snap):
         self.opened = True
-        b, f, m = sim.model.blocks, sim.model.ifaces, sim.model
+        b, f, m = snap.model.blocks, snap.model.ifaces, snap.model
         no = b.n_owned
-        canon = canonical_rows(sim)
+        canon = canonical_rows(snap)
         self.n = total(self.comm, no)
         self.k = total(self.comm, no_rows(canon, len(f.interface_id)))
         self.bb, self.fb = self._bounds(self.n), self._bounds(self.k)
@@ -183,9 +151,9 @@ class ResultsWriter:
             kw = dict(driver="mpio", comm=self.comm) if self.collective else {}
             self.h5 = h5py.File(self.part, "w", **kw)
         h5 = self.h5
-        for key, val in (("pdem_version", __version__), ("config", sim.job.to_toml()), ("source", sim.job.source),
-                         ("n_ranks", sim.size), ("writer", self.mode), ("time_step", m.dt),
-                         ("damping_alpha", m.alpha), ("springs_per_interface", sim.nsp)):
+        for key, val in (("pdem_version", __version__), ("config", snap.job.to_toml()), ("source", snap.job.source),
+                         ("n_ranks", snap.size), ("writer", self.mode), ("time_step", m.dt),
+                         ("damping_alpha", m.alpha), ("springs_per_interface", snap.springs_per_interface)):
             self._attr(h5, key, val)
         g = h5.create_group("blocks") if self.io else None
         source = dict(initial_position=b.position, block_id=b.block_id.astype(np.int64, copy=False))
@@ -198,7 +166,7 @@ class ResultsWriter:
         ifaces = {fl.name: self._dataset(g, fl.h5_name, (self.k,) + getattr(f, fl.name).shape[1:],
                                          fl.dtype or getattr(f, fl.name).dtype) for fl in IFACE_STATIC}
         hist = h5.create_group("history") if self.io else None
-        for key in sim.history_fields:
+        for key in snap.history_fields:
             self._dataset(hist, key, (0,), np.float64, chunk=1024)
         ev = h5.create_group("events") if self.io else None
         for key in EVENT_KEYS:
@@ -249,16 +217,16 @@ class ResultsWriter:
             yield (piece_router(self.comm, "results writer: interface", pb, ends, f.interface_id,
                                 sel if canon is None else canon[sel]), int(pb[self.rank]))
 
-    def frame(self, sim, sample):
+    def frame(self, snap, sample):
         """Write a frame of the current state (collective). The rows go to their writers a
         piece of ids at a time (`pdem.parallel.rows.pieces`), and within a piece a column at a time:
         every column is routed, written and dropped before the next, so the frame holds one
         piece's column of copies at a time."""
         if not self.opened:
-            self._open(sim)
-        b, f = sim.model.blocks, sim.model.ifaces
+            self._open(snap)
+        b, f = snap.model.blocks, snap.model.ifaces
         no = b.n_owned
-        canon = canonical_rows(sim)
+        canon = canonical_rows(snap)
         name = f"{self.n_frames:05d}"
         g = self.h5["frames"].create_group(name) if self.io else None
         for key in ("step", "time", "strain", "stress") + FRAME_MEASURES:
@@ -273,7 +241,7 @@ class ResultsWriter:
         cells = {field: self._dataset(x, field, (self.n + self.k,) + ((3,) if field in VECTOR_FIELDS else ()),
                                       np.float64) for field in CELL_FIELDS + VECTOR_FIELDS}
         nbytes = 0
-        damage = _block_damage(b, f, sim.nsp)
+        damage = block_damage(b, f, snap.springs_per_interface)
         counts = np.diff(b.shape_ptr[:no + 1])
         at = self.voff
         for rp, order, sel, start in self._block_pieces(b):
@@ -285,7 +253,7 @@ class ResultsWriter:
                 if fl.name in ("angle", "angular_velocity", "velocity"):
                     kept[fl.name] = rows
                 del rows
-            verts = rp.moved_runs(_world_vertices(b, order), counts[sel])  # made in the order they are sent
+            verts = rp.moved_runs(world_vertices(b, order), counts[sel])  # made in the order they are sent
             self._write(points, at, verts)
             at += len(verts)
             nbytes += verts.nbytes
@@ -305,7 +273,7 @@ class ResultsWriter:
                 if fl.name == "interface_mode":
                     kept["interface_mode"] = rows
                 del rows
-            line = rp.moved(_interface_line_ends(b, f, rp.order))
+            line = rp.moved(interface_line_ends(b, f, rp.order))
             self._write(points, self.m + 2 * start, line.reshape(-1, 2))
             nbytes += line.nbytes
             del line
@@ -317,17 +285,17 @@ class ResultsWriter:
         self.frame_names.append((name, float(sample["time"])))
         self.bytes_frames += total(self.comm, nbytes)
         self.n_frames += 1
-        self.flush(sim)
+        self.flush(snap)
 
-    def resume(self, sim):
+    def resume(self, snap):
         """Start the file of a restarted run: static data, the earlier frames up to the
         checkpoint's step (from ``previous``), and the restored history and events."""
         if not self.opened:
-            self._open(sim)
+            self._open(snap)
         previous = self.previous if (self.previous and os.path.exists(self.previous)) else None
         previous = mpi.bcast(self.comm, previous)
         if previous is None:
-            self.flush(sim)
+            self.flush(snap)
             return
         import h5py
         with h5py.File(previous, "r") as old:
@@ -337,13 +305,13 @@ class ResultsWriter:
                 self._write(self.h5["blocks"]["initial_position"], lo, old["blocks"]["initial_position"][lo:hi])
             for name in sorted(old["frames"]):
                 grp = old["frames"][name]
-                if int(grp.attrs["step"]) > sim.step_count:
+                if int(grp.attrs["step"]) > snap.step:
                     continue
                 new = f"{self.n_frames:05d}"
                 self._copy_group(grp, self.h5["frames"] if self.io else None, new)
                 self.frame_names.append((new, float(grp.attrs["time"])))
                 self.n_frames += 1
-        self.flush(sim)
+        self.flush(snap)
 
     def _copy_group(self, src, parent, name):
         """Copy an HDF5 group of the earlier file, every rank writing an even share of rows."""
@@ -361,29 +329,29 @@ class ResultsWriter:
             else:
                 self._copy_group(item, g, key)
 
-    def flush(self, sim):
+    def flush(self, snap):
         """Append new history rows and events (collective)."""
-        hist = sim.history
+        hist = snap.history
         n = len(hist["step"])
         if self.io and n > self.hist_written:
-            for key in sim.history_fields:
+            for key in snap.history_fields:
                 ds = self.h5["history"][key]
                 ds.resize((n,))
                 rows = np.asarray(hist[key][self.hist_written:n], dtype=np.float64)
                 self._write(ds, self.hist_written, rows if self.rank == 0 else rows[:0])
         self.hist_written = n
-        self._events(sim)
+        self._events(snap)
         if self.io:
             self.h5.flush()
 
-    def _events(self, sim):
+    def _events(self, snap):
         """Append the events recorded since the last flush, in canonical order (collective):
         sorted across the ranks (`parallel.sort.sort_rows`), each rank holding a contiguous
         slab of the batch at a known offset, which it writes (mpio), or which streams to
         rank 0 in rank order, piece by piece (serial). A batch's events are of later steps
         than the previous batch's, so the batches in turn are in canonical order too."""
-        mine, off, m = sort_rows(self.comm, np.ascontiguousarray(sim.events.rows(self.events_start)), EVENT_ORDER)
-        self.events_start = len(sim.events)
+        mine, off, m = sort_rows(self.comm, np.ascontiguousarray(snap.events.rows(self.events_start)), EVENT_ORDER)
+        self.events_start = len(snap.events)
         if not m:
             return
         at = self.events_written
@@ -400,11 +368,11 @@ class ResultsWriter:
                     self._write(group[key], at + start, piece[key])
         self.events_written += m
 
-    def close(self, sim, summary=None):
+    def close(self, snap, summary=None):
         """Write what is left, close, and move the file into place (collective)."""
         if not self.opened:
-            self._open(sim)
-        self.flush(sim)
+            self._open(snap)
+        self.flush(snap)
         if summary is not None:
             self._attr(self.h5, "stop_reason", summary.get("stop_reason", ""))
         if self.io:
@@ -420,59 +388,3 @@ class ResultsWriter:
             os.remove(self.previous)
 
 
-ROWS_AT_ONCE = 65536  # blocks or interfaces per piece where a frame computes coordinates
-
-
-def canonical_rows(sim):
-    """Indices of this rank's canonical interfaces (None: all of them, as on one rank)."""
-    c = sim.canonical
-    return None if np.all(c) else np.flatnonzero(c).astype(np.int32)
-
-
-def no_rows(sel, n_all: int) -> int:
-    """How many rows the selection ``sel`` (indices, or None for all ``n_all``) takes."""
-    return n_all if sel is None else len(sel)
-
-
-def _world_vertices(b, order=None) -> np.ndarray:
-    """(m, 2) world coordinates of the vertices of the owned blocks ``order`` (indices, or
-    None for all in their order), each block's in its CSR order; computed a piece of blocks
-    at a time (no per-vertex temporaries of the whole rank)."""
-    order = np.arange(b.n_owned) if order is None else order
-    ptr = b.shape_ptr
-    counts = (ptr[1:] - ptr[:-1])[order]
-    start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    out = np.empty((int(start[-1]), 2))
-    for a in range(0, len(order), ROWS_AT_ONCE):
-        sel = order[a:a + ROWS_AT_ONCE]
-        owner = np.repeat(sel, counts[a:a + ROWS_AT_ONCE])
-        out[start[a]:start[a + len(sel)]] = b.position[owner] + rotate(take_runs(b.shape_xy, ptr, sel),
-                                                                       b.angle[owner])
-    return out
-
-
-def _interface_line_ends(b, f, sel):
-    """(k, 4) world coordinates of the two ends of the spring line of interfaces ``sel``
-    (indices, in that order, or None for all), a piece at a time."""
-    sel = np.arange(len(f.ia)) if sel is None else sel
-    out = np.empty((len(sel), 4))
-    for a in range(0, len(sel), ROWS_AT_ONCE):
-        s = sel[a:a + ROWS_AT_ONCE]
-        ia = f.ia[s]
-        half = 0.5 * f.width[s][:, None] * f.tangent[s]
-        ends = np.stack([f.rho_a[s] - half, f.rho_a[s] + half], axis=1)
-        pts = b.position[ia][:, None, :] + rotate(ends, b.angle[ia][:, None])
-        out[a:a + len(s)] = pts.reshape(-1, 4)
-    return out
-
-
-def _block_damage(b, f, nsp):
-    """Failed fraction of the springs of all interfaces around each owned block."""
-    no = b.n_owned
-    nfail = failed_count(f.failed)
-    num, den = np.zeros(no), np.zeros(no)
-    for side in (f.ia, f.ib):
-        own = (side >= 0) & (side < no)
-        num += np.bincount(side[own], weights=nfail[own], minlength=no)
-        den += nsp * np.bincount(side[own], minlength=no)
-    return np.divide(num, den, out=np.zeros(no), where=den > 0)

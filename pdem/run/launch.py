@@ -16,7 +16,7 @@ import numpy as np
 from .. import __version__, memory
 from ..errors import InputError, SimulationError
 from ..io import outdir
-from ..io.checkpoint import write_checkpoint
+from ..io.checkpoint_write import write_checkpoint
 from ..io.restart import load_checkpoint
 from ..io.results import ResultsWriter
 from ..parallel import comm as mpi
@@ -85,7 +85,7 @@ def _abandon_output(sim, writer, out_dir: str, message: str, output_failed: bool
     if sim.rank != 0 and outdir.present(out_dir, outdir.SUMMARY):
         return  # rank 0's account (it met the error too) comes first
     try:
-        outdir.write_summary(out_dir, summary, part=f"{outdir.SUMMARY}{outdir.PART}{sim.rank}")
+        outdir.write_summary(out_dir, summary, part=outdir.part_name(outdir.SUMMARY, sim.rank))
     except OSError:
         pass  # the part file is gone; the error itself is reported by the caller
 
@@ -270,7 +270,7 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
     sim.stop_requested = stop_requested
     ckpt_path = os.path.join(out_dir, outdir.CHECKPOINT) if out_dir is not None else None
     if ckpt_path:
-        sim.checkpointer = lambda s: write_checkpoint(s, ckpt_path)
+        sim.checkpointer = lambda snap: write_checkpoint(snap, ckpt_path)
     error = None
     t0 = time.perf_counter()
     try:
@@ -305,14 +305,14 @@ def _finish_output(sim, writer, out_dir, ckpt_path, error) -> dict:
     if writer is not None:
         if sim.last_sample is not None:
             with sim.phases("frame"):
-                writer.frame(sim, sim.last_sample)
+                writer.frame(sim.snapshot(), sim.last_sample)
         summary = _summary(sim, writer, error)
-        writer.close(sim, summary)
+        writer.close(sim.snapshot(), summary)
         with sim.phases("checkpoint"):
             if not error:
-                write_checkpoint(sim, ckpt_path)
+                write_checkpoint(sim.snapshot(), ckpt_path)
             else:  # the state at the failure, for inspection; checkpoint.h5 stays the last good one
-                write_checkpoint(sim, os.path.join(out_dir, outdir.ERROR_CHECKPOINT))
+                write_checkpoint(sim.snapshot(), os.path.join(out_dir, outdir.ERROR_CHECKPOINT))
                 summary["error_checkpoint"] = outdir.ERROR_CHECKPOINT
         summary["memory"].update(_phase_memory(sim))  # with the final checkpoint's
         if getattr(sim, "audit", None) is not None:

@@ -41,12 +41,12 @@ def sample(sim) -> dict:
     ke = kinetic_energies(b)
     canon = sim.canonical
     pf = sim.tallied("plat_force")
-    bond_fy = [-sim.pair_force[idx, 1] for idx in sim.platen_iface]
-    bond_fx = [-sim.pair_force[idx, 0] for idx in sim.platen_iface]
+    bond_fy = [-sim.local.pair_force[idx, 1] for idx in sim.local.platen_iface]
+    bond_fx = [-sim.local.pair_force[idx, 0] for idx in sim.local.platen_iface]
     all_mask = (1 << sim.nsp) - 1
     touching = float(np.count_nonzero((c.amax > 0) & (c.ia < no))
-                     + np.count_nonzero((f.contact_amax[sim.cracked] > 0) & canon[sim.cracked]))
-    bonded = sim.bonded[:no] == 1  # the platens' work on these went through their bonds
+                     + np.count_nonzero((f.contact_amax[sim.local.cracked] > 0) & canon[sim.local.cracked]))
+    bonded = sim.local.bonded[:no] == 1  # the platens' work on these went through their bonds
     yielded = np.bitwise_or.reduce(f.yielded[canon], axis=1)  # (k, 1) under yield and softening, (k, 0): zeros
     cols = [
         ke, sim.pair_energy[canon], b.damping_energy[:no], f.fracture_energy[canon],

@@ -35,6 +35,7 @@ from ..state.gauges import history_fields as gauge_history_fields
 from ..state.groups import history_fields as group_history_fields, tables as group_tables
 from ..io.events import EventLog
 from ..io.restart import load_checkpoint
+from ..io.snapshot import Snapshot
 from ..kernels.contacts import bind_contact_forces, bind_crack_contacts, contact_kernels
 from ..kernels.geometry import MAXV
 from ..kernels.motion import advance_kernel, bind_advance_blocks
@@ -134,7 +135,7 @@ class Simulation:
         self.last_sample = None
         self.stop_reason = ""
         self.stop_requested = None  # a callable returning True when a signal asks to stop
-        self.checkpointer = None  # a callable writing checkpoint.h5 (collective)
+        self.checkpointer = None  # a callable writing checkpoint.h5 of a `Snapshot` (collective)
 
     # ----------------------------------------------------------------- checkpointed state
     def scalars(self) -> dict:
@@ -144,6 +145,11 @@ class Simulation:
                 "e0": 0.0 if self.e0 is None else self.e0, "e0_set": self.e0 is not None,
                 "next_frame_strain": self.next_frame_strain, "framed_first_crack": self.framed_first_crack,
                 "framed_peak_step": self.framed_peak_step, **self.loading.state}
+
+    def snapshot(self) -> Snapshot:
+        """The run as the writers read it now (`pdem.io.snapshot.Snapshot`; the arrays are the run's)."""
+        return Snapshot(self.comm, self.job, self.model, self.contacts, self.n_global, self.step_count, self.nsp,
+                        self.history, tuple(self.history_fields), self.events, self.event_log, self.scalars())
 
     def restore(self, ck):
         """Take the run's scalars, history, events and contact history from a checkpoint
@@ -176,20 +182,27 @@ class Simulation:
     # ----------------------------------------------------------------- local arrays
     def decompose(self):
         """Cut the strips, keep this rank's blocks and interfaces, and build the candidate list."""
-        decomposition.decompose(self, self.restored_plan)
+        m = self.model
+        m.blocks, m.ifaces, self.strips = decomposition.decompose(self.comm, m, self.job, self.restored_plan)
+        self.localize()
         history, self.carried = self.carried or empty_history(self.stick), None
         self.rebuild_candidates(history)
 
     def localize(self):
-        """Derived and scratch arrays of the local blocks (`decomposition.localize`); call
+        """The `decomposition.Local` arrays of the local blocks and interfaces; call
         `rebuild_candidates` after it."""
-        decomposition.localize(self)
+        self.local = decomposition.localize(self.model.blocks, self.model.ifaces, self.n_global)
+        self.set_tallies(self.step_count == 0, zero=True)  # before the first step no force acts yet
 
     def rebuild(self):
         """Verlet rebuild: move blocks to their owners (several ranks), then new candidates."""
         t0 = time.perf_counter()
         self.check_domain()
-        history = decomposition.migrate(self) if self.size > 1 else None
+        history = None
+        if self.size > 1:
+            m = self.model
+            m.blocks, m.ifaces, history = decomposition.migrate(self.strips, m.blocks, m.ifaces, self.contacts)
+            self.localize()
         self.timers["migration"] += time.perf_counter() - t0
         self.rebuild_candidates(history)
 
@@ -201,7 +214,7 @@ class Simulation:
         if history is None:
             history = (c.key, c.amax, c.fnmax, c.ut)
         self.contacts = rebuild_contacts(b, f, history, self.skin, self.n_global, self.work, self.stick)
-        self.moved[:] = 0.0
+        self.local.moved[:] = 0.0
         self.ref_position = b.position.copy()
         self.ref_angle = b.angle.copy()
         self.rebuilds += 1
@@ -218,19 +231,19 @@ class Simulation:
         spring = con.friction_model == "spring"
         friction = (con.friction, spring, con.tangential_stiffness_ratio, m.dt)
         damping = (m.alpha, m.local_damping)
-        pair = (self.pair_force, self.pair_ta, self.pair_tb)
+        pair = (self.local.pair_force, self.local.pair_ta, self.local.pair_tb)
         # the kernels compiled for this job's interface law, friction model and damping
         self.interface_forces = interface_kernel(LAWS[job.material.interface_law])
         self.contact_forces, self.crack_contacts = contact_kernels(spring)
         self.advance_blocks = advance_kernel(m.local_damping)
         self.bound = {
             "interfaces": bind_interface_forces(b, f, pl, self.nsp, th, job.material, m.dt, *pair,
-                                                self.new_failed, self.new_shear),
-            "contacts": bind_contact_forces(b, c, self.moved, th, law, friction, self.work),
-            "cracks": bind_crack_contacts(b, f, th, law, friction, *pair, self.work, self.crack_hint),
-            "motion": bind_advance_blocks(b, f, c, pl, self.adj, *pair, self.bonded, self.group_tables, th, law,
+                                                self.local.new_failed, self.local.new_shear),
+            "contacts": bind_contact_forces(b, c, self.local.moved, th, law, friction, self.work),
+            "cracks": bind_crack_contacts(b, f, th, law, friction, *pair, self.work, self.local.crack_hint),
+            "motion": bind_advance_blocks(b, f, c, pl, self.local.adj, *pair, self.local.bonded, self.group_tables, th, law,
                                           friction[1:3], job.solver.gravity, damping, m.dt, self.ref_position,
-                                          self.ref_angle, self.moved, self.work)}
+                                          self.ref_angle, self.local.moved, self.work)}
 
     TALLIES = ("pair_energy", "force", "torque", "plat_force")
 
@@ -252,8 +265,8 @@ class Simulation:
                  "contacts": size(list(vars(self.contacts).values())),
                  "halo": size([st.send_idx, getattr(st, "send_buf", {}), getattr(st, "recv_buf", {})]),
                  "tallies": size([getattr(self, k) for k in self.TALLIES])}
-        skip = set(self.TALLIES) | {"contacts", "bound", "model", "strips", "history", "events", "job"}
-        parts["work"] = size([v for k, v in vars(self).items() if k not in skip])
+        skip = set(self.TALLIES) | {"contacts", "bound", "model", "strips", "history", "events", "job", "local"}
+        parts["work"] = size([v for k, v in vars(self).items() if k not in skip] + list(vars(self.local).values()))
         return parts
 
     @property
@@ -309,28 +322,28 @@ class Simulation:
 
         # interior pairs (both blocks owned) are computed while the ghost update is in flight
         t0 = time.perf_counter()
-        reqs = self.strips.start_exchange(b, b.rot, self.moved)
+        reqs = self.strips.start_exchange(b, b.rot, self.local.moved)
         t1 = time.perf_counter()
-        n_new = self.interface_forces(0, self.n_if_inner, vmid, energy, *bound["interfaces"])
+        n_new = self.interface_forces(0, self.local.n_if_inner, vmid, energy, *bound["interfaces"])
         t2 = time.perf_counter()
         n_touch, worst, worst_c = self.contact_forces(0, c.n_inner, *bound["contacts"])
         t3 = time.perf_counter()
-        self.strips.finish_exchange(reqs, b, b.rot, self.moved)
+        self.strips.finish_exchange(reqs, b, b.rot, self.local.moved)
         t4 = time.perf_counter()
-        if self.n_if_inner < f.n:
-            n_new += self.interface_forces(self.n_if_inner, f.n, vmid, energy, *bound["interfaces"])
+        if self.local.n_if_inner < f.n:
+            n_new += self.interface_forces(self.local.n_if_inner, f.n, vmid, energy, *bound["interfaces"])
         if n_new:
-            cracked = record_failures(self.events, b, f, self.new_failed, self.new_shear, self.nsp, n_new,
+            cracked = record_failures(self.events, b, f, self.local.new_failed, self.local.new_shear, self.nsp, n_new,
                                       self.step_count + 1, self.time)
             if len(cracked):
-                self.cracked = np.concatenate([self.cracked, cracked])
+                self.local.cracked = np.concatenate([self.local.cracked, cracked])
         t5 = time.perf_counter()
         if c.n_inner < c.n:
             n2, w2, c2 = self.contact_forces(c.n_inner, c.n, *bound["contacts"])
             n_touch += n2
             if w2 > worst:
                 worst, worst_c = w2, c2
-        n_crack, worst_k_ratio, worst_k = self.crack_contacts(self.cracked, *bound["cracks"])
+        n_crack, worst_k_ratio, worst_k = self.crack_contacts(self.local.cracked, *bound["cracks"])
         self.n_touch = n_touch + n_crack
         if worst_k_ratio > worst:
             worst, worst_c = worst_k_ratio, -1 - worst_k
@@ -385,7 +398,14 @@ class Simulation:
             self.rebuild_pending = True
         par = self.job.parallel
         if self.size > 1 and par.rebalance_threshold > 0 and self.step_count % par.rebalance_interval == 0:
-            decomposition.maybe_rebalance(self)
+            busy = sum(self.timers[p] for p in ("interfaces", "contacts", "integration"))
+            bal = decomposition.rebalance(self.comm, self.strips, self.model.blocks, busy, self.busy_at_balance,
+                                          par.rebalance_threshold, self.job.source)
+            self.imbalance, self.busy_at_balance = bal.imbalance, bal.busy
+            if bal.cuts is not None:
+                self.strips.cuts = bal.cuts
+                self.rebalances += 1
+                self.rebuild_pending = True
 
     def check_domain(self):
         """Stop (on every rank) when an owned block has left the domain (collective)."""
@@ -405,11 +425,11 @@ class Simulation:
             self.sampled(history, self.sample())
             if self.writer:
                 with self.phases("frame"):
-                    self.writer.frame(self, self.last_sample)
+                    self.writer.frame(self.snapshot(), self.last_sample)
         else:
             self.last_sample = {key: history[key][-1] for key in self.history_fields}
             if self.writer:
-                self.writer.resume(self)
+                self.writer.resume(self.snapshot())
         last_ckpt_step, last_ckpt_wall = self.step_count, t_start
         control = job.loading.control
         adaptive = control == "adaptive"  # reads the step's elastic energy: a tally
@@ -442,7 +462,7 @@ class Simulation:
                         due = True
                     if due:
                         with self.phases("frame"):
-                            self.writer.frame(self, s)
+                            self.writer.frame(self.snapshot(), s)
                 self.timers["output"] += time.perf_counter() - t0
                 if self.progress:
                     self.progress(self, s)
@@ -459,7 +479,7 @@ class Simulation:
                     by_wall = out.checkpoint_minutes and flags[1] >= 60.0 * out.checkpoint_minutes
                     if by_steps or by_wall:
                         with self.phases("checkpoint"):
-                            self.checkpointer(self)
+                            self.checkpointer(self.snapshot())
                         last_ckpt_step, last_ckpt_wall = self.step_count, time.perf_counter()
                 if reason:
                     self.stop_reason = reason

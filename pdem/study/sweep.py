@@ -27,6 +27,7 @@ from ..config import build_job, tomllib
 from ..config.schema import dump_toml
 from ..errors import InputError
 from .. import __version__
+from ..io import outdir
 from ..io.checkpoint import FORMAT
 
 FINISHED = ("max_steps", "max_strain", "softened")  # stop reasons of a complete run
@@ -220,7 +221,7 @@ def read_json(path: str) -> dict:
 
 
 def write_json(path: str, data):
-    tmp = f"{path}.{os.getpid()}.part"  # array tasks of one sweep may write at once
+    tmp = outdir.part_name(path, os.getpid())  # array tasks of one sweep may write at once
     with open(tmp, "w") as fh:
         json.dump(data, fh, indent=1)
     os.replace(tmp, path)
@@ -234,7 +235,7 @@ def point_status(out: str, point: Point) -> tuple[str, dict, dict]:
     stamp = read_json(os.path.join(folder, STAMP))
     if stamp.get("effective") != point.effective:
         return "pending", {}, {}
-    summary = read_json(os.path.join(folder, "summary.json"))
+    summary = read_json(os.path.join(folder, outdir.SUMMARY))
     if summary.get("stop_reason") in FINISHED and stamp.get("status") in ("done", "running"):
         return "done", stamp, summary  # 'running': finished as the sweep was killed
     status = stamp.get("status", "pending")
@@ -246,7 +247,7 @@ def point_state(out: str, point: Point) -> str:
     status, _, _ = point_status(out, point)
     if status == "done":
         return "done"
-    ckpt = os.path.join(out, point.name, "checkpoint.h5")
+    ckpt = os.path.join(out, point.name, outdir.CHECKPOINT)
     if status in ("stopped", "running") and os.path.exists(ckpt) and _resumable(ckpt):
         return "resume"
     return "run"
@@ -297,7 +298,7 @@ def collect(out: str, sweep: Sweep) -> SweepTable:
 
 def write_table(table: SweepTable, sweep_path: str = ""):
     cols = ["name", "status"] + table.keys + list(NUMBERS) + ["error"]
-    tmp = os.path.join(table.out_dir, f"{TABLE_CSV}.{os.getpid()}.part")
+    tmp = outdir.part_name(os.path.join(table.out_dir, TABLE_CSV), os.getpid())
     with open(tmp, "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=cols, extrasaction="ignore")
         w.writeheader()
@@ -317,4 +318,4 @@ def read_sweep(out: str) -> SweepTable:
 
 
 def is_sweep_dir(path: str) -> bool:
-    return os.path.isfile(os.path.join(path, TABLE_JSON)) and not os.path.isfile(os.path.join(path, "results.h5"))
+    return os.path.isfile(os.path.join(path, TABLE_JSON)) and not os.path.isfile(os.path.join(path, outdir.RESULTS))

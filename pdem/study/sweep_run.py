@@ -20,6 +20,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 
 from ..errors import InputError
+from ..io import outdir
 from .sweep import (FINISHED, JOB_FILE, LOG, STAMP, Point, Sweep, SweepTable, collect, job_text, point_state,
                     read_json, write_json)
 
@@ -53,7 +54,7 @@ def point_command(out: str, point: Point, state: str, ranks: int, mpirun: str) -
 
 def _error_of(folder: str, rc: int) -> str:
     """The error of a failed point: summary.json's, else pdem's error lines in the log, else the status."""
-    err = read_json(os.path.join(folder, "summary.json")).get("error")
+    err = read_json(os.path.join(folder, outdir.SUMMARY)).get("error")
     if err:
         return err
     try:
@@ -92,7 +93,7 @@ class Runner:
             self.status[point.name] = "running"
         os.makedirs(folder, exist_ok=True)
         if state == "run":  # a fresh start: no checkpoint of another job may be resumed later
-            for f in ("checkpoint.h5", "summary.json"):
+            for f in (outdir.CHECKPOINT, outdir.SUMMARY):
                 if os.path.exists(os.path.join(folder, f)):
                     os.remove(os.path.join(folder, f))
         with open(os.path.join(folder, JOB_FILE), "w") as fh:
@@ -115,7 +116,7 @@ class Runner:
                     proc.send_signal(signal.SIGUSR1)
             rc = proc.wait()
         wall = time.perf_counter() - t
-        summary = read_json(os.path.join(folder, "summary.json"))
+        summary = read_json(os.path.join(folder, outdir.SUMMARY))
         reason = summary.get("stop_reason")
         if rc == 0 and reason in FINISHED:
             status = "done"

@@ -22,7 +22,7 @@ from mpi4py import MPI  # noqa: E402
 
 from pdem.config import build_job, default_job  # noqa: E402
 from pdem.fields import BLOCK_FIELDS, INTERFACE_FIELDS, features_of, trailing  # noqa: E402
-from pdem.io.checkpoint import write_checkpoint  # noqa: E402
+from pdem.io.checkpoint_write import write_checkpoint  # noqa: E402
 from pdem.run.simulation import Simulation  # noqa: E402
 
 COMM = MPI.COMM_WORLD
@@ -79,9 +79,9 @@ def runs(request):
     if COMM.rank == 0:
         for path in paths.values():
             os.makedirs(os.path.dirname(path))
-        write_checkpoint(one, paths["one"])
+        write_checkpoint(one.snapshot(), paths["one"])
     COMM.Barrier()
-    write_checkpoint(par, paths["par"])
+    write_checkpoint(par.snapshot(), paths["par"])
     to_p = Simulation(job, comm=COMM, checkpoint=paths["one"])
     to_p.run()
     to_1 = Simulation(job, checkpoint=paths["par"])

@@ -23,7 +23,8 @@ from pdem.config import default_job  # noqa: E402
 from pdem.errors import InputError  # noqa: E402
 from pdem.io import checkpoint  # noqa: E402
 from pdem.parallel import rows  # noqa: E402
-from pdem.io.checkpoint import read_checkpoint, write_checkpoint  # noqa: E402
+from pdem.io.checkpoint import read_checkpoint
+from pdem.io.checkpoint_write import write_checkpoint  # noqa: E402
 from pdem.io.events import RECORD  # noqa: E402
 from pdem.io.restart import load_checkpoint  # noqa: E402
 from pdem.run.simulation import Simulation  # noqa: E402
@@ -92,22 +93,22 @@ def written(folder):
     paths = {name: where(folder, name) for name in ("one", "par", "one-inj", "par-inj", "serial-inj", "one-tiny",
                                                     "par-tiny", "one-pieces", "par-pieces", "serial-pieces")}
     if COMM.rank == 0:
-        write_checkpoint(ser, paths["one"])
-    write_checkpoint(par, paths["par"])
+        write_checkpoint(ser.snapshot(), paths["one"])
+    write_checkpoint(par.snapshot(), paths["par"])
     inject_contacts(ser)
     inject_contacts(par)
     if COMM.rank == 0:
-        write_checkpoint(ser, paths["one-inj"])
-        write_checkpoint(ser, paths["one-tiny"], chunk_rows=TINY)
-    write_checkpoint(par, paths["par-inj"])
-    write_checkpoint(par, paths["serial-inj"], writer="serial")
-    write_checkpoint(par, paths["par-tiny"], chunk_rows=TINY)
+        write_checkpoint(ser.snapshot(), paths["one-inj"])
+        write_checkpoint(ser.snapshot(), paths["one-tiny"], chunk_rows=TINY)
+    write_checkpoint(par.snapshot(), paths["par-inj"])
+    write_checkpoint(par.snapshot(), paths["serial-inj"], writer="serial")
+    write_checkpoint(par.snapshot(), paths["par-tiny"], chunk_rows=TINY)
     old, rows.PIECE_ROWS = rows.PIECE_ROWS, 2 * TINY  # routed two chunks at a time
     try:
         if COMM.rank == 0:
-            write_checkpoint(ser, paths["one-pieces"], chunk_rows=TINY)
-        write_checkpoint(par, paths["par-pieces"], chunk_rows=TINY)
-        write_checkpoint(par, paths["serial-pieces"], chunk_rows=TINY, writer="serial")
+            write_checkpoint(ser.snapshot(), paths["one-pieces"], chunk_rows=TINY)
+        write_checkpoint(par.snapshot(), paths["par-pieces"], chunk_rows=TINY)
+        write_checkpoint(par.snapshot(), paths["serial-pieces"], chunk_rows=TINY, writer="serial")
     finally:
         rows.PIECE_ROWS = old
     COMM.Barrier()

@@ -19,7 +19,8 @@ from mpi4py import MPI  # noqa: E402
 from pdem.errors import InputError  # noqa: E402
 from pdem.fields import EVENT_ORDER, EVENT_RECORD  # noqa: E402
 from pdem.io import events as event_log  # noqa: E402
-from pdem.io.results import ResultsWriter, h5py_has_mpi  # noqa: E402
+from pdem.io.results import ResultsWriter  # noqa: E402
+from pdem.io.writer_choice import h5py_has_mpi  # noqa: E402
 from pdem.parallel.rows import pack, pieces_to_root  # noqa: E402
 from pdem.parallel.sort import sort_rows  # noqa: E402
 from pdem.state.arrays import EVENT_KEYS, EventBuffer  # noqa: E402

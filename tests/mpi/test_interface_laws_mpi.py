@@ -11,7 +11,7 @@ mpi4py = pytest.importorskip("mpi4py")
 from mpi4py import MPI  # noqa: E402
 
 from pdem.config import default_job  # noqa: E402
-from pdem.io.checkpoint import write_checkpoint  # noqa: E402
+from pdem.io.checkpoint_write import write_checkpoint  # noqa: E402
 from pdem.run.simulation import Simulation  # noqa: E402
 
 COMM = MPI.COMM_WORLD
@@ -39,7 +39,7 @@ def runs(request):
     first.run()
     folder = COMM.bcast(tempfile.mkdtemp(prefix="pdem-law-") if COMM.rank == 0 else None, root=0)
     path = os.path.join(folder, "checkpoint.h5")
-    write_checkpoint(first, path)
+    write_checkpoint(first.snapshot(), path)
     again = Simulation(job, comm=COMM, checkpoint=path)
     again.run()
     return request.param, ser, par, again

@@ -13,7 +13,7 @@ mpi4py = pytest.importorskip("mpi4py")
 from mpi4py import MPI  # noqa: E402
 
 from pdem.config import default_job  # noqa: E402
-from pdem.io.checkpoint import write_checkpoint  # noqa: E402
+from pdem.io.checkpoint_write import write_checkpoint  # noqa: E402
 from pdem.run.simulation import Simulation  # noqa: E402
 
 COMM = MPI.COMM_WORLD
@@ -36,7 +36,7 @@ def runs(tmp_path_factory):
     first = Simulation(default_job(JOB + [f"solver.max_steps={HALF}"]), comm=COMM)
     first.run()
     path = COMM.bcast(str(tmp_path_factory.mktemp("ck") / "checkpoint.h5") if COMM.rank == 0 else None)
-    write_checkpoint(first, path)
+    write_checkpoint(first.snapshot(), path)
     again = Simulation(job, comm=COMM, checkpoint=path)
     again.run()
     alone = Simulation(job, checkpoint=path)

@@ -30,7 +30,7 @@ def meshes():
     made by rank 0."""
     folder = None
     if COMM.rank == 0:
-        from pdem.specimen.meshfile import convert
+        from pdem.io.meshfile import convert
         from pdem.specimen.generate import make_assembly
         from pdem.specimen.mesh import write_assembly
         import meshio
@@ -101,7 +101,7 @@ def test_an_edge_of_three_cells_is_refused_on_every_rank_naming_its_cells(meshes
     folder = meshes[0]
     path = os.path.join(folder, "crowded.h5")
     if COMM.rank == 0:  # three triangles on the edge (0, 0)-(1, 0); written directly (convert refuses it)
-        from pdem.specimen.meshfile import write_mesh_file
+        from pdem.io.meshfile import write_mesh_file
         from pdem.specimen.mesh import CheckedCells
         pts = np.array([[0, 0], [1, 0], [0.5, 1], [0.5, -1], [0.5, -2], [3, 0], [4, 0], [3.5, 1]], float)
         rings = [[0, 1, 2], [1, 0, 3], [1, 0, 4], [5, 6, 7]]
@@ -120,7 +120,7 @@ def test_a_rank_without_cells_takes_part_in_every_collective(meshes):
     folder = meshes[0]
     path = os.path.join(folder, "one.h5")
     if COMM.rank == 0:  # one cell: rank 0's slab is empty
-        from pdem.specimen.meshfile import write_mesh_file
+        from pdem.io.meshfile import write_mesh_file
         from pdem.specimen.mesh import CheckedCells
         xy = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)
         write_mesh_file(CheckedCells(np.array([0, 4]), xy, np.array([0, 2, 3, 1]), np.array([0]),

@@ -14,7 +14,8 @@ h5py = pytest.importorskip("h5py")
 from mpi4py import MPI  # noqa: E402
 
 from pdem.config import default_job  # noqa: E402
-from pdem.io.results import ResultsWriter, h5py_has_mpi  # noqa: E402
+from pdem.io.results import ResultsWriter  # noqa: E402
+from pdem.io.writer_choice import h5py_has_mpi  # noqa: E402
 from pdem.run.simulation import Simulation  # noqa: E402
 
 COMM = MPI.COMM_WORLD
@@ -41,8 +42,8 @@ def write(out_dir, comm, kind, setup=None):
     if setup:
         setup(sim)
     sim.run()
-    writer.frame(sim, sim.last_sample)
-    writer.close(sim, {"stop_reason": sim.stop_reason})
+    writer.frame(sim.snapshot(), sim.last_sample)
+    writer.close(sim.snapshot(), {"stop_reason": sim.stop_reason})
     return os.path.join(out_dir, "results.h5"), writer
 
 

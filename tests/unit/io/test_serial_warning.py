@@ -1,6 +1,6 @@
 """The serial writer on several ranks says so when gathering to rank 0 is not cheap."""
 
-from pdem.io.results import SERIAL_CHEAP_BLOCKS, serial_gather_warning
+from pdem.io.writer_choice import SERIAL_CHEAP_BLOCKS, serial_gather_warning
 
 
 def test_warned_only_past_the_cheap_size_on_several_ranks():

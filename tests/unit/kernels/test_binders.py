@@ -43,13 +43,13 @@ def test_binder_matches_the_kernel_signature(sim, kernel, key, per_call):
 def test_bound_arrays_are_the_state_arrays(sim):
     b, f, c = sim.model.blocks, sim.model.ifaces, sim.contacts
     spring = dict(zip(sim.bound["interfaces"].names, sim.bound["interfaces"]))
-    assert spring["position"] is b.position and spring["failed"] is f.failed and spring["out_force"] is sim.pair_force
+    assert spring["position"] is b.position and spring["failed"] is f.failed and spring["out_force"] is sim.local.pair_force
     assert spring["platen_level"] is sim.model.platens.level
     contact = dict(zip(sim.bound["contacts"].names, sim.bound["contacts"]))
     assert contact["ca"] is c.ia and contact["amax"] is c.amax and contact["hints"] is c.hint
     motion = dict(zip(sim.bound["motion"].names, sim.bound["motion"]))
     assert motion["c_force"] is c.force and motion["ref_position"] is sim.ref_position
-    assert motion["moved"] is sim.moved and motion["n_owned"] == b.n_owned
+    assert motion["moved"] is sim.local.moved and motion["n_owned"] == b.n_owned
 
 
 def test_a_rebuild_rebinds(sim):

@@ -60,7 +60,7 @@ def test_rigid_rotation_through_a_step(pair_sim, shapes):
     shapes.set_state(sim, position=shapes.rotate(b.position, theta, about), angle=b.angle + theta)
     sim.step()
     tol = 1e-9 * _scale(sim)
-    assert np.abs(sim.pair_force).max() < tol
+    assert np.abs(sim.local.pair_force).max() < tol
     assert np.abs(sim.force).max() < tol and np.abs(sim.torque).max() < tol
 
 
@@ -82,9 +82,9 @@ def test_action_reaction_and_moment_balance(pair_sim, shapes, seed):
     moment = sum(pos[i, 0] * f[i, 1] - pos[i, 1] * f[i, 0] + tq[i] for i in range(2))
     assert abs(moment) < 1e-10 * fscale * 1.0
     # the pair outputs say the same: force on A is minus the force on B
-    assert sim.force[1] == pytest.approx(sim.pair_force[0], rel=1e-14)
-    assert sim.force[0] == pytest.approx(-sim.pair_force[0], rel=1e-14)
-    assert sim.torque == pytest.approx([sim.pair_ta[0], sim.pair_tb[0]], rel=1e-14)
+    assert sim.force[1] == pytest.approx(sim.local.pair_force[0], rel=1e-14)
+    assert sim.force[0] == pytest.approx(-sim.local.pair_force[0], rel=1e-14)
+    assert sim.torque == pytest.approx([sim.local.pair_ta[0], sim.local.pair_tb[0]], rel=1e-14)
 
 
 @pytest.mark.parametrize("seed", [3, 4])

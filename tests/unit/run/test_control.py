@@ -13,7 +13,8 @@ import pytest
 
 from pdem.config import default_job
 from pdem.errors import InputError
-from pdem.io.checkpoint import FORMAT, header_sha256, read_checkpoint, read_header, write_checkpoint
+from pdem.io.checkpoint import FORMAT, header_sha256, read_checkpoint, read_header
+from pdem.io.checkpoint_write import write_checkpoint
 from pdem.run.sampling import control_energies
 from pdem.run.simulation import Simulation
 
@@ -131,7 +132,7 @@ def test_restart_is_exact(tmp_path):
     first.run()
     assert first.loading.speed != first.model.platen_speed  # the controller has acted
     path = str(tmp_path / "checkpoint.h5")
-    write_checkpoint(first, path)
+    write_checkpoint(first.snapshot(), path)
     ck = read_checkpoint(path)
     assert ck["attrs"]["control_speed"] == first.loading.speed
     second = Simulation(job(*over, "solver.max_steps=1000"), checkpoint=path)
@@ -149,7 +150,7 @@ def test_checkpoints_of_another_format_or_without_control_are_refused(tmp_path):
     sim = Simulation(job("solver.max_steps=300"))
     sim.run()
     path = str(tmp_path / "checkpoint.h5")
-    write_checkpoint(sim, path)
+    write_checkpoint(sim.snapshot(), path)
     head = read_header(path)
     with h5py.File(path, "r+") as h5:  # without the attribute, and a header digest that matches that
         del h5.attrs["control_speed"]
@@ -180,7 +181,7 @@ def test_wall_time_checkpoints_by_default():
     for minutes in (1e-4, 0.0):
         sim = Simulation(job("solver.max_steps=600", f"output.checkpoint_minutes={minutes}"))
         steps = []
-        sim.checkpointer = lambda s: steps.append(s.step_count)
+        sim.checkpointer = lambda snap: steps.append(snap.step)
         sim.run()
         counts.append(steps)
     assert len(counts[0]) >= 2 and counts[0] == sorted(counts[0]) and counts[1] == []

@@ -16,7 +16,8 @@ from pdem.run.loading import STATE, Lateral, SpeedControl
 from pdem.run.sampling import stop_reason
 from pdem.errors import InputError
 from pdem.fields import GAUGE_LEFT, GAUGE_RIGHT
-from pdem.io.checkpoint import FORMAT, header_sha256, read_checkpoint, read_header, write_checkpoint
+from pdem.io.checkpoint import FORMAT, header_sha256, read_checkpoint, read_header
+from pdem.io.checkpoint_write import write_checkpoint
 from pdem.run.simulation import Simulation
 
 SMALL = ["specimen.n_blocks=120", "specimen.width=0.06", "specimen.height=0.12", "loading.ramp_time=1e-5",
@@ -154,7 +155,7 @@ def test_a_lateral_run_moves_the_platens_back_and_restarts_exactly(tmp_path):
     first.run()
     assert first.loading.updates > 10
     path = str(tmp_path / "checkpoint.h5")
-    write_checkpoint(first, path)
+    write_checkpoint(first.snapshot(), path)
     ck = read_checkpoint(path)
     assert {k: ck["attrs"][k] for k in STATE} == first.loading.state
     second = Simulation(default_job(over + ["solver.max_steps=3000"]), checkpoint=path)

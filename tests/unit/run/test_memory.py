@@ -34,7 +34,7 @@ def test_a_run_keeps_at_most_its_budget_per_block():
     # every interface array, and the per-interface work arrays, counted
     f = sim.model.ifaces
     assert parts["interfaces"] == sum(v.nbytes for v in vars(f).values() if isinstance(v, np.ndarray))
-    assert parts["work"] >= sim.pair_force.nbytes + sim.pair_ta.nbytes + sim.pair_tb.nbytes
+    assert parts["work"] >= sim.local.pair_force.nbytes + sim.local.pair_ta.nbytes + sim.local.pair_tb.nbytes
 
 
 def test_tallies_exist_only_after_a_step_that_filled_them():

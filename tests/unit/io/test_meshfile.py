@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from pdem.errors import InputError
-from pdem.specimen import meshfile
-from pdem.specimen.meshfile import FORMAT_VERSION, convert, is_mesh_file, read_header, read_slab, read_whole
+from pdem.io import meshfile
+from pdem.io.meshfile import convert
+from pdem.specimen.meshfile import FORMAT_VERSION, is_mesh_file, read_header, read_slab, read_whole
 from pdem.specimen.check import MeshWarning
 from pdem.specimen.meshfile import read_assembly
 
