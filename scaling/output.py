@@ -47,7 +47,7 @@ def main(argv=None):
     comm.Barrier()
     t_step = (time.perf_counter() - t0) / a.steps
     sample = sim.sample()
-    sim.sampled(sim.history, sample)
+    sim.sampled(sample)
     times = []
     for _ in range(a.frames):
         comm.Barrier()

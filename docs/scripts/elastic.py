@@ -7,7 +7,7 @@ job=load_job(os.path.join(os.path.dirname(__file__), '..', '..', 'jobs', 'paper-
 sim=Simulation(job); m=sim.model
 x0=m.blocks.position.copy()
 sim.run()
-s=sim.last_sample
+s=sim.record.last
 u=m.blocks.position-x0
 c=x0; mid=(c[:,1]>0.05)&(c[:,1]<0.25)
 ey=np.polyfit(c[mid,1],u[mid,1],1)[0]; ex=np.polyfit(c[mid,0],u[mid,0],1)[0]

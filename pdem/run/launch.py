@@ -114,7 +114,7 @@ def _phase_memory(sim) -> dict:
 def _summary(sim, writer, error=None) -> dict:
     """The summary of a finished (or failed) run; collective, identical on every rank."""
     m = sim.model
-    s = sim.last_sample or {}
+    s = sim.record.last or {}
     b = m.blocks
     wall = getattr(sim, "wall", 0.0)
     local_bytes = sim.memory()
@@ -140,8 +140,8 @@ def _summary(sim, writer, error=None) -> dict:
         "wall_s": wall,
         "block_steps_per_s": (n * (sim.step_count - sim.start_step) / wall) if wall > 0 else 0.0,
         "restarted_from_step": sim.start_step,
-        "peak_stress_Pa": sim.peak_stress,
-        "strain_at_peak": sim.strain_at_peak,
+        "peak_stress_Pa": sim.record.peak_stress,
+        "strain_at_peak": sim.record.strain_at_peak,
         "final_stress_Pa": s.get("stress", 0.0),
         "final_strain": s.get("strain", 0.0),
         "failed_springs": int(s.get("failed_springs", 0)),
@@ -303,9 +303,9 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
 def _finish_output(sim, writer, out_dir, ckpt_path, error) -> dict:
     """The last frame, results.h5 moved into place, the final checkpoint, summary.json."""
     if writer is not None:
-        if sim.last_sample is not None:
+        if sim.record.last is not None:
             with sim.phases("frame"):
-                writer.frame(sim.snapshot(), sim.last_sample)
+                writer.frame(sim.snapshot(), sim.record.last)
         summary = _summary(sim, writer, error)
         writer.close(sim.snapshot(), summary)
         with sim.phases("checkpoint"):

@@ -33,7 +33,7 @@ def kinetic_energies(blocks) -> np.ndarray:
 def sample(sim) -> dict:
     """The history row of ``sim`` (a `Simulation`) at its current step (collective): energies,
     platen forces and work, failure counts, and the group columns. Reads the tallies of the
-    last step (`Simulation.set_tallies`); sets ``sim.e0`` at the first sample."""
+    last step (`Simulation.set_tallies`); sets ``sim.record.e0`` at the first sample."""
     m, job = sim.model, sim.job
     b, f, pl = m.blocks, m.ifaces, m.platens
     c = sim.contacts
@@ -86,10 +86,10 @@ def sample(sim) -> dict:
         extra["deflection"] = extra[f"group_{name}_ux"] * ex + extra[f"group_{name}_uy"] * ey
     if m.cmod_gauge is not None:
         extra["cmod"] = gauges.cmod(m.cmod_gauge, sums[ng:ng + 4])
-    if sim.e0 is None:  # energy present at the start (initial velocities)
-        sim.e0 = ke if sim.step_count == 0 else 0.0
-    scale = abs(platen_work) + abs(w_g) + sim.e0 + (abs(extra["group_work"]) if groups else 0.0)
-    err = (w_in + sim.e0 - ke - e_el - dissipated) / scale if scale > 0 else 0.0
+    if sim.record.e0 is None:  # energy present at the start (initial velocities)
+        sim.record.e0 = ke if sim.step_count == 0 else 0.0
+    scale = abs(platen_work) + abs(w_g) + sim.record.e0 + (abs(extra["group_work"]) if groups else 0.0)
+    err = (w_in + sim.record.e0 - ke - e_el - dissipated) / scale if scale > 0 else 0.0
     force_bottom = (fyb_c + fyb_b)
     force_top = -(fyt_c + fyt_b)
     sign = m.load_sign if m.load_sign != 0 else 1.0
@@ -165,27 +165,38 @@ def control_energies(sim) -> tuple:
     return ke, e_el
 
 
-def record(sim, history: dict, s: dict):
-    """Append row ``s`` to ``history``, track the peak stress, and stop a run whose kinetic energy
-    runs away (collective when it does)."""
-    for key in sim.history_fields:
-        history[key].append(s[key])
-    sim.last_sample = s
-    if s["stress"] > sim.peak_stress:
-        sim.peak_stress, sim.strain_at_peak, sim.step_at_peak = s["stress"], s["strain"], s["step"]
-    track_peak_load(sim, s)
+def check_runaway(comm, blocks, s: dict):
+    """Stop a run whose kinetic energy in row ``s`` runs away: ten times the work put in
+    (collective when it does, to name the fastest block)."""
     ref = max(s["platen_work"] + s["gravity_work"] + s.get("group_work", 0.0), 0.0) + s["elastic_energy"]
     if s["kinetic_energy"] > 10.0 * ref and s["kinetic_energy"] > 1e-12 and s["step"] > 100:
         raise SimulationError(f"step {s['step']}: kinetic energy {s['kinetic_energy']:.3g} J runs away "
                               f"(ten times the work put in, {ref:.3g} J; fastest "
-                              f"{fastest_block(sim.comm, sim.model.blocks)}): the run is unstable")
+                              f"{fastest_block(comm, blocks)}): the run is unstable")
 
 
-def track_peak_load(sim, s: dict):
-    """The peak of the load P of a group-loaded test so far (``sim.peak_load``,
-    ``deflection_at_peak``, ``step_at_peak_load``; the first sample of the maximum)."""
-    if "load" in s and s["load"] > sim.peak_load:
-        sim.peak_load, sim.deflection_at_peak, sim.step_at_peak_load = s["load"], s["deflection"], s["step"]
+def blowup_message(step: int, model, contacts, bad: bool, ratio: float, worst_all: float, worst: float,
+                   worst_c: int, worst_p: float, limit: float) -> str:
+    """This rank's line for a blown-up step: blocks whose state is no longer finite (``bad``),
+    or the pair whose overlap ``ratio`` (of a block's area) is the worst of all ranks'
+    (``worst_all``) beyond ``limit``: a contact ``worst_c`` >= 0, a crack contact -1 - ``worst_c``,
+    or a block and a platen (``worst_p``); "" on a rank that has neither."""
+    b, f, c = model.blocks, model.ifaces, contacts
+    if bad:
+        idx = np.nonzero(~np.isfinite(b.position[:b.n_owned]).all(axis=1) | ~np.isfinite(b.angle[:b.n_owned]))[0]
+        return (f"step {step}: the state of block(s) {', '.join(str(int(b.block_id[i])) for i in idx[:10])} "
+                f"is no longer finite (time step {model.dt:.3g} s too large?)")
+    if not (ratio > limit and ratio == worst_all):
+        return ""
+    if worst >= worst_p and worst_c >= 0:
+        names = f"blocks {int(b.block_id[c.ia[worst_c]])} and {int(b.block_id[c.ib[worst_c]])}"
+    elif worst >= worst_p:
+        k = -1 - worst_c
+        names = f"blocks {int(f.block_a[k])} and {int(f.block_b[k])} (cracked interface {int(f.interface_id[k])})"
+    else:
+        names = "a block and a platen"
+    return (f"step {step}: {names} overlap by {ratio:.0%} of a block's area (limit [solver] max_overlap = "
+            f"{limit}); the run is blowing up or loading too fast")
 
 
 def fastest_block(comm, blocks) -> str:

@@ -28,12 +28,12 @@ from .detection import empty_history, rebuild_contacts
 from .events import record_failures
 from .gather import gathered_events, gathered_state, state_sha256
 from .loading import SpeedControl, lateral_setting
+from .record import Record
 from .sampling import HISTORY_FIELDS
 from ..errors import InputError, SimulationError
 from ..fields import GAUGE_LEFT, GAUGE_RIGHT
 from ..state.gauges import history_fields as gauge_history_fields
 from ..state.groups import history_fields as group_history_fields, tables as group_tables
-from ..io.events import EventLog
 from ..io.restart import load_checkpoint
 from ..io.snapshot import Snapshot
 from ..kernels.contacts import bind_contact_forces, bind_crack_contacts, contact_kernels
@@ -41,8 +41,9 @@ from ..kernels.geometry import MAXV
 from ..kernels.motion import advance_kernel, bind_advance_blocks
 from ..kernels.springs import LAWS, bind_interface_forces, interface_kernel
 from ..parallel import comm as mpi
-from ..state.arrays import EVENT_KEYS, EVENT_TYPES, EventBuffer  # noqa: F401 (EVENT_TYPES)
+from ..state.arrays import EVENT_KEYS, EVENT_TYPES  # noqa: F401 (EVENT_TYPES)
 from ..checks.model import time_step_errors
+from .accounting import array_bytes
 from .mesh_setup import distributed_setup, distributed_specimen
 from .validate import build_checked_model
 
@@ -97,22 +98,13 @@ class Simulation:
         self.n_touch = 0
         self.n_global = (checkpoint.n_blocks if checkpoint is not None else setup.n_blocks if setup is not None
                          else len(m.blocks.block_id))
-        self.e0 = None
         self.rebuild_pending = False
-        self.next_frame_strain = job.output.frame_strain
-        self.framed_first_crack = False
-        self.framed_peak_step = -1
-        self.peak_stress = 0.0
-        self.strain_at_peak = 0.0
-        self.step_at_peak = 0
-        self.peak_load, self.deflection_at_peak, self.step_at_peak_load = 0.0, 0.0, 0  # group-loaded tests
         self.loading = SpeedControl(job.loading, m.platen_speed, m.load_sign, m.platens.active,
                                     lateral_setting(job, m.platen_speed, m.width, m.height))
         self.group_tables = group_tables(m.groups)
-        self.history_fields = HISTORY_FIELDS + group_history_fields(job.groups) + gauge_history_fields(job)
-        self.history = {key: [] for key in self.history_fields}
-        self.events = EventBuffer()  # the crack events this rank recorded (or restored), `driver.events`
-        self.event_log = EventLog()  # where the events stand in checkpoint-events.bin (`io.events`)
+        # the history, peaks, frame schedule and crack events of this rank (`record.Record`)
+        self.record = Record(HISTORY_FIELDS + group_history_fields(job.groups) + gauge_history_fields(job),
+                             job.output.frame_strain)
         self.restored_plan = None  # (axis, cuts, halo) of the strips a restart read the checkpoint for
         self.contacts = None
         self.carried = None  # contact history (key, amax, fnmax, ut) for the first candidate list
@@ -132,7 +124,6 @@ class Simulation:
         self.gauge_counts = setup.gauge_counts if setup is not None else (int(counts[0]), int(counts[1]))
         self.decompose()
         self.timers["setup"] += time.perf_counter() - t0
-        self.last_sample = None
         self.stop_reason = ""
         self.stop_requested = None  # a callable returning True when a signal asks to stop
         self.checkpointer = None  # a callable writing checkpoint.h5 of a `Snapshot` (collective)
@@ -140,16 +131,13 @@ class Simulation:
     # ----------------------------------------------------------------- checkpointed state
     def scalars(self) -> dict:
         """The run's scalar state, as a checkpoint stores it (`restore` reads it back)."""
-        return {"step_count": self.step_count, "time": self.time, "peak_stress": self.peak_stress,
-                "strain_at_peak": self.strain_at_peak, "step_at_peak": self.step_at_peak,
-                "e0": 0.0 if self.e0 is None else self.e0, "e0_set": self.e0 is not None,
-                "next_frame_strain": self.next_frame_strain, "framed_first_crack": self.framed_first_crack,
-                "framed_peak_step": self.framed_peak_step, **self.loading.state}
+        return {"step_count": self.step_count, "time": self.time, **self.record.scalars(), **self.loading.state}
 
     def snapshot(self) -> Snapshot:
         """The run as the writers read it now (`pdem.io.snapshot.Snapshot`; the arrays are the run's)."""
         return Snapshot(self.comm, self.job, self.model, self.contacts, self.n_global, self.step_count, self.nsp,
-                        self.history, tuple(self.history_fields), self.events, self.event_log, self.scalars())
+                        self.record.history, self.record.fields, self.record.events, self.record.event_log,
+                        self.scalars())
 
     def restore(self, ck):
         """Take the run's scalars, history, events and contact history from a checkpoint
@@ -159,23 +147,9 @@ class Simulation:
         missing = [key for key in self.scalars() if key not in a]
         if missing:
             raise InputError(f"checkpoint: no {', '.join(missing)} (not a checkpoint of this pdem)")
-        self.step_count, self.step_at_peak = int(a["step_count"]), int(a["step_at_peak"])
-        self.framed_peak_step = int(a["framed_peak_step"])
-        self.framed_first_crack = bool(a["framed_first_crack"])
-        self.time, self.peak_stress = float(a["time"]), float(a["peak_stress"])
-        self.strain_at_peak, self.next_frame_strain = float(a["strain_at_peak"]), float(a["next_frame_strain"])
-        self.e0 = float(a["e0"]) if a["e0_set"] else None
+        self.step_count, self.time = int(a["step_count"]), float(a["time"])
         self.loading.state = a
-        hist = ck.history
-        lost = [key for key in self.history_fields if key not in hist]
-        if lost:
-            raise InputError(f"checkpoint: no history column {', '.join(lost)} (written by an earlier pdem)")
-        self.history = {key: list(hist[key]) for key in self.history_fields}
-        if "load" in self.history:  # the peak load is not a checkpointed scalar: it is the history's
-            for step, load, deflection in zip(*(self.history[key] for key in ("step", "load", "deflection"))):
-                sampling.track_peak_load(self, {"step": step, "load": load, "deflection": deflection})
-        self.events = EventBuffer(ck.events)  # this rank's slab of the events up to the checkpoint
-        self.event_log = ck.log
+        self.record.restore(a, ck.history, ck.events, ck.log)  # this rank's slab of the events
         self.carried = ck.contacts
         self.restored_plan = (ck.axis, ck.cuts, ck.halo)
 
@@ -248,26 +222,11 @@ class Simulation:
     TALLIES = ("pair_energy", "force", "torque", "plat_force")
 
     def memory(self) -> dict:
-        """Bytes of this rank's arrays, by part: ``blocks`` (owned and ghosts), ``interfaces``,
-        ``contacts`` (candidate pairs, their history and force slots), ``halo`` (exchange plans
-        and buffers), ``work`` (the rest of the per-step arrays: pair force slots, adjacency,
-        Verlet references, ...) and ``tallies`` (only after a step that filled them)."""
-        def size(v):
-            if isinstance(v, np.ndarray):
-                return v.nbytes
-            if isinstance(v, (tuple, list)):
-                return sum(size(x) for x in v)
-            if isinstance(v, dict):
-                return sum(size(x) for x in v.values())
-            return 0
-        m, st = self.model, self.strips
-        parts = {"blocks": size(list(vars(m.blocks).values())), "interfaces": size(list(vars(m.ifaces).values())),
-                 "contacts": size(list(vars(self.contacts).values())),
-                 "halo": size([st.send_idx, getattr(st, "send_buf", {}), getattr(st, "recv_buf", {})]),
-                 "tallies": size([getattr(self, k) for k in self.TALLIES])}
-        skip = set(self.TALLIES) | {"contacts", "bound", "model", "strips", "history", "events", "job", "local"}
-        parts["work"] = size([v for k, v in vars(self).items() if k not in skip] + list(vars(self.local).values()))
-        return parts
+        """Bytes of this rank's arrays, by part (`accounting.array_bytes`)."""
+        tallies = [getattr(self, k) for k in self.TALLIES]
+        skip = set(self.TALLIES) | {"contacts", "bound", "model", "strips", "record", "job", "local"}
+        work = [v for k, v in vars(self).items() if k not in skip] + list(vars(self.local).values())
+        return array_bytes(self.model, self.contacts, self.strips, tallies, work)
 
     @property
     def canonical(self) -> np.ndarray:
@@ -333,7 +292,7 @@ class Simulation:
         if self.local.n_if_inner < f.n:
             n_new += self.interface_forces(self.local.n_if_inner, f.n, vmid, energy, *bound["interfaces"])
         if n_new:
-            cracked = record_failures(self.events, b, f, self.local.new_failed, self.local.new_shear, self.nsp, n_new,
+            cracked = record_failures(self.record.events, b, f, self.local.new_failed, self.local.new_shear, self.nsp, n_new,
                                       self.step_count + 1, self.time)
             if len(cracked):
                 self.local.cracked = np.concatenate([self.local.cracked, cracked])
@@ -367,30 +326,13 @@ class Simulation:
 
     def check_and_rebuild(self, dmax, worst, worst_c, worst_p):
         """Blow-up checks and the rebuild decision, agreed by every rank in one reduction."""
-        b, f, c = self.model.blocks, self.model.ifaces, self.contacts
         bad = 0.0 if math.isfinite(dmax) else 1.0
         ratio = max(worst, worst_p)
         flags = mpi.allreduce_max(self.comm, np.array([bad, ratio, dmax if bad == 0.0 else 0.0]))
         limit = self.job.solver.max_overlap
         if flags[0] > 0 or flags[1] > limit:
-            msg = ""
-            if bad:
-                idx = np.nonzero(~np.isfinite(b.position[:b.n_owned]).all(axis=1)
-                                 | ~np.isfinite(b.angle[:b.n_owned]))[0]
-                msg = (f"step {self.step_count}: the state of block(s) "
-                       f"{', '.join(str(int(b.block_id[i])) for i in idx[:10])} is no longer finite "
-                       f"(time step {self.model.dt:.3g} s too large?)")
-            elif ratio > limit and ratio == flags[1]:
-                if worst >= worst_p and worst_c >= 0:
-                    names = f"blocks {int(b.block_id[c.ia[worst_c]])} and {int(b.block_id[c.ib[worst_c]])}"
-                elif worst >= worst_p:
-                    k = -1 - worst_c
-                    names = (f"blocks {int(f.block_a[k])} and {int(f.block_b[k])} "
-                             f"(cracked interface {int(f.interface_id[k])})")
-                else:
-                    names = "a block and a platen"
-                msg = (f"step {self.step_count}: {names} overlap by {ratio:.0%} of a block's area (limit "
-                       f"[solver] max_overlap = {limit}); the run is blowing up or loading too fast")
+            msg = sampling.blowup_message(self.step_count, self.model, self.contacts, bool(bad), ratio, flags[1],
+                                          worst, worst_c, worst_p, limit)
             raise SimulationError(mpi.first_message(self.comm, msg) or f"step {self.step_count}: blow-up")
         # rebuilds happen at the start of the next step, so that this step's forces and
         # energies stay readable for sampling; 0.4 skin leaves a margin for that step
@@ -419,15 +361,16 @@ class Simulation:
         job = self.job
         out, sol = job.output, job.solver
         t_start = time.perf_counter()
-        history = self.history
+        rec = self.record
+        history = rec.history
         fresh = self.step_count == 0
         if fresh:
-            self.sampled(history, self.sample())
+            self.sampled(self.sample())
             if self.writer:
                 with self.phases("frame"):
-                    self.writer.frame(self.snapshot(), self.last_sample)
+                    self.writer.frame(self.snapshot(), rec.last)
         else:
-            self.last_sample = {key: history[key][-1] for key in self.history_fields}
+            rec.last = {key: history[key][-1] for key in rec.fields}
             if self.writer:
                 self.writer.resume(self.snapshot())
         last_ckpt_step, last_ckpt_wall = self.step_count, t_start
@@ -443,31 +386,18 @@ class Simulation:
                 # the history row keeps the speed that led to it; the new speed acts from the next step
                 self.control(s)
             if sampled:
-                self.sampled(history, s)
+                self.sampled(s)
                 t0 = time.perf_counter()
                 if self.writer and out.frames:
-                    due = (out.frame_strain > 0 and s["strain"] >= self.next_frame_strain)
-                    if due:
-                        while self.next_frame_strain <= s["strain"]:
-                            self.next_frame_strain += out.frame_strain
-                    if out.frame_every and self.step_count % out.frame_every < out.history_every:
-                        due = True
-                    # frames around events: the first crack, and just past the peak
-                    if s["cracked_interfaces"] > 0 and not self.framed_first_crack:
-                        self.framed_first_crack = due = True
-                    peak, now, at = ((self.peak_load, s["load"], self.step_at_peak_load) if "load" in s else
-                                     (self.peak_stress, s["stress"], self.step_at_peak))
-                    if peak > 0 and now < 0.98 * peak and self.framed_peak_step != at:
-                        self.framed_peak_step = at
-                        due = True
+                    due = rec.frame_due(s, out, self.step_count)
                     if due:
                         with self.phases("frame"):
                             self.writer.frame(self.snapshot(), s)
                 self.timers["output"] += time.perf_counter() - t0
                 if self.progress:
                     self.progress(self, s)
-                reason = sampling.stop_reason(job, self.model.platens.active, s, self.step_count, self.peak_stress,
-                                              self.step_at_peak, self.peak_load, self.step_at_peak_load, history)
+                reason = sampling.stop_reason(job, self.model.platens.active, s, self.step_count, rec.peak_stress,
+                                              rec.step_at_peak, rec.peak_load, rec.step_at_peak_load, history)
                 # signals and wall-clock checkpoints: one agreed decision for all ranks
                 now = time.perf_counter()
                 flags = mpi.allreduce_max(self.comm, np.array([
@@ -502,9 +432,21 @@ class Simulation:
         """Global history values at the current step (collective; `sampling.sample`)."""
         return sampling.sample(self)
 
-    def sampled(self, history, s):
-        """Append row ``s`` (`sampling.record`: peak tracking, runaway check)."""
-        sampling.record(self, history, s)
+    def sampled(self, s):
+        """Add row ``s`` to the record (peak tracking) and stop a run whose kinetic energy runs
+        away (`sampling.check_runaway`, collective when it does)."""
+        self.record.add(s)
+        sampling.check_runaway(self.comm, self.model.blocks, s)
+
+    @property
+    def history(self) -> dict:
+        """The history rows so far ({column: list}; the record's)."""
+        return self.record.history
+
+    @property
+    def events(self):
+        """This rank's crack events (the record's `pdem.state.arrays.EventBuffer`)."""
+        return self.record.events
 
     def gathered_state(self, root_only=False):
         """(gid, position, angle, velocity, angular_velocity) of all blocks, sorted by gid (collective)."""
@@ -514,7 +456,7 @@ class Simulation:
         """Events since row ``start`` of every rank's buffer, in canonical order, on rank 0
         (every rank with ``root_only`` False): a check for tests and small runs
         (`gather.gathered_events`)."""
-        return gathered_events(self.comm, self.events, start, root_only)
+        return gathered_events(self.comm, self.record.events, start, root_only)
 
     def state_sha256(self) -> str:
         """Digest of the blocks' state in gid order (collective)."""

@@ -22,5 +22,5 @@ def run(j, comm, steps):
     for _ in range(steps):
         sim.step()
         if sim.step_count % 50 == 0:
-            sim.sampled(sim.history, sim.sample())
+            sim.sampled(sim.sample())
     return sim

@@ -42,4 +42,4 @@ def test_adaptive_bitwise_on_any_rank_count(adaptive_pair):
         assert np.array_equal(np.asarray(values), np.asarray(par.history[key])), key
     v = np.asarray(par.history["platen_speed"])
     assert len(np.unique(v[v > 0])) > 5  # the controller acted
-    assert par.last_sample["cracked_interfaces"] > 0
+    assert par.record.last["cracked_interfaces"] > 0

@@ -44,6 +44,6 @@ def test_spring_friction_bitwise_on_any_rank_count_and_through_a_restart(runs):
     for key, values in ser.history.items():
         assert np.array_equal(np.asarray(values), np.asarray(par.history[key])), key
         assert np.array_equal(np.asarray(values), np.asarray(resumed.history[key])), key
-    s = par.last_sample
+    s = par.record.last
     assert s["cracked_interfaces"] > 20 and stuck > 0
     assert abs(s["shear_top"]) + abs(s["shear_bottom"]) > 0

@@ -37,7 +37,7 @@ def run_pair(data, steps):
         for _ in range(steps):
             sim.step()
             if sim.step_count % 50 == 0:
-                sim.sampled(sim.history, sim.sample())
+                sim.sampled(sim.sample())
         out.append(sim)
     return out
 
@@ -50,7 +50,7 @@ def test_groups_bitwise_on_any_rank_count():
     assert "group_load_fy" in names and "group_work" in names
     for key, values in ser.history.items():
         assert np.array_equal(np.asarray(values), np.asarray(par.history[key])), key
-    s = par.last_sample
+    s = par.record.last
     assert s["group_load_fy"] < 0 and s["group_load_uy"] < 0  # the loading blocks push the beam down
     assert s["failed_springs"] > 0  # loaded past the first failures
 

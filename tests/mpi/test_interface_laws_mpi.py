@@ -54,7 +54,7 @@ def test_p_ranks_match_one_strip_and_a_restart(runs):
     for other in (par, again):
         for key, values in ser.history.items():
             assert np.array_equal(np.asarray(values), np.asarray(other.history[key])), (law, key)
-    assert len(events[0]["step"]) > 0 and ser.last_sample["failed_springs"] > 0
+    assert len(events[0]["step"]) > 0 and ser.record.last["failed_springs"] > 0
     for ev in events[1:]:
         for k in events[0]:
             assert np.array_equal(events[0][k], ev[k]), (law, k)

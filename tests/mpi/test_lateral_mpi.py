@@ -59,4 +59,4 @@ def test_lateral_control_bitwise_on_any_rank_count_and_through_a_restart(runs):
     steps = np.asarray(ser.history["step"])
     assert v.min() < 0 and np.any(v[steps > HALF] < 0)  # the platens moved back, after the restart too
     assert len(np.unique(v[steps > HALF])) > 10  # the controller acted after it
-    assert ser.last_sample["fracture_energy"] > 0  # the springs have softened
+    assert ser.record.last["fracture_energy"] > 0  # the springs have softened

@@ -69,7 +69,7 @@ def test_converted_mesh_runs_as_the_mesh_read_whole_on_any_rank_count(meshes):
     assert ifaces >= whole.model.ifaces.n  # every interface is on the rank of its block a (and maybe of b)
     for key, values in whole.history.items():
         assert np.array_equal(np.asarray(values), np.asarray(par.history[key])), key
-    assert whole.last_sample["stress"] > 0
+    assert whole.record.last["stress"] > 0
 
 
 def test_converted_mesh_interfaces_have_the_ids_of_the_whole_mesh(meshes):

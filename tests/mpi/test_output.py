@@ -42,7 +42,7 @@ def write(out_dir, comm, kind, setup=None):
     if setup:
         setup(sim)
     sim.run()
-    writer.frame(sim.snapshot(), sim.last_sample)
+    writer.frame(sim.snapshot(), sim.record.last)
     writer.close(sim.snapshot(), {"stop_reason": sim.stop_reason})
     return os.path.join(out_dir, "results.h5"), writer
 

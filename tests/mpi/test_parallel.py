@@ -47,7 +47,7 @@ def test_contract_bitwise_through_cracking(cracked_pair):
     assert ser.state_sha256() == par.state_sha256()
     for key, values in ser.history.items():
         assert np.array_equal(np.asarray(values), np.asarray(par.history[key])), key
-    s = par.last_sample
+    s = par.record.last
     assert s["cracked_interfaces"] > 20 and s["stress"] < 0.8 * par.peak_stress  # went post-peak
     assert par.rebuilds > 1
 
@@ -71,7 +71,7 @@ def test_fixed_platens_bitwise():
     f = par.model.ifaces
     bonds = COMM.allgather(int(np.count_nonzero((f.ib < 0) & (f.ia < par.model.blocks.n_owned))))
     assert sum(bonds) == int(np.count_nonzero(ser.model.ifaces.ib < 0)) > 0
-    assert par.last_sample["stress"] > 1e6
+    assert par.record.last["stress"] > 1e6
 
 
 def test_every_block_owned_once(cracked_pair):

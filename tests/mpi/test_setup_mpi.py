@@ -32,7 +32,7 @@ def test_tiled_specimen_and_run_are_the_same_on_any_rank_count():
     assert par.model.dt_critical == ser.model.dt_critical and par.model.mean_size == ser.model.mean_size
     for key, values in ser.history.items():
         assert np.array_equal(np.asarray(values), np.asarray(par.history[key])), key
-    assert ser.last_sample["stress"] > 0
+    assert ser.record.last["stress"] > 0
 
 
 def test_tiled_groups_select_the_same_blocks_on_any_rank_count():

@@ -139,7 +139,7 @@ def test_restart_is_exact(tmp_path):
     assert second.loading.speed == first.loading.speed
     second.run()
     assert second.state_sha256() == full.state_sha256()
-    for key in full.history_fields:
+    for key in full.record.fields:
         assert np.array_equal(hist(second, key), hist(full, key)), key
 
 

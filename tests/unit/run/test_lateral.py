@@ -162,7 +162,7 @@ def test_a_lateral_run_moves_the_platens_back_and_restarts_exactly(tmp_path):
     assert second.loading.state == first.loading.state
     second.run()
     assert second.state_sha256() == full.state_sha256()
-    for key in full.history_fields:
+    for key in full.record.fields:
         assert np.array_equal(hist(second, key), hist(full, key)), key
     # a checkpoint without the controller's state (before format 7) is refused
     head = read_header(path)

@@ -51,4 +51,4 @@ def test_runaway_kinetic_energy_names_the_fastest_block():
     i = 3
     b.velocity[i] = (30.0, 0.0)
     with pytest.raises(SimulationError, match=rf"runs away .*fastest block {int(b.block_id[i])}"):
-        sim.sampled(sim.history, dict(sim.sample(), step=500))
+        sim.sampled(dict(sim.sample(), step=500))
