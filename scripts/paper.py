@@ -89,7 +89,7 @@ def runs() -> dict[str, tuple[str, list[str]]]:
 
 
 def study(todo: dict):
-    """The runs as a sweep of named points (pdem/sweep.py): each a `pdem run` into OUT/<name>/."""
+    """The runs as a sweep of named points (pdem/study/sweep.py): each a `pdem run` into OUT/<name>/."""
     from pdem.config import parse_override
     from pdem.study.sweep import named_points
     points = {}

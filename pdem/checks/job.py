@@ -180,7 +180,7 @@ def resolved_generator(job: dict) -> str:
 
 
 def generator_errors(job: dict, where, ok) -> list[str]:
-    """The tiled set-up (pdem/driver/setup.py) builds generated Voronoi rectangles."""
+    """The tiled set-up (pdem/run/setup.py) builds generated Voronoi rectangles."""
     spec = job["specimen"]
     if not ok("specimen.generator") or spec["generator"] != "tiled":
         return []

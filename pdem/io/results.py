@@ -50,7 +50,7 @@ from .xdmf import CELL_FIELDS, VECTOR_FIELDS, block_cell_field, interface_cell_f
 # collective file: on 2 ranks at 100,000 blocks a frame took 0.66-0.87 s that way against
 # 1.0-1.2 s with collective transfers (python -m scaling.output). Set True to compare.
 COLLECTIVE_TRANSFERS = False
-# attributes of a frame beside step, time, strain and stress, when the run has them (pdem/gauges.py)
+# attributes of a frame beside step, time, strain and stress, when the run has them (pdem/state/gauges.py)
 FRAME_MEASURES = LOAD_FIELDS + CMOD_FIELDS
 
 

@@ -124,7 +124,7 @@ def _advance_blocks(LOCAL):
         v(dt/2), the usual start of the scheme; the energy accounts then start from the kinetic
         energy at t = 0.
 
-        Group conditions (pdem/groups.py), bits of ``prescribed``: 1 (x) and 2 (y) give those
+        Group conditions (pdem/state/groups.py), bits of ``prescribed``: 1 (x) and 2 (y) give those
         velocity components the value ``pscale * group_velocity[group]`` (not damped; with both, the
         rotation is held too), and ``group_work`` books the work the support does (the change of
         kinetic energy in the held components minus the work of the other forces in them); 4 adds
@@ -335,7 +335,7 @@ def bind_advance_blocks(blocks, ifaces, contacts, platens, adjacency, pair_force
                         work) -> Bound:
     """The arguments of `advance_blocks` after the per-step ones (platen_vel, platen_vmid, pscale,
     first_step and the tallies); ``adjacency`` is the interfaces' (ptr, code), ``group_tables``
-    (velocity, force, mass) of pdem/groups.py, ``law`` (a1, a2, reference_length, unloading_factor),
+    (velocity, force, mass) of pdem/state/groups.py, ``law`` (a1, a2, reference_length, unloading_factor),
     ``friction`` (spring, kt_ratio) of the platen contacts, ``damping`` (alpha, local_damping)."""
     b, f, c, pl = blocks, ifaces, contacts, platens
     a1, a2, reference_length, unloading_factor = law

@@ -66,7 +66,7 @@ def main(args) -> int:
     if bad or not formats:
         raise InputError(f"--format {args.format}: expected some of {', '.join(FORMATS)}")
     sweeps = [d for d in args.dirs if is_sweep_dir(d)]
-    if sweeps:  # sweep folders (pdem/plot_sweep.py)
+    if sweeps:  # sweep folders (pdem/plot/sweep.py)
         if len(sweeps) < len(args.dirs):
             raise InputError(f"{sweeps[0]}: a sweep folder; plot sweep folders and run folders separately")
         try:

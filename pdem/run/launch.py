@@ -235,7 +235,7 @@ def run(job, comm=None, out_dir: str | None = None, overwrite: bool = False, pro
         if errors:
             raise InputError(errors)
         model, n_blocks = ck.model, ck.n_blocks
-    elif distributed_specimen(job):  # each rank builds its share (driver/setup.py, driver/mesh_setup.py)
+    elif distributed_specimen(job):  # each rank builds its share (run/setup.py, run/mesh_setup.py)
         setup = distributed_setup(job, mpi.normalise(comm))
         model, n_blocks = setup.model, setup.n_blocks
     else:

@@ -80,7 +80,7 @@ def sample(sim) -> dict:
             extra.update({f"group_{g.name}_fx": fx, f"group_{g.name}_fy": fy,
                           f"group_{g.name}_ux": ux / g.count, f"group_{g.name}_uy": uy / g.count})
     lg = m.load_group
-    if lg is not None:  # the load and deflection along the load group's velocity (pdem/gauges.py)
+    if lg is not None:  # the load and deflection along the load group's velocity (pdem/state/gauges.py)
         name, (ex, ey) = lg.name, lg.direction
         extra["load"] = extra[f"group_{name}_fx"] * ex + extra[f"group_{name}_fy"] * ey
         extra["deflection"] = extra[f"group_{name}_ux"] * ex + extra[f"group_{name}_uy"] * ey
@@ -215,7 +215,7 @@ def stop_reason(job, platens_active: bool, s: dict, step_count: int, peak_stress
     """Why the run stops after row ``s`` ("max_steps", "max_strain", "softened"), or "".
 
     "softened": after the peak, the stress (platens) or the load P (a group-loaded test,
-    ``s`` has "load"; separation, pdem/gauges.py) is below ``loading.stop_fraction`` of it in
+    ``s`` has "load"; separation, pdem/state/gauges.py) is below ``loading.stop_fraction`` of it in
     the last ``loading.stop_samples`` rows of ``history`` (``s`` the last; None: ``s`` alone).
     Rows count as after the peak by step, not by strain, since under lateral control the
     strain may go back after the peak (snap-back); with a platen speed that stays positive

@@ -7,7 +7,7 @@
 
 A single-rank run is the one-strip case: there are no ghosts and the exchange is empty.
 Global quantities (platen forces, energies) are reduced with exact summation, so they do
-not depend on how blocks are spread over ranks. The rest of the driver is in pdem/driver/:
+not depend on how blocks are spread over ranks. The rest of the driver is in pdem/run/:
 decomposition (strips, localisation, migration, re-cutting), detection (the candidate
 list), loading (the platen speed), sampling (history rows, stop checks), events and
 gather (gathers in gid order, the state digest).
@@ -56,7 +56,7 @@ class Simulation:
     ``checkpoint``: continue from a checkpoint.h5 (its path, or what `io.restart.load_checkpoint`
     read of it for this communicator); the model is then the checkpoint's (no specimen is built).
     ``setup``: this rank's part of a tiled specimen or a converted mesh
-    (`driver.mesh_setup.distributed_setup` on this communicator), placed in its strips already."""
+    (`run.mesh_setup.distributed_setup` on this communicator), placed in its strips already."""
 
     def __init__(self, job, comm=None, writer=None, progress=None, assembly=None, checkpoint=None, model=None,
                  setup=None):

@@ -28,8 +28,9 @@ CORNERS = {"triangle": 3, "quad": 4}  # triangle6, quad9, ...: the corner nodes 
 
 
 def read_mesh_assembly(path: str) -> Assembly:
-    """The assembly of a file that meshio reads, checked (repairs warned)."""
-    return assembly_from_cells(*_read_checked(path))
+    """The assembly of a file that meshio reads, checked (repairs warned, at the caller of
+    `pdem.specimen.meshfile.read_assembly`)."""
+    return assembly_from_cells(*_read_checked(path, stacklevel=4))
 
 
 def read_checked(path: str) -> CheckedCells:
@@ -37,7 +38,7 @@ def read_checked(path: str) -> CheckedCells:
     return _read_checked(path)[0]
 
 
-def _read_checked(path: str):
+def _read_checked(path: str, stacklevel: int = 3):
     import meshio
     if not os.path.exists(path):
         raise InputError(f"{path}: no such mesh file")
@@ -52,10 +53,10 @@ def _read_checked(path: str):
         text = "; ".join([line for line in lines if line] + ([] if isinstance(exc, SystemExit) else [str(exc)]))
         raise InputError(f"{path}: cannot read the mesh: {' '.join(text.split()) or type(exc).__name__}") from None
     for line in filter(None, map(str.strip, said.getvalue().splitlines())):
-        warnings.warn(f"{path}: meshio: {line}", MeshWarning, stacklevel=3)
+        warnings.warn(f"{path}: meshio: {line}", MeshWarning, stacklevel=stacklevel)
     cells = checked_cells(mesh, path)
     for note in cells.notes:
-        warnings.warn(note, MeshWarning, stacklevel=3)
+        warnings.warn(note, MeshWarning, stacklevel=stacklevel)
     return cells, path
 
 

@@ -61,10 +61,10 @@ class Blocks:
     # friction_model = 'spring' (a field of a `fields.FeatureDim`: zero-width where the job does not use it)
     group: np.ndarray  # (n,) int32 index of the block's [[groups]] table, -1 for none
     prescribed: np.ndarray  # (n,) int8 bits: PRESCRIBED_X, PRESCRIBED_Y (moved kinematically), EXTERNAL_FORCE
-    # (the prescribed velocity and force are the group's, pdem/groups.py: GroupInfo)
+    # (the prescribed velocity and force are the group's, pdem/state/groups.py: GroupInfo)
     initial_position: np.ndarray  # (n, 2) [m] initial centroid (group displacements)
     group_work: np.ndarray  # (n,) [J] work of the group condition on the block so far
-    gauge: np.ndarray  # (n,) int8 GAUGE_LEFT, GAUGE_RIGHT: a block of the lateral gauge (pdem/model.py), else 0
+    gauge: np.ndarray  # (n,) int8 GAUGE_LEFT, GAUGE_RIGHT: a block of the lateral gauge (pdem/state/model.py), else 0
     n_owned: int
     n_ghost: int = 0
 
@@ -111,7 +111,7 @@ class Interfaces:
 @dataclass
 class Contacts:
     """Candidate pairs of blocks without an interface, rebuilt at every Verlet rebuild
-    (pdem/driver/detection.py); the first ``n_inner`` join two owned blocks."""
+    (pdem/run/detection.py); the first ``n_inner`` join two owned blocks."""
 
     ia: np.ndarray  # (m,) int32 local index of block A (the lower gid)
     ib: np.ndarray  # (m,) int32 local index of block B

@@ -35,11 +35,11 @@ class Model:
     height: float
     width: float
     mean_size: float
-    groups: tuple = ()  # GroupInfo of the job's [[groups]] (pdem/groups.py)
+    groups: tuple = ()  # GroupInfo of the job's [[groups]] (pdem/state/groups.py)
     local_damping: float = 0.0  # factor lambda of local non-viscous damping (solver.damping = "local")
     bounds: tuple = ()  # (x0, y0, x1, y1) [m] of the initial assembly (asm.bounds; kept when asm is not)
-    load_group: object = None  # LoadGroup of a group-loaded test (pdem/gauges.py), else None
-    cmod_gauge: object = None  # CmodGauge of output.cmod_points (pdem/gauges.py), else None
+    load_group: object = None  # LoadGroup of a group-loaded test (pdem/state/gauges.py), else None
+    cmod_gauge: object = None  # CmodGauge of output.cmod_points (pdem/state/gauges.py), else None
 
 
 def interface_adjacency(ia, ib, block_a, block_b, n_owned, n_global):

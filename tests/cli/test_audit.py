@@ -17,10 +17,10 @@ from test_cli import ROOT, _mpirun
 
 N = 20000
 C = 2.0  # the largest call is a column of rows (a rank's N/P blocks and their ghosts) routed in one Alltoallv
-# the state digest (pdem/driver/gather.py) hashes whole runs of 65,536 block ids on one rank;
+# the state digest (pdem/run/gather.py) hashes whole runs of 65,536 block ids on one rank;
 # a frame's XDMF lines are made a piece of at most rows.PIECE_ROWS interfaces at a time, which
 # cuts the one-rank run's (60,000 interfaces) as well: a constant bound, not N
-ALLOWANCE = {"pdem/driver/gather.py:state_sha256": 1.0, "pdem/io/xdmf.py:topology_slabs": 1.0}
+ALLOWANCE = {"pdem/run/gather.py:state_sha256": 1.0, "pdem/io/xdmf.py:topology_slabs": 1.0}
 JOB = f"""\
 [specimen]
 generator = "tiled"

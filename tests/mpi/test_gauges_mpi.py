@@ -1,6 +1,6 @@
 """A group-loaded notched beam under MPI: run under ``mpirun -n P python -m pytest tests/mpi``.
 
-The load, deflection and CMOD columns (pdem/gauges.py) of a run on P strips equal those of
+The load, deflection and CMOD columns (pdem/state/gauges.py) of a run on P strips equal those of
 the one-strip run bitwise; on two ranks the two gauge blocks are on different ranks (the
 cut between the two strips along x passes the notch at mid-span). Collectives come before any rank-local
 assertion.

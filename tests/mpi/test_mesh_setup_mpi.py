@@ -1,4 +1,4 @@
-"""The distributed set-up of a converted mesh under MPI (pdem/driver/mesh_setup.py): run under
+"""The distributed set-up of a converted mesh under MPI (pdem/run/mesh_setup.py): run under
 ``mpirun -n P python -m pytest tests/mpi`` (P = 2, 3, ...).
 
 Every rank reads only its slab of the .h5 file that ``pdem convert`` wrote; the specimen,

@@ -1,4 +1,4 @@
-"""The tiled set-up under MPI (``specimen.generator = "tiled"``, pdem/driver/setup.py): run
+"""The tiled set-up under MPI (``specimen.generator = "tiled"``, pdem/run/setup.py): run
 under ``mpirun -n P python -m pytest tests/mpi`` (P = 2, 3, ...).
 
 Every rank builds only its share of the specimen; the specimen, and the run on it, must be

@@ -1,4 +1,4 @@
-"""`pdem validate` of a tiled specimen under MPI (pdem/driver/tiled_check.py): run under
+"""`pdem validate` of a tiled specimen under MPI (pdem/run/tiled_check.py): run under
 ``mpirun -n P python -m pytest tests/mpi`` (P = 2, 3, ...).
 
 Each rank builds its tiles of the run's set-up, a batch at a time; the figures must be

@@ -233,7 +233,7 @@ def test_too_many_ranks_names_the_usable_count(small):
 
 
 def test_usable_count_agrees_with_the_decomposition(small):
-    """The count validate.py reports is the one Simulation.decompose accepts (its own check,
+    """The count run/validate.py reports is the one Simulation.decompose accepts (its own check,
     run with a stand-in communicator that only has a size)."""
     job, asm = small
     usable = check_model(job, assembly=asm).usable_ranks

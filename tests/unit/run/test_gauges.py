@@ -1,4 +1,4 @@
-"""Group-loaded tests (pdem/gauges.py): the load group, the CMOD gauge, the work of fracture
+"""Group-loaded tests (pdem/state/gauges.py): the load group, the CMOD gauge, the work of fracture
 from known curves, the job keys' errors, and a short run of a coarse notched beam."""
 
 import math

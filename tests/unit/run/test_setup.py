@@ -1,4 +1,4 @@
-"""The tiled set-up on one rank (pdem/driver/setup.py): a specimen like the whole generator's,
+"""The tiled set-up on one rank (pdem/run/setup.py): a specimen like the whole generator's,
 the checks `pdem validate` makes on the specimen a run builds, and the job files it refuses."""
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""The state digest (pdem/driver/gather.py, `state_sha256`): the SHA-256 of the blocks' rows in
+"""The state digest (pdem/run/gather.py, `state_sha256`): the SHA-256 of the blocks' rows in
 global-id order up to one chunk of blocks, a digest of the chunks' digests above; any order of
 the local blocks gives the same value."""
 

@@ -1,4 +1,4 @@
-"""Sweep files (pdem/sweep.py) without running anything: the product, zipped keys, names, named points."""
+"""Sweep files (pdem/study/sweep.py) without running anything: the product, zipped keys, names, named points."""
 
 import os
 

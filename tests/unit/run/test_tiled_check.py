@@ -1,4 +1,4 @@
-"""`pdem validate` of a tiled specimen, a batch of tiles at a time (pdem/driver/tiled_check.py):
+"""`pdem validate` of a tiled specimen, a batch of tiles at a time (pdem/run/tiled_check.py):
 the figures and the errors of the whole build (`validate.check_model`), whatever the batch."""
 
 import pytest
