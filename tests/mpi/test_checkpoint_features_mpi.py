@@ -125,6 +125,7 @@ def test_a_restart_1_to_p_and_p_to_1_is_bitwise(runs):
     for other in (to_p, to_1):
         assert other.step_count == ser.step_count
         assert other.loading.state == ser.loading.state
-        assert (other.peak_load, other.step_at_peak_load) == (ser.peak_load, ser.step_at_peak_load)
+        assert (other.record.peak_load, other.record.step_at_peak_load) == (ser.record.peak_load,
+                                                                          ser.record.step_at_peak_load)
         for key, values in ser.history.items():
             assert np.array_equal(np.asarray(values), np.asarray(other.history[key])), (name, key)

@@ -50,4 +50,5 @@ def test_load_deflection_and_cmod_bitwise_on_any_rank_count():
     for key in ("load", "deflection", "cmod"):
         assert np.array_equal(np.asarray(ser.history[key]), np.asarray(par.history[key])), key
     assert max(par.history["load"]) > 0 and par.history["cmod"][-1] > 0
-    assert par.peak_load == ser.peak_load and par.step_at_peak_load == ser.step_at_peak_load
+    assert par.record.peak_load == ser.record.peak_load
+    assert par.record.step_at_peak_load == ser.record.step_at_peak_load

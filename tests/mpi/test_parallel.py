@@ -29,7 +29,7 @@ def run_pair(overrides, steps=None, setup=None):
         if steps is None:
             sim.run()
         else:
-            sim.history = {k: [] for k in ("step",)}
+            sim.record.history = {k: [] for k in ("step",)}
             for _ in range(steps):
                 sim.step()
         out.append(sim)
@@ -48,7 +48,7 @@ def test_contract_bitwise_through_cracking(cracked_pair):
     for key, values in ser.history.items():
         assert np.array_equal(np.asarray(values), np.asarray(par.history[key])), key
     s = par.record.last
-    assert s["cracked_interfaces"] > 20 and s["stress"] < 0.8 * par.peak_stress  # went post-peak
+    assert s["cracked_interfaces"] > 20 and s["stress"] < 0.8 * par.record.peak_stress  # went post-peak
     assert par.rebuilds > 1
 
 
