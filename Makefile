@@ -37,8 +37,14 @@ $(STAMP): pyproject.toml scripts/setup.sh
 demo: setup
 	$(MPIRUN) $(call OVERSUBSCRIBE,$(NP)) -n $(NP) $(VENV)/bin/pdem run $(DEMO_JOB) --out $(DEMO_OUT) --overwrite
 
+# The serial suite on TEST_WORKERS pytest-xdist workers, a test file to a worker (a file's
+# tests share its module fixtures); tests/conftest.py fills the numba cache before the
+# workers start. Then tests/mpi under mpirun at 2 and 3 ranks (tests/mpi/conftest.py: a test
+# marked ranks(2) runs at 2 only).
+TEST_WORKERS ?= $(NPROC)
+
 test: setup
-	$(PYTHON) -m pytest -x -q --ignore=tests/mpi tests
+	$(PYTHON) -m pytest -x -q -n $(TEST_WORKERS) --dist loadfile --ignore=tests/mpi tests
 	@if [ -d tests/mpi ]; then \
 	  for n in 2 3; do \
 	    over=$$( [ $$n -gt $(NPROC) ] && case "$(MPIRUN)" in *oversubscribe*) ;; *) echo --oversubscribe;; esac ); \
