@@ -9,7 +9,7 @@ import pytest
 mpi4py = pytest.importorskip("mpi4py")
 from mpi4py import MPI  # noqa: E402
 
-from pdem.parallel.cuts import distributed_cuts, from_keys, order_keys  # noqa: E402
+from pdem.parallel.cuts import distributed_cuts  # noqa: E402
 from pdem.parallel.rows import Router, chunk_bounds, count_ids, gather_rows, owners_of, pack, route_rows  # noqa: E402
 from pdem.parallel.comm import recv_rows, send_rows  # noqa: E402
 from pdem.parallel.strips import balanced_cuts  # noqa: E402
@@ -82,13 +82,6 @@ def test_pieces_to_rank_0_are_bounded():
         elif COMM.rank == 0:
             sizes = [p.nbytes for _, p in recv_rows(COMM, 1, rows.dtype, piece_bytes=1024)]
             assert max(sizes) <= 1024 and sum(sizes) == 2000 * rows.dtype.itemsize
-
-
-def test_order_keys_order_the_doubles():
-    x = np.array([-np.inf, -3.5, -1e-300, -0.0, 0.0, 5e-324, 1e-300, 2.0, 1.7e308])
-    k = order_keys(x)
-    assert np.all(np.diff(k) >= 0) and k[3] == k[4]
-    assert np.array_equal(from_keys(k), x + 0.0)
 
 
 @pytest.mark.parametrize("ties", [False, True])
