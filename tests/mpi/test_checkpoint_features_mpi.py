@@ -26,6 +26,9 @@ from pdem.io.checkpoint import write_checkpoint  # noqa: E402
 from pdem.simulation import Simulation  # noqa: E402
 
 COMM = MPI.COMM_WORLD
+# the features' fields are columns of the writer and the restart that test_checkpoint_mpi.py
+# runs at 3 ranks too: here, at 2, that every field has its width and comes back bitwise
+pytestmark = pytest.mark.ranks(2)
 INFO = {"n_ranks", "writer"}
 SMALL = ["specimen.n_blocks=120", "specimen.width=0.06", "specimen.height=0.12", "loading.stop_fraction=0",
          "loading.strain_rate=4", "loading.ramp_time=1e-5", "output.history_every=20", "output.checkpoint_every=0",

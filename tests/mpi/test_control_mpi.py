@@ -15,6 +15,9 @@ from pdem.config import default_job  # noqa: E402
 from pdem.simulation import Simulation  # noqa: E402
 
 COMM = MPI.COMM_WORLD
+# the controller reads exactly reduced energies (any split of the sum gives the same bits,
+# tests/unit/parallel/test_reduce.py); the strips of 3 ranks are test_parallel.py's
+pytestmark = pytest.mark.ranks(2)
 SMALL = ["specimen.n_blocks=240", "specimen.width=0.09", "specimen.height=0.18", "loading.ramp_time=2e-5"]
 ADAPTIVE = ["loading.control='adaptive'", "loading.target_ratio=3e-3", "loading.control_every=30",
             "loading.stop_fraction=0", "loading.max_strain=0.0008"]

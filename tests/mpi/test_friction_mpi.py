@@ -15,6 +15,9 @@ from pdem.io.checkpoint import write_checkpoint  # noqa: E402
 from pdem.simulation import Simulation  # noqa: E402
 
 COMM = MPI.COMM_WORLD
+# the tangential springs travel with their contacts, in the halo and migration that
+# test_parallel.py runs at 3 ranks too
+pytestmark = pytest.mark.ranks(2)
 JOB = ["specimen.n_blocks=240", "specimen.width=0.09", "specimen.height=0.18", "loading.platens='frictional'",
        "contact.friction_model='spring'", "loading.stop_fraction=0", "loading.max_strain=0.0011"]
 

@@ -16,6 +16,8 @@ from pdem.config import build_job  # noqa: E402
 from pdem.simulation import Simulation  # noqa: E402
 
 COMM = MPI.COMM_WORLD
+# the gauge's two blocks on two ranks: the case the test sets up at 2
+pytestmark = pytest.mark.ranks(2)
 BEAM = {
     "specimen": {"outline": "notched-beam", "width": 0.12, "height": 0.03, "notch_width": 0.003,
                  "notch_depth": 0.01, "n_blocks": 150},

@@ -15,6 +15,9 @@ from pdem.config import build_job  # noqa: E402
 from pdem.simulation import Simulation  # noqa: E402
 
 COMM = MPI.COMM_WORLD
+# the group columns travel with their blocks, in the migration that test_parallel.py runs
+# across three strips
+pytestmark = pytest.mark.ranks(2)
 BEAM = {
     "specimen": {"outline": "notched-beam", "width": 0.12, "height": 0.03, "notch_width": 0.003,
                  "notch_depth": 0.01, "n_blocks": 220},

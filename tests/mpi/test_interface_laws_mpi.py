@@ -15,6 +15,9 @@ from pdem.io.checkpoint import write_checkpoint  # noqa: E402
 from pdem.simulation import Simulation  # noqa: E402
 
 COMM = MPI.COMM_WORLD
+# the laws' per-spring state travels in the halo and the checkpoint that test_parallel.py
+# and test_checkpoint_mpi.py run at 3 ranks too
+pytestmark = pytest.mark.ranks(2)
 SMALL = ["specimen.n_blocks=120", "specimen.width=0.06", "specimen.height=0.12", "loading.stop_fraction=0",
          "loading.max_strain=0.001", "loading.strain_rate=4", "loading.ramp_time=1e-5",  # 2600 steps
          "material.tensile_strength=1.5e6", "material.cohesion=3e6", "material.fracture_energy=20",

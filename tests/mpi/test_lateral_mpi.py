@@ -17,6 +17,9 @@ from pdem.io.checkpoint import write_checkpoint  # noqa: E402
 from pdem.simulation import Simulation  # noqa: E402
 
 COMM = MPI.COMM_WORLD
+# the gauge's sums are exact reductions (any split gives the same bits); the strips of 3
+# ranks are test_parallel.py's, the restart on 3 test_checkpoint_mpi.py's
+pytestmark = pytest.mark.ranks(2)
 JOB = ["specimen.n_blocks=120", "specimen.width=0.06", "specimen.height=0.12", "loading.ramp_time=1e-5",
        "loading.strain_rate=4", "loading.stop_fraction=0", "solver.max_steps=3000", "output.history_every=20",
        "output.checkpoint_every=0", "loading.control='lateral'", "loading.control_every=20",

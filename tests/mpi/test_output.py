@@ -90,7 +90,12 @@ def squeeze(sim):
         sim.rebuild()
 
 
-@pytest.mark.parametrize("kind", ["mpio", "serial"])
+# at 3 ranks, the collective writer (a slab per rank); the serial one sends its rows to rank 0
+# as the pieces that test_events_mpi.py and test_checkpoint_mpi.py run at 3 ranks too
+SERIAL_AT_2 = pytest.param("serial", marks=pytest.mark.ranks(2))
+
+
+@pytest.mark.parametrize("kind", ["mpio", SERIAL_AT_2])
 @pytest.mark.parametrize("empty_ranks", [False, True])
 def test_writer_matches_one_rank_file(shared_dir, reference, kind, empty_ranks):
     if kind == "mpio" and not h5py_has_mpi():
@@ -116,7 +121,7 @@ def test_writer_matches_one_rank_file(shared_dir, reference, kind, empty_ranks):
         assert set(np.unique(ranks).astype(int)) == expect
 
 
-@pytest.mark.parametrize("kind", ["mpio", "serial"])
+@pytest.mark.parametrize("kind", ["mpio", SERIAL_AT_2])
 def test_frames_in_pieces_match_one_rank_file(shared_dir, reference, kind, monkeypatch):
     """Every column, the static ones and the topology included, routed a few ids at a time
     (`pdem.parallel.rows.pieces`) lands where a frame of one piece puts it."""

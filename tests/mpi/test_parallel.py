@@ -61,6 +61,8 @@ def test_events_identical(cracked_pair):
         assert np.array_equal(e1[k], e2[k]), k
 
 
+# both strips of the docstring, one with block 0 and one without, are there at 2 ranks
+@pytest.mark.ranks(2)
 def test_fixed_platens_bitwise():
     """Laterally fixed ends (the blocks on the end faces bonded to the platens) on several strips:
     every strip keeps its platen bonds, whether or not it holds block 0."""
@@ -142,6 +144,8 @@ def test_narrow_strips_are_refused():
         Simulation(job, comm=COMM)
 
 
+# re-cut blocks move as migrating blocks do, across 3 strips in test_migration_across_several_strips
+@pytest.mark.ranks(2)
 def test_recutting_changes_nothing_but_speed():
     if COMM.size == 1:
         pytest.skip("needs several ranks")
