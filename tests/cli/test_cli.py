@@ -241,7 +241,9 @@ def test_error_on_one_rank_ends_all_ranks(tmp_path):
 
 def test_paper_job_peaks_and_softens(tmp_path):
     """The paper's 626-block compression job, as shipped: a peak, then a softening branch."""
-    r = pdem("run", JOB, "--out", str(tmp_path / "paper"), "--quiet")
+    # about 100 s on a core of its own; under `make test` the core is shared with the other
+    # pytest-xdist worker (and its mpirun ranks): a wider bound on a hang than the 300 s default
+    r = pdem("run", JOB, "--out", str(tmp_path / "paper"), "--quiet", timeout=900)
     assert r.returncode == 0, r.stderr
     s = json.load(open(tmp_path / "paper" / "summary.json"))
     assert s["n_blocks"] == 626 and s["stop_reason"] == "softened"
