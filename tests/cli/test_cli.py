@@ -160,13 +160,21 @@ def test_tension_weaker_than_compression(small_run, tmp_path):
 
 
 def _mpirun(n: int) -> list:
-    """``mpirun -n N``, with --oversubscribe only when the ranks outnumber the cores (Open MPI
-    then yields the core in every wait, which slows ranks that have a core each)."""
+    """``mpirun -n N`` for a test. With --oversubscribe when the ranks outnumber the cores
+    (Open MPI then yields the core in every wait, which slows ranks that have a core each).
+    Beside the other pytest-xdist workers of `make test`, which share the cores, also when
+    the ranks outnumber this worker's share of them: then the ranks are not bound to a core
+    and yield it in every wait (Open MPI does so of itself only when it counts more ranks
+    than cores, and it does not count the other workers), since a rank that spins on a
+    core keeps the other worker's test, or its job's ranks, off it."""
     import shutil
     exe = shutil.which("mpirun") or shutil.which("mpiexec")
     if exe is None:
         pytest.skip("no mpirun")
-    return ([exe] + (["--oversubscribe"] if n > (os.cpu_count() or 1) else [])
+    cores = os.cpu_count() or 1
+    share = max(1, cores // int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")))
+    shared = ["--bind-to", "none", "--mca", "mpi_yield_when_idle", "1"] if share < n <= cores else []
+    return ([exe] + (["--oversubscribe"] if n > cores else []) + shared
             + (["--allow-run-as-root"] if os.geteuid() == 0 else []) + ["-n", str(n)])
 
 

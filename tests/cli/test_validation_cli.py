@@ -2,11 +2,12 @@
 stderr line per problem, no traceback, no output folder)."""
 
 import os
-import shutil
 import subprocess
 import sys
 
 import pytest
+
+from test_cli import _mpirun
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 SMALL = "[specimen]\nn_blocks = 150\nwidth = 0.075\nheight = 0.15\n"
@@ -87,11 +88,7 @@ def test_unreadable_job_files(tmp_path):
 
 def test_too_many_ranks_under_mpirun(tmp_path):
     """A run on more ranks than its strips fit: one line from rank 0, before any output."""
-    exe = shutil.which("mpirun") or shutil.which("mpiexec")
-    if exe is None:
-        pytest.skip("no mpirun")
-    launcher = [exe] + (["--oversubscribe"] if 2 > (os.cpu_count() or 1) else []) + ["-n", "2"] + \
-        (["--allow-run-as-root"] if os.geteuid() == 0 else [])
+    launcher = _mpirun(2)
     job = tmp_path / "tiny.toml"
     job.write_text("[specimen]\nn_blocks = 20\nwidth = 0.02\nheight = 0.02\n")
     out = tmp_path / "out"
@@ -111,11 +108,7 @@ def test_tiled_validate_streamed_and_under_mpirun_prints_the_same_line_once(tmp_
     """A tiled specimen is checked a batch of tiles at a time, and under mpirun on every
     rank (its tiles of the run's set-up): the same line as on one process, printed once; a
     problem is one line and exit status 2."""
-    exe = shutil.which("mpirun") or shutil.which("mpiexec")
-    if exe is None:
-        pytest.skip("no mpirun")
-    launcher = [exe] + (["--oversubscribe"] if 2 > (os.cpu_count() or 1) else []) + ["-n", "2"] + \
-        (["--allow-run-as-root"] if os.geteuid() == 0 else [])
+    launcher = _mpirun(2)
     job = tmp_path / "tiled.toml"
     job.write_text(TILED)
     serial = pdem("validate", str(job))
