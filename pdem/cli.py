@@ -108,35 +108,6 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-class _Progress:
-    """tqdm progress bar on rank 0: strain, stress, cracks, ETA."""
-
-    def __init__(self, job, enabled: bool):
-        self.bar = None
-        self.enabled = enabled
-        self.job = job
-
-    def __call__(self, sim, s):
-        if not self.enabled:
-            return
-        if self.bar is None:
-            from tqdm import tqdm
-            active = sim.model.platens.active
-            total = self.job.loading.max_strain if active else self.job.solver.max_steps
-            self.active = active
-            self.bar = tqdm(total=total, unit="" if active else "step", file=sys.stderr,
-                            bar_format="{l_bar}{bar}| {elapsed}<{remaining} {postfix}", dynamic_ncols=True)
-        self.bar.n = min(s["strain"], self.bar.total) if self.active else s["step"]
-        measure = (f"deflection {s['deflection'] * 1e6:.3g} um load {s['load'] / 1e3:.3g} kN" if "load" in s else
-                   f"strain {s['strain']:.2e} stress {s['stress'] / 1e6:.2f} MPa")
-        self.bar.set_postfix_str(f"step {s['step']} {measure} cracks {int(s['cracked_interfaces'])}", refresh=False)
-        self.bar.refresh()
-
-    def close(self):
-        if self.bar is not None:
-            self.bar.close()
-
-
 _SIGNALLED = []
 _OUT = []  # the output folder of the run, for a second Ctrl-C
 
@@ -197,6 +168,7 @@ def _quiet_hdf5_aftermath():
 
 def cmd_run(args, comm) -> int:
     from . import api
+    from .run.progress import Progress
     rank = 0 if comm is None else comm.rank
     restart = getattr(args, "restart", None)
     if args.command == "resume":
@@ -217,7 +189,7 @@ def cmd_run(args, comm) -> int:
     _OUT[:] = [out]
     _install_signal_handlers(rank)
     _quiet_hdf5_aftermath()
-    progress = _Progress(job, enabled=(rank == 0 and not args.quiet and sys.stderr.isatty()))
+    progress = Progress(job, enabled=(rank == 0 and not args.quiet and sys.stderr.isatty()))
     try:
         result = api.run(job, comm=comm, out_dir=out, overwrite=overwrite, progress=progress, restart=restart,
                          stop_requested=lambda: bool(_SIGNALLED))

@@ -49,7 +49,7 @@ COPY_ROWS = 1 << 20  # rows per read when a file is copied or checked
 @dataclass
 class EventLog:
     """Where a run's events stand in its checkpoint-events.bin (the same on every rank,
-    but ``logged``, a row index into this rank's own `state.EventBuffer`)."""
+    but ``logged``, a row index into this rank's own `state.events.EventBuffer`)."""
 
     path: str | None = None  # the file that holds the run's first `rows` events
     rows: int = 0
@@ -105,7 +105,7 @@ def _start_file(log: EventLog, path: str):
 
 def append(comm, events, log: EventLog, path: str):
     """Append the events recorded since the last call (every rank's, from row ``log.logged``
-    of its `state.EventBuffer` ``events``) to the file ``path`` and update ``log``
+    of its `state.events.EventBuffer` ``events``) to the file ``path`` and update ``log``
     (collective). The new rows are sorted across the ranks (`parallel.sort.sort_rows`) and
     stream to rank 0 in rank order, which is their canonical order; rank 0 digests and writes
     them piece by piece. An OSError (disk full) on rank 0 cuts the file back to what it held

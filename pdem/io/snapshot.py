@@ -23,7 +23,7 @@ class Snapshot:
     the candidate pairs (`pdem.state.arrays.Contacts`); n_global : blocks in all;
     step : steps taken; springs_per_interface : N; history : {column: list of values};
     history_fields : the history's columns in order; events : this rank's
-    `pdem.state.arrays.EventBuffer`; event_log : where the events stand in
+    `pdem.state.events.EventBuffer`; event_log : where the events stand in
     checkpoint-events.bin (`pdem.io.events.EventLog`, updated by a checkpoint); scalars :
     the run's checkpointed scalars (`Simulation.scalars`)."""
 

@@ -1,5 +1,5 @@
 """Crack events: a step's spring failures turned into rows of the event table
-(`fields.EVENT_RECORD`, held in the rank's `state.EventBuffer`), on the rank that owns
+(`fields.EVENT_RECORD`, held in the rank's `state.events.EventBuffer`), on the rank that owns
 block A of the interface."""
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from ..kernels.springs import collect_failures
 def record_failures(events, blocks, ifaces, new_failed, new_shear, nsp: int, n_new: int, step: int,
                     t: float) -> np.ndarray:
     """Add this step's ``n_new`` spring failures (bit masks ``new_failed``, ``new_shear``,
-    cleared here) to ``events`` (a `state.EventBuffer`): a kind-0 row per spring and a
+    cleared here) to ``events`` (a `state.events.EventBuffer`): a kind-0 row per spring and a
     kind-1 row per interface that has cracked through, for the interfaces whose block A
     this rank owns. Returns the local indices of the cracked interfaces (owned or not),
     sorted."""

@@ -48,7 +48,7 @@ def gathered_state(comm, blocks, root_only=False):
 
 
 def gathered_events(comm, events, start: int, root_only=True):
-    """Events held since row ``start`` of every rank's buffer (`state.EventBuffer`), in
+    """Events held since row ``start`` of every rank's buffer (`state.events.EventBuffer`), in
     canonical order (`fields.EVENT_ORDER`), on rank 0 (None elsewhere) or with
     ``root_only`` False on every rank: O(events) on the receiving ranks, a check for tests
     and small runs (the writers never gather them). Returns (dict of columns, new start)."""

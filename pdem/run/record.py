@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from ..errors import InputError
 from ..io.events import EventLog
-from ..state.arrays import EventBuffer
+from ..state.events import EventBuffer
 
 FRAME_PAST_PEAK = 0.98  # a frame when the stress (or load) first falls below this share of its peak
 
@@ -23,7 +23,7 @@ class Record:
     group-loaded test (from the history, not checkpointed); e0 [J] : the energy present at
     the start (None before the first sample); next_frame_strain, framed_first_crack,
     framed_peak_step : the frame schedule (``output.frame_strain``, the first crack, the
-    peak); events : this rank's crack events (`pdem.state.arrays.EventBuffer`); event_log :
+    peak); events : this rank's crack events (`pdem.state.events.EventBuffer`); event_log :
     where they stand in checkpoint-events.bin (`pdem.io.events.EventLog`)."""
 
     SCALARS = ("peak_stress", "strain_at_peak", "step_at_peak", "next_frame_strain", "framed_first_crack",

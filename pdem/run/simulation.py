@@ -445,7 +445,7 @@ class Simulation:
 
     @property
     def events(self):
-        """This rank's crack events (the record's `pdem.state.arrays.EventBuffer`)."""
+        """This rank's crack events (the record's `pdem.state.events.EventBuffer`)."""
         return self.record.events
 
     def gathered_state(self, root_only=False):

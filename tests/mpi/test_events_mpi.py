@@ -23,7 +23,8 @@ from pdem.io.results import ResultsWriter  # noqa: E402
 from pdem.io.writer_choice import h5py_has_mpi  # noqa: E402
 from pdem.parallel.rows import pack, pieces_to_root  # noqa: E402
 from pdem.parallel.sort import sort_rows  # noqa: E402
-from pdem.state.arrays import EVENT_KEYS, EventBuffer  # noqa: E402
+from pdem.state.arrays import EVENT_KEYS  # noqa: E402
+from pdem.state.events import EventBuffer  # noqa: E402
 
 COMM = MPI.COMM_WORLD
 

@@ -10,7 +10,8 @@ import pytest
 from pdem.errors import InputError
 from pdem.io import events as ev
 from pdem.fields import EVENT_RECORD as RECORD
-from pdem.state.arrays import EVENT_KEYS, EventBuffer
+from pdem.state.arrays import EVENT_KEYS
+from pdem.state.events import EventBuffer
 
 
 def recorded(n, step0=1):

@@ -7,7 +7,8 @@ import numpy as np
 from pdem.fields import EVENT_ORDER, EVENT_RECORD
 from pdem.parallel.rows import pieces_to_root
 from pdem.parallel.sort import sort_rows
-from pdem.state.arrays import EVENT_KEYS, EventBuffer
+from pdem.state.arrays import EVENT_KEYS
+from pdem.state.events import EventBuffer
 
 
 def rows(n, seed=0):
