@@ -72,8 +72,17 @@ def load(base: str) -> dict:
             shutil.copytree(os.path.join(tree, "pdem"), dest + ".part", ignore=shutil.ignore_patterns("__pycache__"))
             os.replace(dest + ".part", dest)
     sys.path.insert(0, folder)
-    return {name: (importlib.import_module(f"pdem_{name}.config"), importlib.import_module(f"pdem_{name}.simulation"))
+    return {name: (importlib.import_module(f"pdem_{name}.config"), _simulation_module(f"pdem_{name}"))
             for name in NAMES}
+
+
+def _simulation_module(package: str):
+    """The module of a checkout's `Simulation`: pdem/run/simulation.py, or pdem/simulation.py
+    in a checkout from before the packages by role."""
+    try:
+        return importlib.import_module(f"{package}.run.simulation")
+    except ModuleNotFoundError:
+        return importlib.import_module(f"{package}.simulation")
 
 
 def in_turn(sims: dict, chunk: int, rounds: int, history_every: int = 0) -> dict:
